@@ -1,0 +1,250 @@
+//! `dustysph`: the command-line program. Thin: it parses arguments, resolves the configuration,
+//! and hands over to the library's setups, engine and driver.
+
+use clap::{Parser, Subcommand};
+use dustysph::config::{apply_override, closest, Config, ConfigError, ConfigValue, SetupName};
+use dustysph::units::{Dim, UnitSystem};
+use dustysph::{driver, setups, Simulation};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(name = "dustysph", version, about = "Two-fluid (gas + dust) SPH for protoplanetary discs")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a built-in setup or a TOML file (default: the science case, for now `sod`).
+    Run {
+        /// A built-in setup name (see `dustysph setups`) or a FILE.toml.
+        target: Option<String>,
+        /// Output directory.
+        #[arg(long, default_value = ".")]
+        out: PathBuf,
+        /// Override a config key by its dotted path, value in TOML syntax (e.g. run.t_end=0.2).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Number of threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bar; only the start and end lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// List the built-in setups.
+    Setups,
+    /// Print the fully resolved, annotated configuration of a setup or a TOML file.
+    Params {
+        /// A built-in setup name or a FILE.toml (default: sod).
+        target: Option<String>,
+        /// Override a config key, as for `run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Time the tree, density and force loops on the `uniform` setup.
+    Bench {
+        /// Setup to benchmark (default: uniform).
+        target: Option<String>,
+        /// Number of particles (uniform: rounded to a close-packed lattice).
+        #[arg(long, default_value_t = 100_000)]
+        n: usize,
+        /// Force evaluations to time (after one warm-up).
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        /// Number of threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Override a config key, as for `run`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+}
+
+/// A failure and the exit status it maps to (2: bad input, 1: the run failed).
+struct Failure {
+    message: String,
+    status: u8,
+}
+
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Failure { message: e.to_string(), status: 2 }
+    }
+}
+
+fn bad_input(message: String) -> Failure {
+    Failure { message, status: 2 }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run { target, out, set, threads, quiet } => {
+            set_threads(threads).and_then(|_| run(target.as_deref(), &out, &set, quiet))
+        }
+        Command::Setups => {
+            for e in &setups::REGISTRY {
+                println!("{:<10} {}", e.key, e.summary);
+            }
+            Ok(())
+        }
+        Command::Params { target, set } => resolve(target.as_deref(), &set).map(|cfg| {
+            print!("{}", cfg.annotated_toml_with_defaults(&setups::default_config(cfg.setup.name)));
+        }),
+        Command::Bench { target, n, steps, threads, set } => {
+            set_threads(threads).and_then(|_| bench(target.as_deref(), n, steps, &set))
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", f.message);
+            ExitCode::from(f.status)
+        }
+    }
+}
+
+fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
+    if let Some(n) = threads {
+        if n == 0 {
+            return Err(bad_input("--threads = 0: must be at least 1".into()));
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .map_err(|e| Failure { message: format!("--threads: {e}"), status: 1 })?;
+    }
+    Ok(())
+}
+
+/// The TOML table that a target (setup name or file) and `--set` overrides describe.
+fn input_table(target: Option<&str>, sets: &[String]) -> Result<toml::Table, Failure> {
+    let mut table = toml::Table::new();
+    match target {
+        None => {}
+        Some(t) if t.ends_with(".toml") || Path::new(t).is_file() => {
+            let text = std::fs::read_to_string(t).map_err(|e| bad_input(format!("{t}: cannot read config file: {e}")))?;
+            table = toml::from_str(&text).map_err(|e| {
+                bad_input(format!("{t}: not valid TOML: {}", e.to_string().lines().collect::<Vec<_>>().join(" ")))
+            })?;
+        }
+        Some(t) => {
+            if setups::find(t).is_none() {
+                let keys = setups::REGISTRY.iter().map(|e| e.key);
+                let hint = closest(t, keys).map(|k| format!(" (did you mean `{k}`?)")).unwrap_or_default();
+                let all: Vec<&str> = setups::REGISTRY.iter().map(|e| e.key).collect();
+                return Err(bad_input(format!(
+                    "unknown setup `{t}`{hint}; built-in setups are {} (or give a FILE.toml)",
+                    all.join(", ")
+                )));
+            }
+            apply_override(&mut table, &format!("setup.name=\"{t}\""))?;
+        }
+    }
+    for s in sets {
+        apply_override(&mut table, s)?;
+    }
+    Ok(table)
+}
+
+/// The fully resolved configuration: setup defaults, then the file, then `--set`.
+fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
+    let table = input_table(target, sets)?;
+    let name = match table.get("setup").and_then(|s| s.get("name")) {
+        Some(v) => SetupName::from_toml(v, Dim::NONE, &UnitSystem::default())
+            .map_err(|m| ConfigError { key: "setup.name".into(), value: v.to_string(), message: m })?,
+        None => SetupName::Sod,
+    };
+    let mut cfg = setups::default_config(name);
+    cfg.apply_table(&table)?;
+    Ok(cfg)
+}
+
+fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
+    let cfg = resolve(target, sets)?;
+    let ic = setups::build(&cfg)?;
+    let n = ic.particles.len();
+    let name = cfg.run.name.clone();
+    let t_end = cfg.run.t_end;
+    println!(
+        "dustysph {}: run `{name}` ({:?}), {n} particles, t_end = {t_end}, output in {}, {} threads",
+        env!("CARGO_PKG_VERSION"),
+        cfg.setup.name,
+        out.display(),
+        rayon::current_num_threads()
+    );
+    let mut sim = Simulation::new(cfg, ic).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} t = {msg} [{elapsed_precise}, ETA {eta}]")
+                .expect("valid template"),
+        );
+        b
+    });
+    let mut last_log = Instant::now();
+    let report = |p: &driver::Progress| {
+        let line = format!(
+            "{:.6} / {:.6}, step {}, dt = {:.3e}, {:.3e} particle updates/s, ETA {:.0} s",
+            p.t, p.t_end, p.step, p.dt, p.updates_per_second, p.eta_seconds
+        );
+        match &bar {
+            Some(b) => {
+                b.set_position((1000.0 * p.t / p.t_end) as u64);
+                b.set_message(line);
+            }
+            None if !quiet && last_log.elapsed() > Duration::from_secs(2) => {
+                println!("t = {line}");
+                last_log = Instant::now();
+            }
+            None => {}
+        }
+    };
+    let result = driver::run(&mut sim, out, report);
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let summary = result.map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    println!(
+        "done: {} steps in {:.2} s, {} snapshots, last {}",
+        summary.steps,
+        summary.wall_seconds,
+        summary.snapshots.len(),
+        summary.snapshots.last().map(|p| p.display().to_string()).unwrap_or_default()
+    );
+    Ok(())
+}
+
+fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Result<(), Failure> {
+    let mut all = sets.to_vec();
+    let target = target.unwrap_or("uniform");
+    if target == "uniform" {
+        // close-packed: N = nx^3 / 2
+        let nx = ((2.0 * n as f64).cbrt() / 2.0).round() as usize * 2;
+        all.insert(0, format!("setup.nx={}", nx.max(4)));
+    }
+    let cfg = resolve(Some(target), &all)?;
+    let ic = setups::build(&cfg)?;
+    let n = ic.particles.len();
+    let mut sim = Simulation::new(cfg, ic).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    sim.timings = Default::default();
+    for _ in 0..steps.max(1) {
+        sim.recompute().map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    }
+    let t = sim.timings;
+    let per = |d: Duration| d.as_secs_f64() / t.evaluations as f64;
+    let (tree, dens, force) = (per(t.tree), per(t.density), per(t.force));
+    let total = tree + dens + force;
+    let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
+    println!("bench {target}: N = {n}, {} threads, kernel {}, ~{neighbours:.0} neighbours, {} evaluations", rayon::current_num_threads(), sim.cfg.sph.kernel.name(), t.evaluations);
+    println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
+    for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("total", total)] {
+        println!("{name:<10} {s:>14.6} {:>18.4e}", n as f64 / s);
+    }
+    Ok(())
+}

@@ -1,0 +1,866 @@
+//! The typed configuration: every key, its meaning, unit, default and valid range.
+//!
+//! One struct per section (`[units]`, `[run]`, `[setup]`, `[sph]`, `[viscosity]`, `[eos]`,
+//! `[timestep]`), declared once with [`config_section!`]; the same declaration gives the parser
+//! (with key paths and closest-key suggestions in errors), the validation, the annotated listing
+//! of `dustysph params`, and the flattened `Section:key` strings stored in snapshots.
+//!
+//! Values are TOML. A dimensional value may be a bare number (code units) or a string with
+//! units, e.g. `t_end = "1000 yr"` (see [`crate::units`]).
+
+use crate::eos::{Eos, RadiusKind};
+use crate::hydro::{HydroParams, Viscosity};
+use crate::kernel::KernelChoice;
+use crate::units::{parse_quantity, parse_unit_expr, Constants, Dim, UnitSystem};
+use std::fmt;
+
+/// A configuration error: the key, the value given and what is allowed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConfigError {
+    /// Dotted key path, e.g. `run.t_end`, or a file name.
+    pub key: String,
+    /// The value given (TOML syntax) or empty.
+    pub value: String,
+    /// What is allowed, or what went wrong.
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.value.is_empty() {
+            write!(f, "{}: {}", self.key, self.message)
+        } else {
+            write!(f, "{} = {}: {}", self.key, self.value, self.message)
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// The valid range of a numeric key.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Range {
+    /// Lower bound and whether it is included.
+    pub min: Option<(f64, bool)>,
+    /// Upper bound and whether it is included.
+    pub max: Option<(f64, bool)>,
+}
+
+impl Range {
+    /// No restriction.
+    pub const ANY: Range = Range { min: None, max: None };
+    /// `> x`.
+    pub const fn gt(x: f64) -> Range {
+        Range { min: Some((x, false)), max: None }
+    }
+    /// `>= x`.
+    pub const fn ge(x: f64) -> Range {
+        Range { min: Some((x, true)), max: None }
+    }
+    /// `[a, b]`.
+    pub const fn within(a: f64, b: f64) -> Range {
+        Range { min: Some((a, true)), max: Some((b, true)) }
+    }
+    /// `(a, b]`.
+    pub const fn above_upto(a: f64, b: f64) -> Range {
+        Range { min: Some((a, false)), max: Some((b, true)) }
+    }
+    /// Whether `x` is inside.
+    pub fn contains(&self, x: f64) -> bool {
+        let lo = match self.min {
+            Some((m, true)) => x >= m,
+            Some((m, false)) => x > m,
+            None => true,
+        };
+        let hi = match self.max {
+            Some((m, true)) => x <= m,
+            Some((m, false)) => x < m,
+            None => true,
+        };
+        lo && hi && !x.is_nan()
+    }
+}
+
+impl fmt::Display for Range {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match (self.min, self.max) {
+            (None, None) => write!(f, "any"),
+            (Some((a, inc)), None) => write!(f, "{} {a}", if inc { ">=" } else { ">" }),
+            (None, Some((b, inc))) => write!(f, "{} {b}", if inc { "<=" } else { "<" }),
+            (Some((a, ia)), Some((b, ib))) => {
+                write!(f, "{}{a}, {b}{}", if ia { "[" } else { "(" }, if ib { "]" } else { ")" })
+            }
+        }
+    }
+}
+
+/// A type that can be a configuration value.
+pub trait ConfigValue: Sized + Clone + PartialEq {
+    /// Parse from TOML; `dim` is the physical dimension of the key (for unit strings).
+    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String>;
+    /// TOML text of the value (None for an unset optional value).
+    fn to_toml(&self) -> Option<String>;
+    /// What kind of value is expected, for messages and `params`.
+    fn kind() -> String;
+    /// The value as a number, for range checks.
+    fn as_number(&self) -> Option<f64> {
+        None
+    }
+}
+
+/// TOML text of a float that parses back to the same bits.
+pub fn float_text(x: f64) -> String {
+    if x.is_nan() {
+        "nan".into()
+    } else if x.is_infinite() {
+        if x > 0.0 { "inf".into() } else { "-inf".into() }
+    } else {
+        let s = format!("{x:?}");
+        if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+    }
+}
+
+impl ConfigValue for f64 {
+    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String> {
+        match v {
+            toml::Value::Float(x) => Ok(*x),
+            toml::Value::Integer(i) => Ok(*i as f64),
+            toml::Value::String(s) => parse_quantity(s, dim, units),
+            other => Err(format!("expected a number, got {}", other.type_str())),
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(float_text(*self))
+    }
+    fn kind() -> String {
+        "number".into()
+    }
+    fn as_number(&self) -> Option<f64> {
+        Some(*self)
+    }
+}
+
+impl ConfigValue for usize {
+    fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+        match v {
+            toml::Value::Integer(i) if *i >= 0 => Ok(*i as usize),
+            toml::Value::Integer(_) => Err("expected a non-negative integer".into()),
+            other => Err(format!("expected an integer, got {}", other.type_str())),
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(self.to_string())
+    }
+    fn kind() -> String {
+        "integer".into()
+    }
+    fn as_number(&self) -> Option<f64> {
+        Some(*self as f64)
+    }
+}
+
+impl ConfigValue for bool {
+    fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+        v.as_bool().ok_or_else(|| format!("expected true or false, got {}", v.type_str()))
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(self.to_string())
+    }
+    fn kind() -> String {
+        "boolean".into()
+    }
+}
+
+impl ConfigValue for String {
+    fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+        v.as_str().map(str::to_owned).ok_or_else(|| format!("expected a string, got {}", v.type_str()))
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(toml::Value::String(self.clone()).to_string())
+    }
+    fn kind() -> String {
+        "string".into()
+    }
+}
+
+impl<T: ConfigValue> ConfigValue for Option<T> {
+    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String> {
+        match v {
+            toml::Value::String(s) if s == "none" || s.is_empty() => Ok(None),
+            _ => T::from_toml(v, dim, units).map(Some),
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        self.as_ref().and_then(T::to_toml)
+    }
+    fn kind() -> String {
+        format!("{} (optional)", T::kind())
+    }
+    fn as_number(&self) -> Option<f64> {
+        self.as_ref().and_then(T::as_number)
+    }
+}
+
+/// Make an enum with serde names usable as a configuration value.
+macro_rules! enum_config_value {
+    ($ty:ty, [$($variant:expr),* $(,)?]) => {
+        impl ConfigValue for $ty {
+            fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+                let allowed = Self::kind();
+                let s = v.as_str().ok_or_else(|| format!("expected one of {allowed}"))?;
+                toml::Value::String(s.to_owned())
+                    .try_into::<$ty>()
+                    .map_err(|_| format!("unknown choice; allowed: {allowed}"))
+            }
+            fn to_toml(&self) -> Option<String> {
+                Some(format!("\"{}\"", enum_name(self)))
+            }
+            fn kind() -> String {
+                let names: Vec<String> = [$($variant),*].iter().map(|v| format!("\"{}\"", enum_name(v))).collect();
+                format!("one of {}", names.join(", "))
+            }
+        }
+    };
+}
+
+fn enum_name<T: serde::Serialize>(v: &T) -> String {
+    toml::Value::try_from(v).ok().and_then(|t| t.as_str().map(str::to_owned)).unwrap_or_default()
+}
+
+/// The equation of state named by `eos.type`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EosKind {
+    /// `P = c_0² ρ`.
+    Isothermal,
+    /// `P = c_s(R)² ρ`, `c_s = c_0 (R/R_0)^-q`.
+    LocallyIsothermal,
+    /// `P = (γ-1) ρ u`, u evolved.
+    Adiabatic,
+}
+
+/// Which physical constants define the code units.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConstantsKind {
+    /// Phantom's (bit-compatible restarts with Phantom).
+    Phantom,
+    /// CODATA 2018 / IAU 2015.
+    Codata,
+}
+
+/// Particle lattice of the lattice setups.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Lattice {
+    /// Simple cubic.
+    Cubic,
+    /// Face-centred cubic (close packed).
+    ClosePacked,
+}
+
+/// The built-in setups.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SetupName {
+    /// 3D Sod shock tube.
+    Sod,
+    /// Sedov–Taylor blast wave.
+    Sedov,
+    /// Uniform periodic box.
+    Uniform,
+}
+
+enum_config_value!(KernelChoice, [KernelChoice::Cubic, KernelChoice::Quartic, KernelChoice::Quintic, KernelChoice::WendlandC2, KernelChoice::WendlandC4, KernelChoice::WendlandC6]);
+enum_config_value!(Viscosity, [Viscosity::SignalVelocity, Viscosity::MonaghanGingold]);
+enum_config_value!(EosKind, [EosKind::Isothermal, EosKind::LocallyIsothermal, EosKind::Adiabatic]);
+enum_config_value!(RadiusKind, [RadiusKind::Cylindrical, RadiusKind::Spherical]);
+enum_config_value!(ConstantsKind, [ConstantsKind::Phantom, ConstantsKind::Codata]);
+enum_config_value!(Lattice, [Lattice::Cubic, Lattice::ClosePacked]);
+enum_config_value!(SetupName, [SetupName::Sod, SetupName::Sedov, SetupName::Uniform]);
+
+/// Description of one key.
+#[derive(Clone, Debug)]
+pub struct FieldInfo {
+    /// Key name inside its section.
+    pub name: &'static str,
+    /// Meaning.
+    pub doc: &'static str,
+    /// Unit, in words.
+    pub unit: &'static str,
+    /// Physical dimension (for unit strings).
+    pub dim: Dim,
+    /// Valid range of numbers.
+    pub range: Range,
+    /// Kind of value.
+    pub kind: String,
+}
+
+/// A configuration section: a struct whose fields are keys.
+pub trait Section: Default + Clone + PartialEq {
+    /// The section's TOML table name.
+    const KEY: &'static str;
+    /// One line on what the section is for.
+    const DOC: &'static str;
+    /// Its keys.
+    fn fields() -> Vec<FieldInfo>;
+    /// Set key `name` from a TOML value (unit strings resolved with `units`), checking its range.
+    fn set(&mut self, name: &str, v: &toml::Value, units: &UnitSystem) -> Result<(), String>;
+    /// TOML text of key `name`'s value.
+    fn get(&self, name: &str) -> Option<String>;
+}
+
+/// Declare a configuration section: struct, `Default`, and [`Section`] impl, from one list of
+/// `key: Type = default, unit, dimension, range;` entries, each with its doc comment.
+macro_rules! config_section {
+    (
+        $(#[doc = $sdoc:literal])*
+        $name:ident $key:literal {
+            $( $(#[doc = $doc:literal])+ $field:ident : $ty:ty = $default:expr, $unit:literal, $dim:expr, $range:expr; )*
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[derive(Clone, Debug, PartialEq)]
+        #[allow(non_snake_case)]
+        pub struct $name {
+            $( $(#[doc = $doc])+ pub $field: $ty, )*
+        }
+        impl Default for $name {
+            fn default() -> Self {
+                Self { $( $field: $default, )* }
+            }
+        }
+        impl Section for $name {
+            const KEY: &'static str = $key;
+            const DOC: &'static str = concat!($($sdoc),*);
+            fn fields() -> Vec<FieldInfo> {
+                vec![$( FieldInfo {
+                    name: stringify!($field),
+                    doc: concat!($($doc),+),
+                    unit: $unit,
+                    dim: $dim,
+                    range: $range,
+                    kind: <$ty as ConfigValue>::kind(),
+                }, )*]
+            }
+            fn set(&mut self, name: &str, v: &toml::Value, units: &UnitSystem) -> Result<(), String> {
+                match name {
+                    $( stringify!($field) => {
+                        let val = <$ty as ConfigValue>::from_toml(v, $dim, units)?;
+                        let range: Range = $range;
+                        if let Some(x) = val.as_number() {
+                            if !range.contains(x) {
+                                return Err(format!("out of range; allowed: {range}"));
+                            }
+                        }
+                        self.$field = val;
+                        Ok(())
+                    } )*
+                    _ => Err("unknown key".into()),
+                }
+            }
+            fn get(&self, name: &str) -> Option<String> {
+                match name {
+                    $( stringify!($field) => self.$field.to_toml(), )*
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+config_section! {
+    /// Code units: G = 1, time unit derived from the length and mass units.
+    UnitsConfig "units" {
+        /// Code length unit: a unit name or a quantity, e.g. "au", "10 au", "1.496e13 cm".
+        length: String = "au".into(), "", Dim::NONE, Range::ANY;
+        /// Code mass unit, e.g. "Msun", "0.5 Msun", "1 g".
+        mass: String = "Msun".into(), "", Dim::NONE, Range::ANY;
+        /// Physical constants that define the units (phantom keeps Phantom restarts exact).
+        constants: ConstantsKind = ConstantsKind::Phantom, "", Dim::NONE, Range::ANY;
+    }
+}
+
+config_section! {
+    /// Run control and output times.
+    RunConfig "run" {
+        /// Run name: prefix of every output file (<name>_00000.h5, <name>01.ev).
+        name: String = "sod".into(), "", Dim::NONE, Range::ANY;
+        /// End time of the run.
+        t_end: f64 = 0.2, "code time (or a string with units, e.g. \"1000 yr\")", Dim::TIME, Range::gt(0.0);
+        /// Interval between snapshots (snapshots land exactly on multiples of it and on t_end).
+        dt_output: f64 = 0.05, "code time", Dim::TIME, Range::gt(0.0);
+        /// Stop after this many steps (0: no limit).
+        max_steps: usize = 0, "", Dim::NONE, Range::ANY;
+    }
+}
+
+config_section! {
+    /// Initial conditions of the built-in setups (keys marked with a setup apply to it only).
+    SetupConfig "setup" {
+        /// Which built-in setup builds the initial conditions.
+        name: SetupName = SetupName::Sod, "", Dim::NONE, Range::ANY;
+        /// Particles across x in the densest region of a lattice setup.
+        nx: usize = 64, "", Dim::NONE, Range::within(4.0, 4096.0);
+        /// Particle lattice.
+        lattice: Lattice = Lattice::Cubic, "", Dim::NONE, Range::ANY;
+        /// (sod) density left of x = 0.
+        rho_left: f64 = 1.0, "code density", Dim::DENSITY, Range::gt(0.0);
+        /// (sod) pressure left of x = 0.
+        p_left: f64 = 1.0, "code pressure", Dim::PRESSURE, Range::gt(0.0);
+        /// (sod) density right of x = 0.
+        rho_right: f64 = 0.125, "code density", Dim::DENSITY, Range::gt(0.0);
+        /// (sod) pressure right of x = 0.
+        p_right: f64 = 0.1, "code pressure", Dim::PRESSURE, Range::gt(0.0);
+        /// (sod) cross-section width in y and z, in units of the right-hand particle spacing.
+        cross_section: usize = 6, "right-hand particle spacings", Dim::NONE, Range::within(4.0, 1024.0);
+        /// (sedov, uniform) background density.
+        rho0: f64 = 1.0, "code density", Dim::DENSITY, Range::gt(0.0);
+        /// (sedov) blast energy, deposited as u uniform in mass within 2 h_fact dx of the centre.
+        blast_energy: f64 = 0.1, "code energy", Dim::ENERGY, Range::gt(0.0);
+        /// (sedov) specific internal energy of the background gas.
+        u_ambient: f64 = 0.0, "code specific energy", Dim::SPECIFIC_ENERGY, Range::ge(0.0);
+        /// (uniform) side of the periodic cube.
+        box_size: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// (uniform) rms of random initial velocities per component.
+        v_rms: f64 = 0.0, "code velocity", Dim::VELOCITY, Range::ge(0.0);
+        /// (uniform) seed of the random velocities.
+        seed: usize = 1, "", Dim::NONE, Range::ANY;
+    }
+}
+
+config_section! {
+    /// SPH discretisation.
+    SphConfig "sph" {
+        /// Smoothing kernel (Phantom h convention: cubic support 2h).
+        kernel: KernelChoice = KernelChoice::Cubic, "", Dim::NONE, Range::ANY;
+        /// h = hfact (m/rho)^(1/3); follows the kernel's default unless given.
+        hfact: f64 = 1.2, "", Dim::NONE, Range::within(0.8, 3.0);
+        /// Relative tolerance of the h-rho iterations.
+        tolh: f64 = 1e-4, "", Dim::NONE, Range::within(1e-12, 1e-1);
+        /// Particles per tree leaf (a leaf's neighbour list is found once for all of them).
+        bucket_size: usize = 16, "", Dim::NONE, Range::within(1.0, 1024.0);
+    }
+}
+
+config_section! {
+    /// Artificial viscosity and conductivity.
+    ViscosityConfig "viscosity" {
+        /// Form: signal_velocity (Monaghan 1997) or monaghan_gingold (Pi_ab, original disc code).
+        form: Viscosity = Viscosity::SignalVelocity, "", Dim::NONE, Range::ANY;
+        /// Linear coefficient alpha.
+        alpha: f64 = 1.0, "", Dim::NONE, Range::within(0.0, 10.0);
+        /// Quadratic coefficient beta.
+        beta: f64 = 2.0, "", Dim::NONE, Range::within(0.0, 20.0);
+        /// Artificial conductivity coefficient alpha_u (adiabatic gas only; 0 = off).
+        alpha_u: f64 = 1.0, "", Dim::NONE, Range::within(0.0, 10.0);
+    }
+}
+
+config_section! {
+    /// Equation of state of the gas.
+    EosConfig "eos" {
+        /// isothermal, locally_isothermal or adiabatic.
+        r#type: EosKind = EosKind::Adiabatic, "", Dim::NONE, Range::ANY;
+        /// Adiabatic index gamma (adiabatic gas).
+        gamma: f64 = 5.0 / 3.0, "", Dim::NONE, Range::above_upto(1.0, 10.0);
+        /// Sound speed (isothermal) or sound speed at r0 (locally isothermal).
+        cs0: f64 = 1.0, "code velocity", Dim::VELOCITY, Range::gt(0.0);
+        /// Reference radius r0 of the locally isothermal profile.
+        r0: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// Power-law index q of c_s = cs0 (R/r0)^-q.
+        q: f64 = 0.375, "", Dim::NONE, Range::within(-2.0, 2.0);
+        /// Radius of the locally isothermal profile: cylindrical or spherical.
+        radius: RadiusKind = RadiusKind::Cylindrical, "", Dim::NONE, Range::ANY;
+    }
+}
+
+config_section! {
+    /// Time stepping (global KDK leapfrog).
+    TimestepConfig "timestep" {
+        /// Courant number.
+        C_cour: f64 = 0.3, "", Dim::NONE, Range::above_upto(0.0, 1.0);
+        /// Force-criterion number.
+        C_force: f64 = 0.25, "", Dim::NONE, Range::above_upto(0.0, 1.0);
+        /// Fixed time step instead of the criteria (tests); unset = adaptive.
+        dt_fixed: Option<f64> = None, "code time", Dim::TIME, Range::gt(0.0);
+    }
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Config {
+    /// `[units]`.
+    pub units: UnitsConfig,
+    /// `[run]`.
+    pub run: RunConfig,
+    /// `[setup]`.
+    pub setup: SetupConfig,
+    /// `[sph]`.
+    pub sph: SphConfig,
+    /// `[viscosity]`.
+    pub viscosity: ViscosityConfig,
+    /// `[eos]`.
+    pub eos: EosConfig,
+    /// `[timestep]`.
+    pub timestep: TimestepConfig,
+}
+
+/// Apply `f` to every section as (key, doc, fields, getter) — the one list of sections.
+macro_rules! for_each_section {
+    ($cfg:expr, $f:ident) => {{
+        $f(&$cfg.units);
+        $f(&$cfg.run);
+        $f(&$cfg.setup);
+        $f(&$cfg.sph);
+        $f(&$cfg.viscosity);
+        $f(&$cfg.eos);
+        $f(&$cfg.timestep);
+    }};
+}
+
+/// Names of all sections.
+pub const SECTIONS: [&str; 7] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep"];
+
+/// Levenshtein distance, for "did you mean" suggestions.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1];
+        for (j, &cb) in b.iter().enumerate() {
+            cur.push((prev[j] + usize::from(ca != cb)).min(prev[j + 1] + 1).min(cur[j] + 1));
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+/// The closest of `options` to `key`, if reasonably close.
+pub fn closest<'a>(key: &str, options: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let lower = key.to_lowercase();
+    options
+        .into_iter()
+        .map(|o| (edit_distance(&lower, &o.to_lowercase()), o))
+        .filter(|(d, o)| *d <= 3.max(o.len() / 3))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, o)| o)
+}
+
+impl Config {
+    /// Every dotted key, in `params` order.
+    pub fn all_keys() -> Vec<String> {
+        let mut keys = Vec::new();
+        let cfg = Config::default();
+        let mut add = |fields: Vec<FieldInfo>, sec: &str| {
+            keys.extend(fields.iter().map(|f| format!("{sec}.{}", f.name)));
+        };
+        fn fields_of<S: Section>(_: &S) -> (Vec<FieldInfo>, &'static str) {
+            (S::fields(), S::KEY)
+        }
+        let mut collect = |s: (Vec<FieldInfo>, &'static str)| add(s.0, s.1);
+        collect(fields_of(&cfg.units));
+        collect(fields_of(&cfg.run));
+        collect(fields_of(&cfg.setup));
+        collect(fields_of(&cfg.sph));
+        collect(fields_of(&cfg.viscosity));
+        collect(fields_of(&cfg.eos));
+        collect(fields_of(&cfg.timestep));
+        keys
+    }
+
+    /// The unit system of `[units]`.
+    pub fn unit_system(&self) -> Result<UnitSystem, ConfigError> {
+        let constants = match self.units.constants {
+            ConstantsKind::Phantom => Constants::PHANTOM,
+            ConstantsKind::Codata => Constants::CODATA,
+        };
+        let parse = |key: &str, text: &str, want: Dim| -> Result<f64, ConfigError> {
+            let err = |m: String| ConfigError { key: key.into(), value: format!("{text:?}"), message: m };
+            let t = text.trim();
+            let (num, unit) = match t.find(|c: char| c.is_whitespace()) {
+                Some(i) if t[..i].parse::<f64>().is_ok() => (t[..i].parse::<f64>().unwrap(), t[i..].trim()),
+                _ => (1.0, t),
+            };
+            let (f, d) = parse_unit_expr(unit, &constants).map_err(err)?;
+            if d != want {
+                return Err(err(format!("is a {d}, expected a {want}")));
+            }
+            if !(num * f > 0.0 && (num * f).is_finite()) {
+                return Err(err("must be positive".into()));
+            }
+            Ok(num * f)
+        };
+        let udist = parse("units.length", &self.units.length, Dim::LENGTH)?;
+        let umass = parse("units.mass", &self.units.mass, Dim::MASS)?;
+        Ok(UnitSystem::new(udist, umass, constants))
+    }
+
+    /// Overlay a TOML table on `self`. Unknown sections or keys, wrong types and out-of-range
+    /// values give an error naming the key; `[units]` is applied first so that unit strings in
+    /// the other sections use it.
+    pub fn apply_table(&mut self, table: &toml::Table) -> Result<(), ConfigError> {
+        let all = Config::all_keys();
+        for (sec, val) in table {
+            if !SECTIONS.contains(&sec.as_str()) {
+                let hint = closest(sec, SECTIONS).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
+                return Err(ConfigError {
+                    key: sec.clone(),
+                    value: String::new(),
+                    message: format!("unknown section{hint}; sections are {}", SECTIONS.join(", ")),
+                });
+            }
+            if !val.is_table() {
+                return Err(ConfigError { key: sec.clone(), value: val.to_string(), message: "must be a table of keys".into() });
+            }
+        }
+        let empty = toml::Table::new();
+        let sub = |s: &str| table.get(s).and_then(|v| v.as_table()).unwrap_or(&empty);
+        let provisional = UnitSystem::default();
+        apply_section(&mut self.units, sub("units"), &provisional, &all)?;
+        let units = self.unit_system()?;
+        apply_section(&mut self.run, sub("run"), &units, &all)?;
+        apply_section(&mut self.setup, sub("setup"), &units, &all)?;
+        apply_section(&mut self.sph, sub("sph"), &units, &all)?;
+        if sub("sph").contains_key("kernel") && !sub("sph").contains_key("hfact") {
+            self.sph.hfact = self.sph.kernel.default_hfact();
+        }
+        apply_section(&mut self.viscosity, sub("viscosity"), &units, &all)?;
+        apply_section(&mut self.eos, sub("eos"), &units, &all)?;
+        apply_section(&mut self.timestep, sub("timestep"), &units, &all)?;
+        self.validate()
+    }
+
+    /// Checks that involve several keys.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.run.name.is_empty() || self.run.name.contains(['/', '\\']) {
+            return Err(ConfigError {
+                key: "run.name".into(),
+                value: format!("{:?}", self.run.name),
+                message: "must be a non-empty file-name prefix without slashes".into(),
+            });
+        }
+        if self.eos.r#type == EosKind::Adiabatic && !(self.eos.gamma > 1.0) {
+            return Err(ConfigError {
+                key: "eos.gamma".into(),
+                value: float_text(self.eos.gamma),
+                message: "adiabatic gas needs gamma > 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The equation of state in code units.
+    pub fn eos(&self) -> Eos {
+        match self.eos.r#type {
+            EosKind::Isothermal => Eos::Isothermal { c0: self.eos.cs0 },
+            EosKind::LocallyIsothermal => {
+                Eos::LocallyIsothermal { c0: self.eos.cs0, r0: self.eos.r0, q: self.eos.q, radius: self.eos.radius }
+            }
+            EosKind::Adiabatic => Eos::Adiabatic { gamma: self.eos.gamma },
+        }
+    }
+
+    /// Parameters of the force loop.
+    pub fn hydro_params(&self) -> HydroParams {
+        HydroParams {
+            viscosity: self.viscosity.form,
+            alpha: self.viscosity.alpha,
+            beta: self.viscosity.beta,
+            alpha_u: self.viscosity.alpha_u,
+            evolve_u: self.eos.r#type == EosKind::Adiabatic,
+        }
+    }
+
+    /// The annotated TOML listing of every key (what `dustysph params` prints). Parsing it back
+    /// gives the same configuration.
+    pub fn annotated_toml(&self) -> String {
+        self.annotated_toml_with_defaults(&Config::default())
+    }
+
+    /// As [`Config::annotated_toml`], stating `defaults` (a setup's) as the defaults.
+    pub fn annotated_toml_with_defaults(&self, defaults: &Config) -> String {
+        let mut out = String::from(
+            "# dustysph configuration: every key with its meaning, unit, default and valid range.\n\
+             # Dimensional values may be bare numbers (code units, G = 1) or strings with units (\"1000 yr\").\n",
+        );
+        let mut write = |s: &dyn SectionDyn, d: &dyn SectionDyn| {
+            out.push_str(&format!("\n# {}\n[{}]\n", s.doc().trim(), s.key()));
+            for f in s.fields() {
+                out.push_str(&format!("# {}\n", f.doc.trim()));
+                let mut facts = vec![format!("type: {}", f.kind)];
+                if !f.unit.is_empty() {
+                    facts.push(format!("unit: {}", f.unit));
+                }
+                facts.push(format!("default: {}", d.get(f.name).unwrap_or_else(|| "unset".into())));
+                if f.range != Range::ANY {
+                    facts.push(format!("range: {}", f.range));
+                }
+                out.push_str(&format!("#   {}\n", facts.join("; ")));
+                let key = if f.name == "r#type" { "type" } else { f.name };
+                match s.get(f.name) {
+                    Some(v) => out.push_str(&format!("{key} = {v}\n")),
+                    None => out.push_str(&format!("# {key} = (unset)\n")),
+                }
+            }
+        };
+        write(&self.units, &defaults.units);
+        write(&self.run, &defaults.run);
+        write(&self.setup, &defaults.setup);
+        write(&self.sph, &defaults.sph);
+        write(&self.viscosity, &defaults.viscosity);
+        write(&self.eos, &defaults.eos);
+        write(&self.timestep, &defaults.timestep);
+        out
+    }
+
+    /// Every key flattened as (`Section:key`, TOML text of the value) — SWIFT's `/Parameters`.
+    pub fn flattened(&self) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        let mut add = |s: &dyn SectionDyn| {
+            for f in s.fields() {
+                let key = if f.name == "r#type" { "type" } else { f.name };
+                out.push((format!("{}:{key}", s.key()), s.get(f.name).unwrap_or_else(|| "none".into())));
+            }
+        };
+        for_each_section!(self, add);
+        out
+    }
+}
+
+/// Object-safe view of a [`Section`].
+trait SectionDyn {
+    fn key(&self) -> &'static str;
+    fn doc(&self) -> &'static str;
+    fn fields(&self) -> Vec<FieldInfo>;
+    fn get(&self, name: &str) -> Option<String>;
+}
+
+impl<S: Section> SectionDyn for S {
+    fn key(&self) -> &'static str {
+        S::KEY
+    }
+    fn doc(&self) -> &'static str {
+        S::DOC
+    }
+    fn fields(&self) -> Vec<FieldInfo> {
+        S::fields()
+    }
+    fn get(&self, name: &str) -> Option<String> {
+        Section::get(self, name)
+    }
+}
+
+fn apply_section<S: Section>(s: &mut S, table: &toml::Table, units: &UnitSystem, all: &[String]) -> Result<(), ConfigError> {
+    let names: Vec<&'static str> = S::fields().iter().map(|f| f.name).collect();
+    for (key, val) in table {
+        let field = if key == "type" { "r#type" } else { key.as_str() };
+        let path = format!("{}.{key}", S::KEY);
+        if !names.contains(&field) {
+            let shown: Vec<String> = all.iter().map(|k| k.replace("r#type", "type")).collect();
+            let hint = closest(&path, shown.iter().map(String::as_str))
+                .map(|s| format!(" (did you mean `{s}`?)"))
+                .unwrap_or_default();
+            return Err(ConfigError {
+                key: path,
+                value: String::new(),
+                message: format!("unknown key{hint}; run `dustysph params` for the list"),
+            });
+        }
+        s.set(field, val, units).map_err(|m| ConfigError { key: path, value: val.to_string(), message: m })?;
+    }
+    Ok(())
+}
+
+/// Parse `KEY=VALUE` (VALUE in TOML syntax; a bare word is taken as a string) into `table`.
+pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), ConfigError> {
+    let (key, value) = assignment.split_once('=').ok_or_else(|| ConfigError {
+        key: assignment.into(),
+        value: String::new(),
+        message: "--set expects KEY=VALUE, e.g. --set run.t_end=0.2".into(),
+    })?;
+    let key = key.trim();
+    let text = value.trim();
+    let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {text}")) {
+        Ok(mut t) => t.remove("v").expect("parsed"),
+        Err(_) => toml::Value::String(text.to_owned()),
+    };
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
+        return Err(ConfigError { key: key.into(), value: text.into(), message: "key must be a dotted path such as run.t_end".into() });
+    }
+    let mut t = table;
+    for p in &parts[..parts.len() - 1] {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry.as_table_mut().ok_or_else(|| ConfigError {
+            key: key.into(),
+            value: text.into(),
+            message: format!("`{p}` is not a table"),
+        })?;
+    }
+    t.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(s: &str) -> toml::Table {
+        toml::from_str(s).unwrap()
+    }
+
+    #[test]
+    fn overrides_and_units() {
+        let mut t = toml::Table::new();
+        apply_override(&mut t, "run.t_end=0.3").unwrap();
+        apply_override(&mut t, "setup.nx=32").unwrap();
+        apply_override(&mut t, "eos.type=isothermal").unwrap();
+        apply_override(&mut t, "run.dt_output=\"1 yr\"").unwrap();
+        let mut c = Config::default();
+        c.apply_table(&t).unwrap();
+        assert_eq!(c.run.t_end, 0.3);
+        assert_eq!(c.setup.nx, 32);
+        assert_eq!(c.eos.r#type, EosKind::Isothermal);
+        assert!((c.run.dt_output - 2.0 * std::f64::consts::PI).abs() < 0.02);
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let mut c = Config::default();
+        let e = c.apply_table(&table("[run]\nt_ned = 1.0")).unwrap_err();
+        assert_eq!(e.key, "run.t_ned");
+        assert!(e.message.contains("run.t_end"), "{e}");
+        let e = c.apply_table(&table("[run]\nt_end = -1.0")).unwrap_err();
+        assert_eq!(e.key, "run.t_end");
+        assert!(e.message.contains("> 0"), "{e}");
+        let e = c.apply_table(&table("[sph]\nkernel = \"cubik\"")).unwrap_err();
+        assert!(e.message.contains("\"cubic\""), "{e}");
+        let e = c.apply_table(&table("[timestpe]\nC_cour = 0.2")).unwrap_err();
+        assert!(e.message.contains("timestep"), "{e}");
+        let e = c.apply_table(&table("[run]\nt_end = \"3 au\"")).unwrap_err();
+        assert!(e.message.contains("length"), "{e}");
+    }
+
+    #[test]
+    fn kernel_sets_default_hfact() {
+        let mut c = Config::default();
+        c.apply_table(&table("[sph]\nkernel = \"wendland_c4\"")).unwrap();
+        assert_eq!(c.sph.hfact, 1.5);
+    }
+
+    #[test]
+    fn annotated_listing_round_trips() {
+        let mut c = Config::default();
+        c.apply_table(&table("[timestep]\ndt_fixed = 1e-3\n[eos]\ngamma = 1.4\n[run]\nname = \"x y\"")).unwrap();
+        let text = c.annotated_toml();
+        let mut back = Config::default();
+        back.apply_table(&table(&text)).unwrap();
+        assert_eq!(back, c);
+        let d = Config::default();
+        let mut back = Config::default();
+        back.apply_table(&table(&d.annotated_toml())).unwrap();
+        assert_eq!(back, d);
+        assert!(text.contains("type = \"adiabatic\""));
+    }
+}

@@ -1,0 +1,142 @@
+//! The run loop: time steps that land exactly on output times, snapshots, the `.ev` file,
+//! progress reports, and the final snapshot when a run fails.
+
+use crate::engine::{EngineError, Simulation};
+use crate::io;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What a progress report says.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    /// Simulated time.
+    pub t: f64,
+    /// End time.
+    pub t_end: f64,
+    /// Steps so far.
+    pub step: u64,
+    /// Last step's length.
+    pub dt: f64,
+    /// Particle updates per wall-clock second so far.
+    pub updates_per_second: f64,
+    /// Estimated wall-clock seconds left.
+    pub eta_seconds: f64,
+}
+
+/// Why a run stopped early.
+#[derive(Debug)]
+pub enum RunError {
+    /// The physics failed (a final snapshot was written to `snapshot`).
+    Engine {
+        /// What went wrong.
+        error: EngineError,
+        /// The snapshot written for inspection.
+        snapshot: Option<PathBuf>,
+    },
+    /// Writing output failed.
+    Output(String),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Engine { error, snapshot: Some(s) } => write!(f, "{error}; final snapshot written to {}", s.display()),
+            RunError::Engine { error, snapshot: None } => write!(f, "{error}"),
+            RunError::Output(e) => write!(f, "output failed: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// Summary of a finished run.
+#[derive(Clone, Debug, Default)]
+pub struct RunSummary {
+    /// Snapshots written, in order.
+    pub snapshots: Vec<PathBuf>,
+    /// Steps taken.
+    pub steps: u64,
+    /// Wall-clock seconds.
+    pub wall_seconds: f64,
+}
+
+fn output_err(e: impl std::fmt::Display) -> RunError {
+    RunError::Output(e.to_string())
+}
+
+/// Write snapshot number `index` of `sim` into `dir`.
+pub fn write_snapshot(sim: &Simulation, dir: &Path, index: usize) -> Result<PathBuf, RunError> {
+    let path = io::snapshot_path(dir, &sim.cfg.run.name, index);
+    #[cfg(feature = "hdf5")]
+    io::snapshot::write(&path, sim).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
+    Ok(path)
+}
+
+/// The output times: multiples of `dt_output` below `t_end`, then `t_end`.
+pub fn output_times(dt_output: f64, t_end: f64) -> Vec<f64> {
+    let mut times = Vec::new();
+    let mut k = 1u64;
+    loop {
+        let t = k as f64 * dt_output;
+        if t >= t_end * (1.0 - 1e-12) {
+            break;
+        }
+        times.push(t);
+        k += 1;
+    }
+    times.push(t_end);
+    times
+}
+
+/// Run `sim` to `run.t_end`, writing into `dir` and reporting progress to `report`.
+pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) -> Result<RunSummary, RunError> {
+    std::fs::create_dir_all(dir).map_err(|e| output_err(format!("{}: {e}", dir.display())))?;
+    let start = Instant::now();
+    let mut summary = RunSummary::default();
+    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &sim.cfg.run.name, 1)).map_err(output_err)?;
+    let write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
+        let mean_c = sim.sound_speed.iter().sum::<f64>() / sim.sound_speed.len().max(1) as f64;
+        ev.write_row(sim.t, dt, &sim.totals(), sim.particles.len(), mean_c).map_err(output_err)
+    };
+    summary.snapshots.push(write_snapshot(sim, dir, 0)?);
+    write_ev(&mut ev, sim, 0.0)?;
+    let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
+    let mut updates = 0.0;
+    for t_out in output_times(sim.cfg.run.dt_output, t_end) {
+        while sim.t < t_out {
+            if max_steps > 0 && summary.steps >= max_steps as u64 {
+                summary.wall_seconds = start.elapsed().as_secs_f64();
+                return Ok(summary);
+            }
+            let mut dt = sim.dt_next.min(t_out - sim.t);
+            // land on t_out rather than leave a sliver of a step before it
+            let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
+            if landing {
+                dt = t_out - sim.t;
+            }
+            if let Err(error) = sim.step(dt) {
+                let index = summary.snapshots.len();
+                let snapshot = write_snapshot(sim, dir, index).ok();
+                return Err(RunError::Engine { error, snapshot });
+            }
+            if landing {
+                sim.t = t_out;
+            }
+            summary.steps += 1;
+            updates += sim.active() as f64;
+            write_ev(&mut ev, sim, dt)?;
+            let wall = start.elapsed().as_secs_f64().max(1e-9);
+            report(&Progress {
+                t: sim.t,
+                t_end,
+                step: sim.step,
+                dt,
+                updates_per_second: updates / wall,
+                eta_seconds: wall * (t_end - sim.t) / sim.t.max(1e-300),
+            });
+        }
+        summary.snapshots.push(write_snapshot(sim, dir, summary.snapshots.len())?);
+    }
+    summary.wall_seconds = start.elapsed().as_secs_f64();
+    Ok(summary)
+}

@@ -1,0 +1,189 @@
+//! Gas momentum and energy equations with grad-h terms, artificial viscosity and conductivity.
+//!
+//! Momentum and energy (PHYSICS.md §1.4; Price 2012, JCP 231, 759, eqs. 35, 37; Price et al.
+//! 2018, PASA 35, e031, eqs. 34–40):
+//!
+//! ```text
+//! dv_a/dt = -Σ_b m_b [ (P_a + q^a_ab)/(Ω_a ρ_a²) F_ab(h_a) + (P_b + q^b_ab)/(Ω_b ρ_b²) F_ab(h_b) ] r̂_ab
+//! du_a/dt =  Σ_b m_b (P_a + q^a_ab)/(Ω_a ρ_a²) (v_ab·r̂_ab) F_ab(h_a)  + conductivity
+//! ```
+//!
+//! with `F_ab(h) = ∂W/∂r ≤ 0`. Two artificial-viscosity forms ([`Viscosity`]):
+//!
+//! * **signal velocity** (Monaghan 1997, JCP 136, 298; Phantom): for approaching pairs
+//!   `q^a_ab = -½ ρ_a v_sig,a (v_ab·r̂_ab)`, `v_sig,a = α c_a + β |v_ab·r̂_ab|`; the du/dt term
+//!   above then contains the shock heating `Λ_shock` exactly;
+//! * **Monaghan–Gingold** (Monaghan & Gingold 1983; Monaghan 1992, ARA&A 30, 543, eq. 4.1):
+//!   `Π_ab = (-α c̄ μ_ab + β μ_ab²)/ρ̄_ab` for `v_ab·r_ab < 0`, `μ_ab = h̄ v_ab·r_ab/(r_ab² + η² h̄²)`,
+//!   η² = 0.01, with the mean kernel gradient `½ (F_ab(h_a) + F_ab(h_b)) r̂_ab`.
+//!
+//! Artificial conductivity (Price 2008, JCP 227, 10040; Phantom `force.F90`), for evolved u only:
+//! `du_a/dt += Σ_b m_b α_u v_sig,u (u_a - u_b) ½ [F_ab(h_a)/(Ω_a ρ_a) + F_ab(h_b)/(Ω_b ρ_b)]`,
+//! `v_sig,u = sqrt(|P_a - P_b| / ρ̄_ab)`.
+//!
+//! Every term is antisymmetric in a ↔ b once multiplied by the masses, so linear and angular
+//! momentum and (for evolved u) total energy are conserved to round-off by the pair sums.
+
+use crate::kernel::Kernel;
+use crate::vec3::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// The artificial viscosity form.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Viscosity {
+    /// Monaghan (1997) signal-velocity form (Phantom's), default α = 1, β = 2.
+    #[default]
+    SignalVelocity,
+    /// Monaghan & Gingold (1983) Π_ab form, as in the original disc code (α = 0.1, β = 0).
+    MonaghanGingold,
+}
+
+/// Parameters of the force loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HydroParams {
+    /// Viscosity form.
+    pub viscosity: Viscosity,
+    /// Linear viscosity coefficient α.
+    pub alpha: f64,
+    /// Quadratic viscosity coefficient β.
+    pub beta: f64,
+    /// Conductivity coefficient α_u (0 switches conductivity off).
+    pub alpha_u: f64,
+    /// Whether du/dt is wanted (adiabatic gas).
+    pub evolve_u: bool,
+}
+
+/// Monaghan–Gingold softening η² of μ_ab.
+pub const ETA2: f64 = 0.01;
+
+/// What the force loop needs to know about one particle (gathered per leaf into a local buffer).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HydroView {
+    /// Position (periodic image already applied) [length].
+    pub x: Vec3,
+    /// Velocity [length/time].
+    pub v: Vec3,
+    /// Mass [mass].
+    pub m: f64,
+    /// Smoothing length [length].
+    pub h: f64,
+    /// Density [mass/length^3].
+    pub rho: f64,
+    /// Grad-h term Ω.
+    pub omega: f64,
+    /// Pressure [pressure].
+    pub p: f64,
+    /// Sound speed [velocity].
+    pub c_s: f64,
+    /// Specific internal energy [energy/mass].
+    pub u: f64,
+}
+
+/// Sums accumulated over the neighbours of one particle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct HydroSums {
+    /// Acceleration [length/time^2].
+    pub a: Vec3,
+    /// du/dt [energy/mass/time].
+    pub du_dt: f64,
+    /// Largest `c_a + β max(-v_ab·r̂_ab, 0)` over neighbours [velocity] (Courant condition).
+    pub v_sig_max: f64,
+}
+
+/// Accumulate the force on particle `a` over candidates `nb` (a itself may be among them).
+#[inline]
+pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams) -> HydroSums {
+    let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
+    let r2_a = (K::SUPPORT * a.h) * (K::SUPPORT * a.h);
+    let pa_term = a.p / (a.omega * a.rho * a.rho);
+    for b in nb {
+        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
+        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let r2_b = (K::SUPPORT * b.h) * (K::SUPPORT * b.h);
+        if r2 == 0.0 || (r2 >= r2_a && r2 >= r2_b) {
+            continue;
+        }
+        let r = r2.sqrt();
+        let r_inv = 1.0 / r;
+        let rhat = [dx[0] * r_inv, dx[1] * r_inv, dx[2] * r_inv];
+        let f_a = if r2 < r2_a { K::grad(r, a.h) } else { 0.0 };
+        let f_b = if r2 < r2_b { K::grad(r, b.h) } else { 0.0 };
+        let dv = [a.v[0] - b.v[0], a.v[1] - b.v[1], a.v[2] - b.v[2]];
+        let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
+        let approaching = proj < 0.0;
+        if approaching {
+            s.v_sig_max = s.v_sig_max.max(a.c_s - prm.beta * proj);
+        }
+        let pb_term = b.p / (b.omega * b.rho * b.rho);
+        // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
+        let (mut term_a, mut term_b) = (pa_term * f_a, pb_term * f_b);
+        let mut du = pa_term * f_a * proj;
+        match prm.viscosity {
+            Viscosity::SignalVelocity if approaching => {
+                let vsig_a = prm.alpha * a.c_s - prm.beta * proj;
+                let vsig_b = prm.alpha * b.c_s - prm.beta * proj;
+                let qa = -0.5 * a.rho * vsig_a * proj;
+                let qb = -0.5 * b.rho * vsig_b * proj;
+                let qa_term = qa / (a.omega * a.rho * a.rho) * f_a;
+                term_a += qa_term;
+                term_b += qb / (b.omega * b.rho * b.rho) * f_b;
+                du += qa_term * proj;
+            }
+            Viscosity::MonaghanGingold if approaching => {
+                let h_bar = 0.5 * (a.h + b.h);
+                let mu = h_bar * proj * r / (r2 + ETA2 * h_bar * h_bar);
+                let c_bar = 0.5 * (a.c_s + b.c_s);
+                let rho_bar = 0.5 * (a.rho + b.rho);
+                let pi_ab = (-prm.alpha * c_bar * mu + prm.beta * mu * mu) / rho_bar;
+                let f_bar = 0.5 * (f_a + f_b);
+                term_a += 0.5 * pi_ab * f_bar;
+                term_b += 0.5 * pi_ab * f_bar;
+                du += 0.5 * pi_ab * f_bar * proj;
+            }
+            _ => {}
+        }
+        let fm = -b.m * (term_a + term_b);
+        s.a[0] += fm * rhat[0];
+        s.a[1] += fm * rhat[1];
+        s.a[2] += fm * rhat[2];
+        if prm.evolve_u {
+            if prm.alpha_u > 0.0 {
+                let v_sig_u = ((a.p - b.p).abs() / (0.5 * (a.rho + b.rho))).sqrt();
+                du += prm.alpha_u * v_sig_u * (a.u - b.u) * 0.5 * (f_a / (a.omega * a.rho) + f_b / (b.omega * b.rho));
+            }
+            s.du_dt += b.m * du;
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::Cubic;
+
+    fn view(x: Vec3, v: Vec3, h: f64, rho: f64, p: f64, u: f64) -> HydroView {
+        HydroView { x, v, m: 0.3, h, rho, omega: 0.97, p, c_s: (p / rho).sqrt(), u }
+    }
+
+    /// The pair force on a from b equals minus the force on b from a (m_a a_a = -m_b a_b), and
+    /// the energy exchanged balances the work done (total energy conserved pairwise).
+    #[test]
+    fn pair_terms_are_antisymmetric() {
+        for visc in [Viscosity::SignalVelocity, Viscosity::MonaghanGingold] {
+            let prm = HydroParams { viscosity: visc, alpha: 1.0, beta: 2.0, alpha_u: 1.0, evolve_u: true };
+            let a = view([0.1, 0.2, -0.1], [1.0, 0.0, 0.5], 0.8, 1.2, 1.0, 1.25);
+            let b = view([0.5, -0.3, 0.4], [-0.5, 0.2, -0.1], 1.1, 0.9, 0.5, 0.83);
+            let sa = force_sums::<Cubic>(&a, &[b], &prm);
+            let sb = force_sums::<Cubic>(&b, &[a], &prm);
+            for d in 0..3 {
+                assert!((a.m * sa.a[d] + b.m * sb.a[d]).abs() < 1e-15, "{visc:?} momentum");
+            }
+            let de = a.m * (crate::vec3::dot(a.v, sa.a) + sa.du_dt) + b.m * (crate::vec3::dot(b.v, sb.a) + sb.du_dt);
+            assert!(de.abs() < 1e-14, "{visc:?} energy {de}");
+            // approaching pair: viscosity heats both
+            assert!(sa.du_dt.is_finite() && sa.v_sig_max > a.c_s);
+        }
+    }
+}

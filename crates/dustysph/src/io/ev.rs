@@ -1,0 +1,82 @@
+//! Global diagnostics in Phantom's `.ev` text layout (ECOSYSTEM.md §1.10), read by sarracen's
+//! `read_phantom_ev`, plonk's `load_ev` and `splash -ev`.
+//!
+//! Header: `#` then one `(1x,'[',i2.2,1x,a11,']',2x)` label per column; rows: `1pe18.10,1x` per
+//! column. Phantom's columns come first (emag, epot, erad are 0 for gas-only hydro without
+//! gravity), followed by dustysph's extra columns: the linear and angular momentum vectors and
+//! the number of particles. All values in code units.
+
+use crate::engine::Totals;
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
+
+/// Column labels, in order.
+pub const COLUMNS: [&str; 25] = [
+    "time", "ekin", "etherm", "emag", "epot", "etot", "erad", "totmom", "angtot", "rho max", "rho ave", "dt",
+    "totentrop", "rmsmach", "vrms", "xcom", "ycom", "zcom", "px", "py", "pz", "Lx", "Ly", "Lz", "npart",
+];
+
+/// Fortran `1pe18.10`: one digit before the point, 10 after, `E±XX` exponent, width 18.
+pub fn fortran_e18_10(x: f64) -> String {
+    if !x.is_finite() {
+        return format!("{:>18}", if x.is_nan() { "NaN" } else if x > 0.0 { "Infinity" } else { "-Infinity" });
+    }
+    let s = format!("{x:.10E}");
+    let (mant, exp) = s.split_once('E').expect("exponent");
+    let e: i32 = exp.parse().expect("integer exponent");
+    let exp_txt = if e.abs() < 100 { format!("E{}{:02}", if e < 0 { '-' } else { '+' }, e.abs()) } else { format!("{e:+04}") };
+    format!("{:>18}", format!("{mant}{exp_txt}"))
+}
+
+/// The header line.
+pub fn header() -> String {
+    let mut s = String::from("#");
+    for (i, c) in COLUMNS.iter().enumerate() {
+        s.push_str(&format!(" [{:02} {:>11}]  ", i + 1, c));
+    }
+    s
+}
+
+/// An open `.ev` file.
+pub struct EvFile {
+    out: BufWriter<File>,
+}
+
+impl EvFile {
+    /// Create (truncating) and write the header.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let mut out = BufWriter::new(File::create(path)?);
+        writeln!(out, "{}", header())?;
+        Ok(EvFile { out })
+    }
+
+    /// Append one row and flush it.
+    pub fn write_row(&mut self, t: f64, dt: f64, tot: &Totals, npart: usize, mean_c_s: f64) -> io::Result<()> {
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let etot = tot.ekin + tot.etherm;
+        let mach = if mean_c_s > 0.0 { tot.v_rms / mean_c_s } else { 0.0 };
+        let values = [
+            t, tot.ekin, tot.etherm, 0.0, 0.0, etot, 0.0, norm(tot.momentum), norm(tot.angular_momentum), tot.rho_max,
+            tot.rho_mean, dt, 0.0, mach, tot.v_rms, tot.com[0], tot.com[1], tot.com[2], tot.momentum[0], tot.momentum[1],
+            tot.momentum[2], tot.angular_momentum[0], tot.angular_momentum[1], tot.angular_momentum[2], npart as f64,
+        ];
+        let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
+        writeln!(self.out, "{}", row.trim_end())?;
+        self.out.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fortran_format() {
+        assert_eq!(fortran_e18_10(1.0), "  1.0000000000E+00");
+        assert_eq!(fortran_e18_10(-0.00123), " -1.2300000000E-03");
+        assert_eq!(fortran_e18_10(0.0), "  0.0000000000E+00");
+        assert_eq!(fortran_e18_10(1.5e120), "  1.5000000000+120");
+        assert!(header().starts_with("# [01        time]   [02        ekin]"));
+    }
+}

@@ -1,0 +1,62 @@
+//! Output: SWIFT-flavoured HDF5 snapshots, Phantom-format `.ev` diagnostics, atomic writes.
+//!
+//! Every file that replaces an earlier one is written to a temporary file in the same directory
+//! and renamed into place, so an interrupted run never leaves a truncated snapshot and never
+//! damages an earlier one.
+
+pub mod ev;
+#[cfg(feature = "hdf5")]
+pub mod snapshot;
+
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// Write a file atomically: `write` fills a temporary path next to `path`, which is then renamed.
+pub fn write_atomically<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), E> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp: PathBuf = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    match write(&tmp) {
+        Ok(()) => {
+            std::fs::rename(&tmp, path)?;
+            Ok(())
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+/// `DIR/<name>_NNNNN.h5`.
+pub fn snapshot_path(dir: &Path, name: &str, index: usize) -> PathBuf {
+    dir.join(format!("{name}_{index:05}.h5"))
+}
+
+/// `DIR/<name>NN.ev` (NN = 01 for a fresh run, +1 per restart).
+pub fn ev_path(dir: &Path, name: &str, number: usize) -> PathBuf {
+    dir.join(format!("{name}{number:02}.ev"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_write_leaves_the_old_file() {
+        let dir = std::env::temp_dir().join(format!("dustysph-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.txt");
+        std::fs::write(&path, "old").unwrap();
+        let r: Result<(), io::Error> = write_atomically(&path, |tmp| {
+            std::fs::write(tmp, "partial")?;
+            Err(io::Error::other("interrupted"))
+        });
+        assert!(r.is_err());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "temporary file left behind");
+        write_atomically::<io::Error>(&path, |tmp| std::fs::write(tmp, "new")).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,104 @@
+//! Particle data, struct-of-arrays.
+//!
+//! One [`Particles`] set holds one phase (for now gas; dust and sinks get sets of their own in
+//! later issues). Arrays are reordered along the tree's Morton order at every rebuild, so
+//! neighbours are close in memory; `id` keeps each particle's identity across reorders.
+
+use crate::vec3::Vec3;
+
+/// Particles of one phase, struct-of-arrays, all quantities in code units.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Particles {
+    /// Unique particle id (1-based, as in Phantom's `iorig`).
+    pub id: Vec<u64>,
+    /// Position [length].
+    pub x: Vec<Vec3>,
+    /// Velocity [length/time].
+    pub v: Vec<Vec3>,
+    /// Acceleration from the last force evaluation [length/time^2].
+    pub a: Vec<Vec3>,
+    /// Mass [mass].
+    pub m: Vec<f64>,
+    /// Smoothing length h (Phantom convention: cubic support 2h) [length].
+    pub h: Vec<f64>,
+    /// SPH density [mass/length^3].
+    pub rho: Vec<f64>,
+    /// Grad-h term Ω (dimensionless, PHYSICS.md §1.3).
+    pub omega: Vec<f64>,
+    /// Specific internal energy [energy/mass] (evolved only by the adiabatic EOS).
+    pub u: Vec<f64>,
+    /// du/dt from the last force evaluation [energy/mass/time].
+    pub du_dt: Vec<f64>,
+    /// True for boundary particles held fixed (they act as neighbours but never move).
+    pub fixed: Vec<bool>,
+}
+
+/// One particle's initial state, used by setups to build a [`Particles`] set.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewParticle {
+    /// Position [length].
+    pub x: Vec3,
+    /// Velocity [length/time].
+    pub v: Vec3,
+    /// Mass [mass].
+    pub m: f64,
+    /// Initial guess for h [length].
+    pub h: f64,
+    /// Specific internal energy [energy/mass].
+    pub u: f64,
+    /// Held fixed (boundary particle).
+    pub fixed: bool,
+}
+
+impl Particles {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// True if there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Append a particle; its id is its 1-based position of insertion.
+    pub fn push(&mut self, p: NewParticle) {
+        self.id.push(self.id.len() as u64 + 1);
+        self.x.push(p.x);
+        self.v.push(p.v);
+        self.a.push([0.0; 3]);
+        self.m.push(p.m);
+        self.h.push(p.h);
+        self.rho.push(0.0);
+        self.omega.push(1.0);
+        self.u.push(p.u);
+        self.du_dt.push(0.0);
+        self.fixed.push(p.fixed);
+    }
+
+    /// Reorder every array so that new index `i` holds old index `perm[i]`.
+    pub fn permute(&mut self, perm: &[u32]) {
+        fn apply<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+            let old = std::mem::take(v);
+            *v = perm.iter().map(|&i| old[i as usize]).collect();
+        }
+        apply(&mut self.id, perm);
+        apply(&mut self.x, perm);
+        apply(&mut self.v, perm);
+        apply(&mut self.a, perm);
+        apply(&mut self.m, perm);
+        apply(&mut self.h, perm);
+        apply(&mut self.rho, perm);
+        apply(&mut self.omega, perm);
+        apply(&mut self.u, perm);
+        apply(&mut self.du_dt, perm);
+        apply(&mut self.fixed, perm);
+    }
+
+    /// Indices sorted by particle id (for output in a stable order).
+    pub fn order_by_id(&self) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..self.len()).collect();
+        idx.sort_unstable_by_key(|&i| self.id[i]);
+        idx
+    }
+}

@@ -1,0 +1,85 @@
+//! Built-in setups: initial conditions plus the exact or reference solution of each problem.
+//!
+//! A setup sets its own defaults on a [`Config`] (run name, end time, EOS, resolution) and builds
+//! [`InitialConditions`] from a resolved config. Setups are pure: no threads, no files.
+//! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
+
+pub mod lattice;
+pub mod sedov;
+pub mod sod;
+pub mod uniform;
+
+use crate::config::{Config, ConfigError, SetupName};
+use crate::domain::Domain;
+use crate::particles::Particles;
+
+/// Particles and the box they live in.
+#[derive(Clone, Debug)]
+pub struct InitialConditions {
+    /// The gas particles.
+    pub particles: Particles,
+    /// The box and its periodicity.
+    pub domain: Domain,
+}
+
+/// One registered setup.
+pub struct SetupEntry {
+    /// Which setup.
+    pub name: SetupName,
+    /// Its CLI name.
+    pub key: &'static str,
+    /// One line for `dustysph setups`.
+    pub summary: &'static str,
+    /// Set the setup's defaults on a config.
+    pub defaults: fn(&mut Config),
+    /// Build the initial conditions.
+    pub build: fn(&Config) -> Result<InitialConditions, ConfigError>,
+}
+
+/// Every built-in setup.
+pub const REGISTRY: [SetupEntry; 3] = [
+    SetupEntry {
+        name: SetupName::Sod,
+        key: "sod",
+        summary: "3D Sod shock tube along x in [-0.5, 0.5], periodic in y and z, fixed-particle ends (exact Riemann solution)",
+        defaults: sod::defaults,
+        build: sod::build,
+    },
+    SetupEntry {
+        name: SetupName::Sedov,
+        key: "sedov",
+        summary: "Sedov-Taylor blast wave in a periodic box (self-similar shock radius)",
+        defaults: sedov::defaults,
+        build: sedov::build,
+    },
+    SetupEntry {
+        name: SetupName::Uniform,
+        key: "uniform",
+        summary: "relaxed uniform periodic box of gas, for benchmarks and conservation tests",
+        defaults: uniform::defaults,
+        build: uniform::build,
+    },
+];
+
+/// The registry entry of a setup.
+pub fn entry(name: SetupName) -> &'static SetupEntry {
+    REGISTRY.iter().find(|e| e.name == name).expect("every SetupName is registered")
+}
+
+/// Find a setup by its CLI name.
+pub fn find(key: &str) -> Option<&'static SetupEntry> {
+    REGISTRY.iter().find(|e| e.key == key)
+}
+
+/// The default configuration of a setup.
+pub fn default_config(name: SetupName) -> Config {
+    let mut cfg = Config::default();
+    cfg.setup.name = name;
+    (entry(name).defaults)(&mut cfg);
+    cfg
+}
+
+/// Build the initial conditions the config asks for.
+pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
+    (entry(cfg.setup.name).build)(cfg)
+}

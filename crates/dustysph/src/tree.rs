@@ -1,0 +1,415 @@
+//! Octree over Morton-ordered particles with leaf buckets: neighbour search now, gravity later.
+//!
+//! Build (Warren & Salmon 1993 style): particles get 63-bit Morton keys (21 bits per dimension)
+//! in the cube enclosing them, are sorted by key (the caller permutes its arrays with the
+//! returned order, so every node covers a contiguous index range), and the octree is cut from
+//! the sorted keys top-down until a node holds at most `bucket` particles. Cost O(N log N).
+//!
+//! Each node carries its tight bounding box, the largest h inside it and its mass moments
+//! (mass, centre of mass). The moments are what tree gravity (Barnes & Hut 1986) needs; the
+//! gravity issue adds the quadrupole to [`Moments`] without changing the node layout.
+//!
+//! Queries work by leaf group: the candidate neighbours of a whole leaf are found once, by one
+//! walk with the leaf's bounding box, and then shared by all its particles. Periodic images are
+//! handled by walking once per image shift whose translated root box reaches the leaf; the
+//! candidate positions are returned already shifted, so pair loops never apply minimum images.
+//! Correct when every search radius is below half the smallest periodic box side.
+
+use crate::domain::Domain;
+use crate::vec3::Vec3;
+use rayon::prelude::*;
+
+/// Mass moments of a node (monopole now; the quadrupole comes with tree gravity).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Moments {
+    /// Total mass [mass].
+    pub mass: f64,
+    /// Centre of mass [length].
+    pub com: Vec3,
+}
+
+/// What a node is: a leaf (its particles are `start..end`) or an internal node with children.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum NodeKind {
+    /// A bucket of at most `bucket` particles.
+    Leaf,
+    /// Children are `first_child .. first_child + n_children` in the node array.
+    Internal {
+        /// Index of the first child node.
+        first_child: u32,
+        /// Number of (non-empty) children, 1 to 8.
+        n_children: u8,
+    },
+}
+
+/// One tree node.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Node {
+    /// Tight bounding box, lower corner [length].
+    pub lo: Vec3,
+    /// Tight bounding box, upper corner [length].
+    pub hi: Vec3,
+    /// First particle index.
+    pub start: u32,
+    /// One past the last particle index.
+    pub end: u32,
+    /// Largest smoothing length inside [length].
+    pub h_max: f64,
+    /// Leaf or internal.
+    pub kind: NodeKind,
+    /// Mass moments.
+    pub moments: Moments,
+}
+
+/// The tree: nodes (root first, children of a node contiguous) and the leaf list in particle order.
+#[derive(Clone, Debug, Default)]
+pub struct Tree {
+    /// All nodes; `nodes[0]` is the root.
+    pub nodes: Vec<Node>,
+    /// Indices of leaf nodes, ordered by their particle ranges (they tile `0..N`).
+    pub leaves: Vec<u32>,
+}
+
+/// Spread the low 21 bits of `v` so that there are two zero bits between each.
+fn spread_bits(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | x << 32) & 0x001f_0000_0000_ffff;
+    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    x = (x | x << 2) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// The Morton key of every position within the cube enclosing all of them.
+pub fn morton_keys(x: &[Vec3]) -> Vec<u64> {
+    let (lo, hi) = bounding_box(x);
+    let side = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max).max(1e-300);
+    let scale = ((1u64 << 21) - 1) as f64 / side;
+    x.par_iter()
+        .map(|p| {
+            let c = |d: usize| (((p[d] - lo[d]) * scale) as u64).min((1 << 21) - 1);
+            spread_bits(c(0)) << 2 | spread_bits(c(1)) << 1 | spread_bits(c(2))
+        })
+        .collect()
+}
+
+/// Bounding box of a set of points.
+pub fn bounding_box(x: &[Vec3]) -> (Vec3, Vec3) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in x {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The permutation that sorts particles by Morton key (ties broken by index: deterministic).
+pub fn morton_order(x: &[Vec3]) -> Vec<u32> {
+    let keys = morton_keys(x);
+    let mut order: Vec<u32> = (0..x.len() as u32).collect();
+    order.par_sort_unstable_by_key(|&i| (keys[i as usize], i));
+    order
+}
+
+/// Squared distance between two boxes (0 if they overlap).
+#[inline(always)]
+fn box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
+    let mut d2 = 0.0;
+    for d in 0..3 {
+        let gap = (blo[d] - ahi[d]).max(alo[d] - bhi[d]).max(0.0);
+        d2 += gap * gap;
+    }
+    d2
+}
+
+/// Squared distance from a point to a box.
+#[inline(always)]
+fn point_box_distance2(p: Vec3, lo: Vec3, hi: Vec3) -> f64 {
+    let mut d2 = 0.0;
+    for d in 0..3 {
+        let gap = (lo[d] - p[d]).max(p[d] - hi[d]).max(0.0);
+        d2 += gap * gap;
+    }
+    d2
+}
+
+/// How a neighbour query treats the neighbours' own smoothing lengths.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Reach {
+    /// Gather: b is a candidate if it lies within `radius` of the leaf (density loop).
+    Gather,
+    /// Gather–scatter: b is a candidate if within `max(radius, support h_b)` (force loop).
+    Symmetric {
+        /// Kernel support in units of h.
+        support: f64,
+    },
+}
+
+/// Candidate neighbours of one leaf: indices and (image-shifted) positions.
+#[derive(Clone, Debug, Default)]
+pub struct Candidates {
+    /// Particle indices.
+    pub idx: Vec<u32>,
+    /// Positions, shifted by the periodic image so that they are nearest to the leaf.
+    pub pos: Vec<Vec3>,
+}
+
+impl Candidates {
+    /// Forget all candidates, keeping the allocations.
+    pub fn clear(&mut self) {
+        self.idx.clear();
+        self.pos.clear();
+    }
+}
+
+impl Tree {
+    /// Build the tree over particles already in Morton order (see [`morton_order`]).
+    pub fn build(x: &[Vec3], h: &[f64], m: &[f64], bucket: usize) -> Tree {
+        let keys = morton_keys(x);
+        debug_assert!(keys.windows(2).all(|w| w[0] <= w[1]), "particles must be in Morton order");
+        let mut tree = Tree { nodes: Vec::with_capacity(2 * x.len() / bucket.max(1) + 8), leaves: Vec::new() };
+        if x.is_empty() {
+            return tree;
+        }
+        tree.nodes.push(Self::leaf_node(0, x.len(), x, h, m));
+        tree.split(0, 0, &keys, x, h, m, bucket.max(1));
+        tree.leaves = (0..tree.nodes.len() as u32).filter(|&i| tree.nodes[i as usize].kind == NodeKind::Leaf).collect();
+        tree.leaves.sort_unstable_by_key(|&i| tree.nodes[i as usize].start);
+        tree
+    }
+
+    fn leaf_node(start: usize, end: usize, x: &[Vec3], h: &[f64], m: &[f64]) -> Node {
+        let (lo, hi) = bounding_box(&x[start..end]);
+        let h_max = h[start..end].iter().cloned().fold(0.0, f64::max);
+        let mass: f64 = m[start..end].iter().sum();
+        let mut com = [0.0; 3];
+        for i in start..end {
+            for d in 0..3 {
+                com[d] += m[i] * x[i][d];
+            }
+        }
+        let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
+        Node {
+            lo,
+            hi,
+            start: start as u32,
+            end: end as u32,
+            h_max,
+            kind: NodeKind::Leaf,
+            moments: Moments { mass, com: [com[0] * inv, com[1] * inv, com[2] * inv] },
+        }
+    }
+
+    /// Split node `n` (at octree `level`) into its non-empty octants, recursively.
+    #[allow(clippy::too_many_arguments)]
+    fn split(&mut self, n: usize, level: u32, keys: &[u64], x: &[Vec3], h: &[f64], m: &[f64], bucket: usize) {
+        let (start, end) = (self.nodes[n].start as usize, self.nodes[n].end as usize);
+        if end - start <= bucket || level > 20 {
+            return;
+        }
+        let shift = 60 - 3 * level;
+        let octant = |i: usize| (keys[i] >> shift) & 7;
+        let mut ranges = Vec::with_capacity(8);
+        let mut s = start;
+        while s < end {
+            let o = octant(s);
+            let e = s + keys[s..end].partition_point(|&k| (k >> shift) & 7 == o);
+            ranges.push((s, e));
+            s = e;
+        }
+        if ranges.len() == 1 {
+            // all particles in one octant: descend without creating a node
+            return self.split(n, level + 1, keys, x, h, m, bucket);
+        }
+        let first = self.nodes.len();
+        for &(s, e) in &ranges {
+            self.nodes.push(Self::leaf_node(s, e, x, h, m));
+        }
+        self.nodes[n].kind = NodeKind::Internal { first_child: first as u32, n_children: ranges.len() as u8 };
+        for c in first..first + ranges.len() {
+            self.split(c, level + 1, keys, x, h, m, bucket);
+        }
+    }
+
+    /// Recompute every node's `h_max` from new smoothing lengths (children come after parents).
+    pub fn refresh_h_max(&mut self, h: &[f64]) {
+        for n in (0..self.nodes.len()).rev() {
+            let node = self.nodes[n];
+            self.nodes[n].h_max = match node.kind {
+                NodeKind::Leaf => h[node.start as usize..node.end as usize].iter().cloned().fold(0.0, f64::max),
+                NodeKind::Internal { first_child, n_children } => (first_child..first_child + n_children as u32)
+                    .map(|c| self.nodes[c as usize].h_max)
+                    .fold(0.0, f64::max),
+            };
+        }
+    }
+
+    /// Candidate neighbours of leaf `leaf` (a node index): every particle b (with its periodic
+    /// image) whose distance to the leaf's bounding box is below `radius` (or, with
+    /// [`Reach::Symmetric`], below `max(radius, support h_b)`).
+    pub fn candidates(&self, leaf: usize, radius: f64, reach: Reach, x: &[Vec3], h: &[f64], domain: &Domain, out: &mut Candidates) {
+        out.clear();
+        let ln = &self.nodes[leaf];
+        let root = &self.nodes[0];
+        let mut stack: Vec<u32> = Vec::with_capacity(64);
+        for shift in domain.image_shifts() {
+            // walking with the leaf box moved by -shift is walking nodes moved by +shift
+            let llo = [ln.lo[0] - shift[0], ln.lo[1] - shift[1], ln.lo[2] - shift[2]];
+            let lhi = [ln.hi[0] - shift[0], ln.hi[1] - shift[1], ln.hi[2] - shift[2]];
+            let node_radius = |n: &Node| match reach {
+                Reach::Gather => radius,
+                Reach::Symmetric { support } => radius.max(support * n.h_max),
+            };
+            let r = node_radius(root);
+            if box_distance2(llo, lhi, root.lo, root.hi) >= r * r {
+                continue;
+            }
+            stack.clear();
+            stack.push(0);
+            while let Some(ni) = stack.pop() {
+                let node = &self.nodes[ni as usize];
+                let r = node_radius(node);
+                if box_distance2(llo, lhi, node.lo, node.hi) >= r * r {
+                    continue;
+                }
+                match node.kind {
+                    NodeKind::Internal { first_child, n_children } => {
+                        for c in (first_child..first_child + n_children as u32).rev() {
+                            stack.push(c);
+                        }
+                    }
+                    NodeKind::Leaf => {
+                        for b in node.start as usize..node.end as usize {
+                            let rb = match reach {
+                                Reach::Gather => radius,
+                                Reach::Symmetric { support } => radius.max(support * h[b]),
+                            };
+                            if point_box_distance2(x[b], llo, lhi) < rb * rb {
+                                out.idx.push(b as u32);
+                                out.pos.push([x[b][0] + shift[0], x[b][1] + shift[1], x[b][2] + shift[2]]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Reference O(N²) search: indices of all b within `radius` of particle `a` (minimum image).
+pub fn brute_force_neighbours(a: usize, radius: f64, x: &[Vec3], domain: &Domain) -> Vec<u32> {
+    (0..x.len())
+        .filter(|&b| {
+            let s = domain.separation(x[a], x[b]);
+            s[0] * s[0] + s[1] * s[1] + s[2] * s[2] < radius * radius
+        })
+        .map(|b| b as u32)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (SplitMix64) so tests need no extra crate.
+    pub(crate) struct Rng(u64);
+    impl Rng {
+        pub fn new(seed: u64) -> Self {
+            Rng(seed)
+        }
+        pub fn uniform(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    fn check_against_brute_force(x: Vec<Vec3>, domain: Domain, radius: f64, bucket: usize) {
+        let order = morton_order(&x);
+        let x: Vec<Vec3> = order.iter().map(|&i| x[i as usize]).collect();
+        let h = vec![radius / 2.0; x.len()];
+        let m = vec![1.0; x.len()];
+        let tree = Tree::build(&x, &h, &m, bucket);
+        // leaves tile 0..N
+        let mut next = 0;
+        for &l in &tree.leaves {
+            assert_eq!(tree.nodes[l as usize].start, next);
+            next = tree.nodes[l as usize].end;
+        }
+        assert_eq!(next as usize, x.len());
+        assert!((tree.nodes[0].moments.mass - x.len() as f64).abs() < 1e-9);
+        let mut cand = Candidates::default();
+        let mut checked = 0;
+        for &l in &tree.leaves {
+            tree.candidates(l as usize, radius, Reach::Gather, &x, &h, &domain, &mut cand);
+            let node = tree.nodes[l as usize];
+            for a in node.start as usize..node.end as usize {
+                let mut found: Vec<u32> = cand
+                    .idx
+                    .iter()
+                    .zip(&cand.pos)
+                    .filter(|(_, p)| {
+                        let s = [x[a][0] - p[0], x[a][1] - p[1], x[a][2] - p[2]];
+                        s[0] * s[0] + s[1] * s[1] + s[2] * s[2] < radius * radius
+                    })
+                    .map(|(&i, _)| i)
+                    .collect();
+                found.sort_unstable();
+                let n_found = found.len();
+                found.dedup();
+                assert_eq!(n_found, found.len(), "a neighbour was found twice");
+                assert_eq!(found, brute_force_neighbours(a, radius, &x, &domain), "particle {a}");
+                checked += found.len();
+            }
+        }
+        assert!(checked > 10 * x.len(), "too few neighbours to be a meaningful test");
+    }
+
+    #[test]
+    fn random_open_and_periodic() {
+        let mut rng = Rng::new(1);
+        let x: Vec<Vec3> = (0..3000).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
+        check_against_brute_force(x.clone(), Domain::open([0.0; 3], [1.0; 3]), 0.12, 16);
+        check_against_brute_force(x.clone(), Domain::periodic([0.0; 3], [1.0; 3]), 0.12, 8);
+        let mixed = Domain { lo: [0.0; 3], hi: [1.0; 3], periodic: [true, false, true] };
+        check_against_brute_force(x, mixed, 0.2, 32);
+    }
+
+    #[test]
+    fn clustered_open_and_periodic() {
+        // a Plummer-like clump plus a uniform background, with duplicate positions
+        let mut rng = Rng::new(7);
+        let mut x: Vec<Vec3> = Vec::new();
+        for _ in 0..2000 {
+            let r = 0.05 * (rng.uniform().powf(-2.0 / 3.0) - 1.0).powf(-0.5);
+            let (ct, ph) = (2.0 * rng.uniform() - 1.0, 2.0 * std::f64::consts::PI * rng.uniform());
+            let st = (1.0 - ct * ct).sqrt();
+            let p = [0.5 + r * st * ph.cos(), 0.5 + r * st * ph.sin(), 0.5 + r * ct];
+            if p.iter().all(|&c| (0.0..1.0).contains(&c)) {
+                x.push(p);
+            }
+        }
+        for _ in 0..500 {
+            x.push([rng.uniform(), rng.uniform(), rng.uniform()]);
+        }
+        x.push(x[0]);
+        x.push(x[0]);
+        check_against_brute_force(x.clone(), Domain::open([0.0; 3], [1.0; 3]), 0.05, 16);
+        check_against_brute_force(x, Domain::periodic([0.0; 3], [1.0; 3]), 0.05, 16);
+    }
+
+    #[test]
+    fn thin_periodic_slab() {
+        // box much thinner than the leaf size in y and z (as in the Sod tube)
+        let mut rng = Rng::new(3);
+        let x: Vec<Vec3> = (0..2000).map(|_| [rng.uniform(), 0.1 * rng.uniform(), 0.1 * rng.uniform()]).collect();
+        let d = Domain { lo: [0.0; 3], hi: [1.0, 0.1, 0.1], periodic: [false, true, true] };
+        check_against_brute_force(x, d, 0.045, 64);
+    }
+}
