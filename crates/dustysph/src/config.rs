@@ -400,7 +400,7 @@ config_section! {
     SetupConfig "setup" {
         /// Which built-in setup builds the initial conditions.
         name: SetupName = SetupName::Sod, "", Dim::NONE, Range::ANY;
-        /// Particles across x in the densest region of a lattice setup.
+        /// Particles across x in the densest region of a lattice setup (close_packed: rounded down to even).
         nx: usize = 64, "", Dim::NONE, Range::within(4.0, 4096.0);
         /// Particle lattice.
         lattice: Lattice = Lattice::Cubic, "", Dim::NONE, Range::ANY;
@@ -482,6 +482,11 @@ config_section! {
         C_cour: f64 = 0.3, "", Dim::NONE, Range::above_upto(0.0, 1.0);
         /// Force-criterion number.
         C_force: f64 = 0.25, "", Dim::NONE, Range::above_upto(0.0, 1.0);
+        /// Tolerance on the relative velocity change of the corrector; above it the forces are
+        /// re-evaluated with the corrected velocities (Phantom tolv).
+        tolv: f64 = 1e-2, "", Dim::NONE, Range::above_upto(0.0, 1.0);
+        /// Most force re-evaluations per step for tolv.
+        max_iterations: usize = 10, "", Dim::NONE, Range::within(0.0, 100.0);
         /// Fixed time step instead of the criteria (tests); unset = adaptive.
         dt_fixed: Option<f64> = None, "code time", Dim::TIME, Range::gt(0.0);
     }

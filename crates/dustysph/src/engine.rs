@@ -9,6 +9,9 @@
 //! 4. ghost: pressure and sound speed from the EOS;
 //! 5. force loop: acceleration, du/dt and signal speed from `(x, v*, u*)`;
 //! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
+//!    while the correction exceeds `timestep.tolv` (relative to the largest |v|, |u|), take
+//!    `v* = v` and redo 4–6 (Phantom's reversibility iteration): at convergence the energy
+//!    error of velocity-dependent forces telescopes and stays O(Δt²);
 //! 7. next Δt = min over particles of the Courant and force limits (or `dt_fixed`).
 //!
 //! Loops run with rayon over tree leaves; each particle's result is computed by one task from
@@ -130,6 +133,10 @@ pub struct Simulation {
     pub pressure: Vec<f64>,
     /// Sound speed of each particle at the last force evaluation.
     pub sound_speed: Vec<f64>,
+    /// Largest relative change of v (or u) made by the last corrector (PHYSICS.md §1.7 step 5).
+    pub correction_error: f64,
+    /// Force re-evaluations made for `tolv` so far.
+    pub reevaluations: u64,
     tree: Tree,
 }
 
@@ -161,6 +168,8 @@ impl Simulation {
             timings: LoopTimings::default(),
             pressure: vec![0.0; n],
             sound_speed: vec![0.0; n],
+            correction_error: 0.0,
+            reevaluations: 0,
             tree: Tree::default(),
         };
         sim.particles.x = sim.particles.x.iter().map(|&x| sim.domain.wrap(x)).collect();
@@ -203,6 +212,14 @@ impl Simulation {
             });
         }
         self.derivatives(Some(dt))?;
+        // step 5: re-evaluate the forces with v* = v until the prediction error is below tolv
+        for _ in 0..self.cfg.timestep.max_iterations {
+            if self.correction_error <= self.cfg.timestep.tolv {
+                break;
+            }
+            self.forces(Some(dt));
+            self.reevaluations += 1;
+        }
         self.t += dt;
         self.step += 1;
         self.check_finite()
@@ -215,15 +232,20 @@ impl Simulation {
         self.rebuild_tree();
         let t1 = Instant::now();
         crate::with_kernel!(self.cfg.sph.kernel, K => self.density_loop::<K>())?;
-        let t2 = Instant::now();
+        self.timings.tree += t1 - t0;
+        self.timings.density += t1.elapsed();
+        self.timings.evaluations += 1;
+        self.forces(correct);
+        Ok(())
+    }
+
+    /// Steps 4–7 at fixed positions and densities.
+    fn forces(&mut self, correct: Option<f64>) {
+        let t0 = Instant::now();
         self.prepare_forces();
         let sums = crate::with_kernel!(self.cfg.sph.kernel, K => self.force_loop::<K>());
-        self.timings.tree += t1 - t0;
-        self.timings.density += t2 - t1;
-        self.timings.force += t2.elapsed();
-        self.timings.evaluations += 1;
+        self.timings.force += t0.elapsed();
         self.apply_forces(&sums, correct);
-        Ok(())
     }
 
     /// Morton-sort the particles and build the tree over them.
@@ -346,6 +368,7 @@ impl Simulation {
         let alpha = self.cfg.viscosity.alpha;
         let p = &mut self.particles;
         let mut dt_min = f64::INFINITY;
+        let (mut dv_max, mut v_max, mut du_max, mut u_max) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for i in 0..p.len() {
             if p.fixed[i] {
                 p.a[i] = [0.0; 3];
@@ -354,11 +377,19 @@ impl Simulation {
             }
             let s = &sums[i];
             if let Some(dt) = correct {
+                let mut dv2 = 0.0;
                 for d in 0..3 {
-                    p.v[i][d] += 0.5 * dt * (s.a[d] - p.a[i][d]);
+                    let dv = 0.5 * dt * (s.a[d] - p.a[i][d]);
+                    p.v[i][d] += dv;
+                    dv2 += dv * dv;
                 }
+                dv_max = dv_max.max(dv2.sqrt());
+                v_max = v_max.max(dot(p.v[i], p.v[i]).sqrt());
                 if evolve_u {
-                    p.u[i] += 0.5 * dt * (s.du_dt - p.du_dt[i]);
+                    let du = 0.5 * dt * (s.du_dt - p.du_dt[i]);
+                    p.u[i] += du;
+                    du_max = du_max.max(du.abs());
+                    u_max = u_max.max(p.u[i].abs());
                 }
             }
             p.a[i] = s.a;
@@ -368,6 +399,8 @@ impl Simulation {
             dt_min = dt_min.min(dt_c).min(dt_f);
         }
         self.dt_next = tcfg.dt_fixed.unwrap_or(dt_min);
+        let rel = |d: f64, scale: f64| if scale > 0.0 { d / scale } else { 0.0 };
+        self.correction_error = rel(dv_max, v_max).max(rel(du_max, u_max));
     }
 
     /// Stop with the first particle (in id order) holding a NaN or infinity.

@@ -87,7 +87,9 @@ pub struct HydroSums {
     pub a: Vec3,
     /// du/dt [energy/mass/time].
     pub du_dt: f64,
-    /// Largest `c_a + β max(-v_ab·r̂_ab, 0)` over neighbours [velocity] (Courant condition).
+    /// Largest `max(c_a, c_b) + β max(-v_ab·r̂_ab, 0)` over neighbours [velocity] (Courant
+    /// condition; `max(c_a, c_b)` rather than Phantom's `c_a` so that a cold particle next to hot
+    /// gas, as at a blast front, sees the signal coming).
     pub v_sig_max: f64,
 }
 
@@ -113,7 +115,7 @@ pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams)
         let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
         let approaching = proj < 0.0;
         if approaching {
-            s.v_sig_max = s.v_sig_max.max(a.c_s - prm.beta * proj);
+            s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj);
         }
         let pb_term = b.p / (b.omega * b.rho * b.rho);
         // pressure (+ signal-velocity viscosity) terms: eq. in the module doc

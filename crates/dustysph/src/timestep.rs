@@ -1,7 +1,7 @@
 //! Time-step criteria (PHYSICS.md §1.6; Monaghan 1997; Phantom `timestep.f90`).
 //!
 //! * Courant: `Δt_C = C_cour h_a / (max(v_sig,max, c_s,a) · max(α, 1))` with
-//!   `v_sig,max = max_b (c_s,a + β max(-v_ab·r̂_ab, 0))`;
+//!   `v_sig,max = max_b (max(c_s,a, c_s,b) + β max(-v_ab·r̂_ab, 0))`;
 //! * force: `Δt_f = C_force sqrt(h_a / |a_a|)`.
 //!
 //! These give one particle's limit; the integrator takes the minimum (global step now, the bin

@@ -20,7 +20,10 @@ pub fn defaults(cfg: &mut Config) {
     cfg.run.t_end = 0.2;
     cfg.run.dt_output = 0.05;
     cfg.setup.nx = 64;
-    cfg.setup.lattice = Lattice::Cubic;
+    // a cubic lattice stretched along x by the rarefaction biases the SPH density by ~10% in the
+    // star region (h < the x spacing); the close-packed lattice does not (measured, see tests/sod.rs)
+    cfg.setup.lattice = Lattice::ClosePacked;
+    cfg.setup.cross_section = 8;
     cfg.eos.r#type = EosKind::Adiabatic;
     cfg.eos.gamma = 5.0 / 3.0;
 }

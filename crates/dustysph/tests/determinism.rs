@@ -1,0 +1,40 @@
+//! Results are bit-for-bit independent of the number of threads.
+mod common;
+use common::*;
+use dustysph::config::SetupName;
+use dustysph::Particles;
+
+fn run_with_threads(threads: usize, setup: SetupName, sets: &[&str], t_end: f64) -> Particles {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let cfg = config(setup, sets);
+        let mut sim = simulation(&cfg);
+        run_to(&mut sim, t_end);
+        sim.particles
+    })
+}
+
+fn assert_bitwise_equal(a: &Particles, b: &Particles) {
+    let bits3 = |v: &Vec<[f64; 3]>| v.iter().flat_map(|x| x.map(f64::to_bits)).collect::<Vec<_>>();
+    let bits = |v: &Vec<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(a.id, b.id);
+    assert_eq!(bits3(&a.x), bits3(&b.x), "positions differ");
+    assert_eq!(bits3(&a.v), bits3(&b.v), "velocities differ");
+    assert_eq!(bits(&a.u), bits(&b.u), "energies differ");
+    assert_eq!(bits(&a.h), bits(&b.h), "smoothing lengths differ");
+    assert_eq!(bits(&a.rho), bits(&b.rho), "densities differ");
+}
+
+#[test]
+fn sod_identical_with_1_and_2_threads() {
+    let a = run_with_threads(1, SetupName::Sod, &["setup.nx=32"], 0.05);
+    let b = run_with_threads(2, SetupName::Sod, &["setup.nx=32"], 0.05);
+    assert_bitwise_equal(&a, &b);
+}
+
+#[test]
+fn sedov_identical_with_1_and_3_threads() {
+    let a = run_with_threads(1, SetupName::Sedov, &["setup.nx=16"], 0.02);
+    let b = run_with_threads(3, SetupName::Sedov, &["setup.nx=16"], 0.02);
+    assert_bitwise_equal(&a, &b);
+}
