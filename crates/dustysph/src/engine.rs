@@ -192,6 +192,7 @@ impl Simulation {
 
     /// Advance by one step of length `dt` (step 1–7 of the module doc).
     pub fn step(&mut self, dt: f64) -> Result<(), EngineError> {
+        self.check_finite()?;
         let evolve_u = self.eos.evolves_u();
         let domain = self.domain;
         let p = &mut self.particles;
@@ -211,6 +212,7 @@ impl Simulation {
                 }
             });
         }
+        self.check_finite()?;
         self.derivatives(Some(dt))?;
         // step 5: re-evaluate the forces with v* = v until the prediction error is below tolv
         for _ in 0..self.cfg.timestep.max_iterations {
