@@ -1,0 +1,75 @@
+"""dustysph snapshots open in the field's readers (h5py, swiftsimio) with their units intact."""
+import os
+import subprocess
+
+import h5py
+import numpy as np
+import pytest
+
+BIN = os.environ.get("DUSTYSPH_BIN", os.path.join(os.path.dirname(__file__), "..", "..", "target", "release", "dustysph"))
+UNIT_ATTRS = [
+    "U_M exponent", "U_L exponent", "U_t exponent", "U_I exponent", "U_T exponent",
+    "a-scale exponent", "h-scale exponent",
+    "Conversion factor to CGS (not including cosmological corrections)",
+    "Conversion factor to physical CGS (including cosmological corrections)",
+    "Description",
+]
+
+
+@pytest.fixture(scope="module")
+def snapshot(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sod")
+    subprocess.run(
+        [BIN, "run", "sod", "--out", str(out), "--quiet", "--set", "setup.nx=16", "--set", "run.t_end=0.02",
+         "--set", "run.dt_output=0.01"],
+        check=True,
+    )
+    return out / "sod_00002.h5"
+
+
+def test_layout_and_units_with_h5py(snapshot):
+    with h5py.File(snapshot, "r") as f:
+        h = f["Header"].attrs
+        assert h["Time"][0] == pytest.approx(0.02, abs=1e-14)
+        assert h["Dimension"][0] == 3
+        n = h["NumPart_ThisFile"]
+        assert len(n) == 7 and n[0] > 0 and n[2] == 0 and n[3] == 0
+        box, shift = h["BoxSize"], h["Shift"]
+        x = f["PartType0/Coordinates"][:]
+        assert x.shape == (n[0], 3)
+        assert np.all(x >= 0) and np.all(x < box), "coordinates must lie in [0, BoxSize)"
+        # the tube spans x in [-0.5, 0.5] before the shift
+        live = f["PartType0/BoundaryFlags"][:] == 0
+        assert np.min(x[live, 0] - shift[0]) == pytest.approx(-0.5, abs=0.02)
+        for name, ds in f["PartType0"].items():
+            for a in UNIT_ATTRS:
+                assert a in ds.attrs, f"{name} lacks '{a}'"
+        u = f["Units"].attrs
+        assert u["Unit length in cgs (U_L)"][0] == pytest.approx(1.496e13)
+        assert u["Unit mass in cgs (U_M)"][0] == pytest.approx(1.9891e33)
+        g = f["PhysicalConstants/CGS"].attrs["G"][0]
+        ut = u["Unit time in cgs (U_t)"][0]
+        assert g * 1.9891e33 * ut**2 / 1.496e13**3 == pytest.approx(1.0, rel=1e-12)
+        assert f["Parameters"].attrs["run:t_end"] in ("0.02", b"0.02")
+        # SWIFT h convention: gamma_K * h_SWIFT = support = 2 h_Phantom (cubic)
+        gam = f["HydroScheme"].attrs["Kernel gamma"][0]
+        hs = f["PartType0/SmoothingLengths"][:]
+        hp = f["PartType0/PhantomSmoothingLengths"][:]
+        assert np.allclose(gam * hs, 2 * hp, rtol=1e-6)
+        ids = f["PartType0/ParticleIDs"][:]
+        assert np.all(np.diff(ids) > 0), "particles stored in id order"
+
+
+def test_swiftsimio_loads_it(snapshot):
+    sw = pytest.importorskip("swiftsimio")
+    d = sw.load(str(snapshot))
+    with h5py.File(snapshot, "r") as f:
+        n = int(f["Header"].attrs["NumPart_ThisFile"][0])
+        rho = f["PartType0/Densities"][:]
+        ut = f["Units"].attrs["Unit time in cgs (U_t)"][0]
+        conv = f["PartType0/Densities"].attrs["Conversion factor to CGS (not including cosmological corrections)"][0]
+    assert d.metadata.n_gas == n
+    # swiftsimio builds its time unit from U_t rounded to 5 significant digits ("0.15916*yr")
+    assert float(d.metadata.time.to("s").value) == pytest.approx(0.02 * ut, rel=1e-4)
+    dens = d.gas.densities.to("g/cm**3").value
+    assert np.allclose(dens, rho * conv, rtol=1e-5)
