@@ -438,8 +438,10 @@ config_section! {
         hfact: f64 = 1.2, "", Dim::NONE, Range::within(0.8, 3.0);
         /// Relative tolerance of the h-rho iterations.
         tolh: f64 = 1e-4, "", Dim::NONE, Range::within(1e-12, 1e-1);
-        /// Particles per tree leaf (a leaf's neighbour list is found once for all of them).
+        /// Most particles in a tree leaf.
         bucket_size: usize = 16, "", Dim::NONE, Range::within(1.0, 1024.0);
+        /// Most particles in a query group (a group's neighbour candidates are found once for all of them).
+        group_size: usize = 64, "", Dim::NONE, Range::within(1.0, 4096.0);
     }
 }
 

@@ -68,25 +68,16 @@ impl Domain {
         (0..3).filter(|&d| self.periodic[d]).map(|d| self.hi[d] - self.lo[d]).fold(f64::INFINITY, f64::min)
     }
 
-    /// The periodic image shifts (0 or ±L per periodic dimension) a neighbour search must try.
-    pub fn image_shifts(&self) -> Vec<Vec3> {
-        let opts = |d: usize| -> Vec<f64> {
-            if self.periodic[d] {
-                let l = self.hi[d] - self.lo[d];
-                vec![0.0, -l, l]
-            } else {
-                vec![0.0]
-            }
+    /// The periodic image shifts (0 or ±L per periodic dimension) a neighbour search must try,
+    /// the unshifted one first. No allocation: this runs once per leaf.
+    pub fn image_shifts(&self) -> impl Iterator<Item = Vec3> + '_ {
+        let n = |d: usize| if self.periodic[d] { 3 } else { 1 };
+        let offset = move |d: usize, k: usize| -> f64 {
+            let l = self.hi[d] - self.lo[d];
+            [0.0, -l, l][k]
         };
-        let mut out = Vec::new();
-        for &sx in &opts(0) {
-            for &sy in &opts(1) {
-                for &sz in &opts(2) {
-                    out.push([sx, sy, sz]);
-                }
-            }
-        }
-        out
+        let (nx, ny, nz) = (n(0), n(1), n(2));
+        (0..nx * ny * nz).map(move |i| [offset(0, i % nx), offset(1, (i / nx) % ny), offset(2, i / (nx * ny))])
     }
 }
 
@@ -101,6 +92,7 @@ mod tests {
         assert!((w[0] + 0.3).abs() < 1e-15 && (w[1] - 0.4).abs() < 1e-15 && w[2] == 0.7);
         let s = d.separation([0.45, 0.0, 0.45], [-0.45, 0.0, -0.45]);
         assert!((s[0] + 0.1).abs() < 1e-12 && (s[2] - 0.9).abs() < 1e-12);
-        assert_eq!(d.image_shifts().len(), 9);
+        assert_eq!(d.image_shifts().count(), 9);
+        assert_eq!(d.image_shifts().next(), Some([0.0; 3]));
     }
 }

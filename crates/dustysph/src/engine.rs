@@ -14,7 +14,7 @@
 //!    error of velocity-dependent forces telescopes and stays O(Δt²);
 //! 7. next Δt = min over particles of the Courant and force limits (or `dt_fixed`).
 //!
-//! Loops run with rayon over tree leaves; each particle's result is computed by one task from
+//! Loops run with rayon over the tree's query groups (nodes of up to `sph.group_size` particles); each particle's result is computed by one task from
 //! its leaf's candidate list in tree order, and every reduction is sequential, so results are
 //! bit-for-bit independent of the number of threads. Individual block steps (a later issue)
 //! will run the same loops over the active leaves only.
@@ -140,10 +140,67 @@ pub struct Simulation {
     tree: Tree,
 }
 
-/// Split `s` into the consecutive pieces that the tree's leaves own.
-fn split_by_leaves<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
-    let mut out = Vec::with_capacity(tree.leaves.len());
-    for &l in &tree.leaves {
+/// Headroom of the density search radius over the leaf's largest h from the last step.
+const H_SEARCH_MARGIN: f64 = 1.05;
+
+/// A group's candidates in struct-of-arrays form, for a vectorisable distance pass per particle
+/// followed by a branch-free compaction (most candidates of a group are not neighbours of a
+/// given particle, so this pass dominates the cost when written as a branchy loop).
+#[derive(Default)]
+struct CandidateSoa {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    h2: Vec<f64>,
+    m: Vec<f64>,
+    r2: Vec<f64>,
+    selected: Vec<u32>,
+}
+
+impl CandidateSoa {
+    fn load(&mut self, cand: &Candidates, h: &[f64], m: &[f64]) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.h2.clear();
+        self.m.clear();
+        for (&b, p) in cand.idx.iter().zip(&cand.pos) {
+            self.x.push(p[0]);
+            self.y.push(p[1]);
+            self.z.push(p[2]);
+            self.h2.push(h[b as usize] * h[b as usize]);
+            self.m.push(m[b as usize]);
+        }
+        let n = cand.idx.len();
+        self.r2.resize(n, 0.0);
+        self.selected.resize(n, 0);
+    }
+
+    /// Indices (into the candidates) with `r² < r2_max` or `r² < scale_b h_b²`; returns how many
+    /// were written to `selected`, in candidate order.
+    #[inline]
+    fn select(&mut self, xa: Vec3, r2_max: f64, scale_b: f64) -> usize {
+        let n = self.x.len();
+        let (x, y, z, h2, r2) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.h2[..n], &mut self.r2[..n]);
+        for j in 0..n {
+            let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
+            let d2 = dx * dx + dy * dy + dz * dz;
+            // a value that passes the r2_max test exactly when either condition holds
+            r2[j] = if d2 < scale_b * h2[j] { 0.0 } else { d2 };
+        }
+        let mut count = 0;
+        for j in 0..n {
+            self.selected[count] = j as u32;
+            count += usize::from(r2[j] < r2_max);
+        }
+        count
+    }
+}
+
+/// Split `s` into the consecutive pieces that the tree's query groups own.
+fn split_by_groups<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(tree.groups.len());
+    for &l in &tree.groups {
         let node = &tree.nodes[l as usize];
         let (head, tail) = s.split_at_mut((node.end - node.start) as usize);
         out.push(head);
@@ -255,7 +312,7 @@ impl Simulation {
         let order = morton_order(&self.particles.x);
         self.particles.permute(&order);
         let p = &self.particles;
-        self.tree = Tree::build(&p.x, &p.h, &p.m, self.cfg.sph.bucket_size);
+        self.tree = Tree::build(&p.x, &p.h, &p.m, self.cfg.sph.bucket_size, self.cfg.sph.group_size);
     }
 
     /// Density loop: h, ρ, Ω of every particle.
@@ -266,23 +323,33 @@ impl Simulation {
         let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; n];
         let p = &self.particles;
         let (tree, domain) = (&self.tree, &self.domain);
-        let chunks = split_by_leaves(&mut out, tree);
+        let chunks = split_by_groups(&mut out, tree);
         let failures: Vec<EngineError> = tree
-            .leaves
+            .groups
             .par_iter()
             .zip(chunks)
             .map_init(
-                || (Candidates::default(), Vec::<f64>::new()),
-                |(cand, masses), (&leaf, chunk)| {
+                || (Candidates::default(), CandidateSoa::default(), Vec::<Vec3>::new(), Vec::<f64>::new()),
+                |(cand, soa, pos, masses), (&leaf, chunk)| {
                     let node = tree.nodes[leaf as usize];
-                    let mut h_search = node.h_max.min(h_limit);
+                    // headroom: h changes little per step, so one walk usually suffices
+                    let mut h_search = (H_SEARCH_MARGIN * node.h_max).min(h_limit);
                     loop {
-                        tree.candidates(leaf as usize, K::SUPPORT * h_search, Reach::Gather, &p.x, &p.h, domain, cand);
-                        masses.clear();
-                        masses.extend(cand.idx.iter().map(|&b| p.m[b as usize]));
+                        let r_search = K::SUPPORT * h_search;
+                        tree.candidates(leaf as usize, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
+                        soa.load(cand, &p.h, &p.m);
                         let mut need: Option<(u64, f64)> = None;
                         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, &cand.pos, masses) {
+                            // this particle's neighbours within the search radius, gathered once
+                            // for all Newton-Raphson iterations
+                            let n = soa.select(p.x[a], r_search * r_search, 0.0);
+                            pos.clear();
+                            masses.clear();
+                            for &j in &soa.selected[..n] {
+                                pos.push(cand.pos[j as usize]);
+                                masses.push(soa.m[j as usize]);
+                            }
+                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, pos, masses) {
                                 Ok(r) => chunk[k] = r,
                                 Err(DensityError::NeedsLargerSearch(h)) => {
                                     if need.is_none_or(|(_, hn)| h > hn) {
@@ -332,31 +399,29 @@ impl Simulation {
         let p = &self.particles;
         let views: Vec<HydroView> = (0..p.len())
             .into_par_iter()
-            .map(|i| HydroView {
-                x: p.x[i],
-                v: p.v[i],
-                m: p.m[i],
-                h: p.h[i],
-                rho: p.rho[i],
-                omega: p.omega[i],
-                p: self.pressure[i],
-                c_s: self.sound_speed[i],
-                u: p.u[i],
+            .map(|i| {
+                HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], self.pressure[i], self.sound_speed[i], p.u[i])
             })
             .collect();
         let mut out = vec![HydroSums::default(); p.len()];
         let (tree, domain, prm) = (&self.tree, &self.domain, &self.hydro);
-        let chunks = split_by_leaves(&mut out, tree);
-        tree.leaves.par_iter().zip(chunks).for_each_init(
-            || (Candidates::default(), Vec::<HydroView>::new()),
-            |(cand, nb), (&leaf, chunk)| {
+        let chunks = split_by_groups(&mut out, tree);
+        tree.groups.par_iter().zip(chunks).for_each_init(
+            || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
+            |(cand, soa, nb), (&leaf, chunk)| {
                 let node = tree.nodes[leaf as usize];
                 let reach = Reach::Symmetric { support: K::SUPPORT };
                 tree.candidates(leaf as usize, K::SUPPORT * node.h_max, reach, &p.x, &p.h, domain, cand);
+                soa.load(cand, &p.h, &p.m);
+                // the group's candidates, gathered once into a contiguous buffer
                 nb.clear();
                 nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| HydroView { x, ..views[b as usize] }));
+                let support2 = K::SUPPORT * K::SUPPORT;
                 for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                    chunk[k] = force_sums::<K>(&views[a], nb, prm);
+                    // this particle's interacting neighbours: r < R max(h_a, h_b)
+                    let n = soa.select(p.x[a], support2 * p.h[a] * p.h[a], support2);
+                    let neighbours = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
+                    chunk[k] = force_sums::<K>(&views[a], neighbours, prm);
                 }
             },
         );

@@ -78,6 +78,33 @@ pub struct HydroView {
     pub c_s: f64,
     /// Specific internal energy [energy/mass].
     pub u: f64,
+    /// `1/h` [1/length] (precomputed: divisions dominate the pair loop otherwise).
+    pub h_inv: f64,
+    /// `P/(Ω ρ²)`.
+    pub p_term: f64,
+    /// `1/(Ω ρ)`.
+    pub omega_rho_inv: f64,
+}
+
+impl HydroView {
+    /// A view with its derived terms filled in.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64, omega: f64, p: f64, c_s: f64, u: f64) -> Self {
+        HydroView {
+            x,
+            v,
+            m,
+            h,
+            rho,
+            omega,
+            p,
+            c_s,
+            u,
+            h_inv: 1.0 / h,
+            p_term: p / (omega * rho * rho),
+            omega_rho_inv: 1.0 / (omega * rho),
+        }
+    }
 }
 
 /// Sums accumulated over the neighbours of one particle.
@@ -93,12 +120,14 @@ pub struct HydroSums {
     pub v_sig_max: f64,
 }
 
-/// Accumulate the force on particle `a` over candidates `nb` (a itself may be among them).
+/// Accumulate the force on particle `a` over neighbours `nb` (a itself may be among them, and
+/// particles out of both kernels' reach are skipped).
 #[inline]
-pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams) -> HydroSums {
+pub fn force_sums<'a, K: Kernel>(a: &HydroView, nb: impl IntoIterator<Item = &'a HydroView>, prm: &HydroParams) -> HydroSums {
     let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
     let r2_a = (K::SUPPORT * a.h) * (K::SUPPORT * a.h);
-    let pa_term = a.p / (a.omega * a.rho * a.rho);
+    let pa_term = a.p_term;
+    let grad_a = K::C_NORM * a.h_inv.powi(4);
     for b in nb {
         let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
@@ -109,15 +138,15 @@ pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams)
         let r = r2.sqrt();
         let r_inv = 1.0 / r;
         let rhat = [dx[0] * r_inv, dx[1] * r_inv, dx[2] * r_inv];
-        let f_a = if r2 < r2_a { K::grad(r, a.h) } else { 0.0 };
-        let f_b = if r2 < r2_b { K::grad(r, b.h) } else { 0.0 };
+        let f_a = if r2 < r2_a { grad_a * K::df(r * a.h_inv) } else { 0.0 };
+        let f_b = if r2 < r2_b { K::C_NORM * b.h_inv.powi(4) * K::df(r * b.h_inv) } else { 0.0 };
         let dv = [a.v[0] - b.v[0], a.v[1] - b.v[1], a.v[2] - b.v[2]];
         let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
         let approaching = proj < 0.0;
         if approaching {
             s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj);
         }
-        let pb_term = b.p / (b.omega * b.rho * b.rho);
+        let pb_term = b.p_term;
         // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
         let (mut term_a, mut term_b) = (pa_term * f_a, pb_term * f_b);
         let mut du = pa_term * f_a * proj;
@@ -127,9 +156,9 @@ pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams)
                 let vsig_b = prm.alpha * b.c_s - prm.beta * proj;
                 let qa = -0.5 * a.rho * vsig_a * proj;
                 let qb = -0.5 * b.rho * vsig_b * proj;
-                let qa_term = qa / (a.omega * a.rho * a.rho) * f_a;
+                let qa_term = qa * a.omega_rho_inv / a.rho * f_a;
                 term_a += qa_term;
-                term_b += qb / (b.omega * b.rho * b.rho) * f_b;
+                term_b += qb * b.omega_rho_inv / b.rho * f_b;
                 du += qa_term * proj;
             }
             Viscosity::MonaghanGingold if approaching => {
@@ -152,7 +181,7 @@ pub fn force_sums<K: Kernel>(a: &HydroView, nb: &[HydroView], prm: &HydroParams)
         if prm.evolve_u {
             if prm.alpha_u > 0.0 {
                 let v_sig_u = ((a.p - b.p).abs() / (0.5 * (a.rho + b.rho))).sqrt();
-                du += prm.alpha_u * v_sig_u * (a.u - b.u) * 0.5 * (f_a / (a.omega * a.rho) + f_b / (b.omega * b.rho));
+                du += prm.alpha_u * v_sig_u * (a.u - b.u) * 0.5 * (f_a * a.omega_rho_inv + f_b * b.omega_rho_inv);
             }
             s.du_dt += b.m * du;
         }
@@ -166,7 +195,7 @@ mod tests {
     use crate::kernel::Cubic;
 
     fn view(x: Vec3, v: Vec3, h: f64, rho: f64, p: f64, u: f64) -> HydroView {
-        HydroView { x, v, m: 0.3, h, rho, omega: 0.97, p, c_s: (p / rho).sqrt(), u }
+        HydroView::new(x, v, 0.3, h, rho, 0.97, p, (p / rho).sqrt(), u)
     }
 
     /// The pair force on a from b equals minus the force on b from a (m_a a_a = -m_b a_b), and

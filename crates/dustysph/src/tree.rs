@@ -61,13 +61,19 @@ pub struct Node {
     pub moments: Moments,
 }
 
-/// The tree: nodes (root first, children of a node contiguous) and the leaf list in particle order.
+/// The tree: nodes (root first, children of a node contiguous), the leaf list and the query
+/// groups, both in particle order.
 #[derive(Clone, Debug, Default)]
 pub struct Tree {
     /// All nodes; `nodes[0]` is the root.
     pub nodes: Vec<Node>,
     /// Indices of leaf nodes, ordered by their particle ranges (they tile `0..N`).
     pub leaves: Vec<u32>,
+    /// Query groups: the largest nodes holding at most `group_size` particles, ordered by their
+    /// particle ranges (they tile `0..N`). Octree leaves hold a few particles each (an octant
+    /// split of a full bucket leaves ~bucket/8 per child), too few to share a neighbour walk;
+    /// groups of tens of particles amortise it.
+    pub groups: Vec<u32>,
 }
 
 /// Spread the low 21 bits of `v` so that there are two zero bits between each.
@@ -156,6 +162,8 @@ pub struct Candidates {
     pub idx: Vec<u32>,
     /// Positions, shifted by the periodic image so that they are nearest to the leaf.
     pub pos: Vec<Vec3>,
+    /// Walk stack, kept to avoid allocating per leaf.
+    stack: Vec<u32>,
 }
 
 impl Candidates {
@@ -168,10 +176,10 @@ impl Candidates {
 
 impl Tree {
     /// Build the tree over particles already in Morton order (see [`morton_order`]).
-    pub fn build(x: &[Vec3], h: &[f64], m: &[f64], bucket: usize) -> Tree {
+    pub fn build(x: &[Vec3], h: &[f64], m: &[f64], bucket: usize, group_size: usize) -> Tree {
         let keys = morton_keys(x);
         debug_assert!(keys.windows(2).all(|w| w[0] <= w[1]), "particles must be in Morton order");
-        let mut tree = Tree { nodes: Vec::with_capacity(2 * x.len() / bucket.max(1) + 8), leaves: Vec::new() };
+        let mut tree = Tree { nodes: Vec::with_capacity(2 * x.len() / bucket.max(1) + 8), ..Default::default() };
         if x.is_empty() {
             return tree;
         }
@@ -179,7 +187,24 @@ impl Tree {
         tree.split(0, 0, &keys, x, h, m, bucket.max(1));
         tree.leaves = (0..tree.nodes.len() as u32).filter(|&i| tree.nodes[i as usize].kind == NodeKind::Leaf).collect();
         tree.leaves.sort_unstable_by_key(|&i| tree.nodes[i as usize].start);
+        tree.groups = tree.make_groups(group_size.max(1));
         tree
+    }
+
+    /// The largest nodes with at most `group_size` particles (or leaves), in particle order.
+    fn make_groups(&self, group_size: usize) -> Vec<u32> {
+        let mut groups = Vec::new();
+        let mut stack = vec![0u32];
+        while let Some(n) = stack.pop() {
+            let node = &self.nodes[n as usize];
+            match node.kind {
+                NodeKind::Internal { first_child, n_children } if (node.end - node.start) as usize > group_size => {
+                    stack.extend((first_child..first_child + n_children as u32).rev());
+                }
+                _ => groups.push(n),
+            }
+        }
+        groups
     }
 
     fn leaf_node(start: usize, end: usize, x: &[Vec3], h: &[f64], m: &[f64]) -> Node {
@@ -248,14 +273,14 @@ impl Tree {
         }
     }
 
-    /// Candidate neighbours of leaf `leaf` (a node index): every particle b (with its periodic
+    /// Candidate neighbours of node `leaf` (a leaf or a group): every particle b (with its periodic
     /// image) whose distance to the leaf's bounding box is below `radius` (or, with
     /// [`Reach::Symmetric`], below `max(radius, support h_b)`).
     pub fn candidates(&self, leaf: usize, radius: f64, reach: Reach, x: &[Vec3], h: &[f64], domain: &Domain, out: &mut Candidates) {
         out.clear();
         let ln = &self.nodes[leaf];
         let root = &self.nodes[0];
-        let mut stack: Vec<u32> = Vec::with_capacity(64);
+        let mut stack = std::mem::take(&mut out.stack);
         for shift in domain.image_shifts() {
             // walking with the leaf box moved by -shift is walking nodes moved by +shift
             let llo = [ln.lo[0] - shift[0], ln.lo[1] - shift[1], ln.lo[2] - shift[2]];
@@ -297,6 +322,7 @@ impl Tree {
                 }
             }
         }
+        out.stack = stack;
     }
 }
 
@@ -335,18 +361,21 @@ mod tests {
         let x: Vec<Vec3> = order.iter().map(|&i| x[i as usize]).collect();
         let h = vec![radius / 2.0; x.len()];
         let m = vec![1.0; x.len()];
-        let tree = Tree::build(&x, &h, &m, bucket);
-        // leaves tile 0..N
-        let mut next = 0;
-        for &l in &tree.leaves {
-            assert_eq!(tree.nodes[l as usize].start, next);
-            next = tree.nodes[l as usize].end;
+        let tree = Tree::build(&x, &h, &m, bucket, 4 * bucket);
+        // leaves and groups tile 0..N
+        for list in [&tree.leaves, &tree.groups] {
+            let mut next = 0;
+            for &l in list.iter() {
+                assert_eq!(tree.nodes[l as usize].start, next);
+                next = tree.nodes[l as usize].end;
+            }
+            assert_eq!(next as usize, x.len());
         }
-        assert_eq!(next as usize, x.len());
+        assert!(tree.groups.len() < tree.leaves.len());
         assert!((tree.nodes[0].moments.mass - x.len() as f64).abs() < 1e-9);
         let mut cand = Candidates::default();
         let mut checked = 0;
-        for &l in &tree.leaves {
+        for &l in tree.leaves.iter().chain(&tree.groups) {
             tree.candidates(l as usize, radius, Reach::Gather, &x, &h, &domain, &mut cand);
             let node = tree.nodes[l as usize];
             for a in node.start as usize..node.end as usize {
