@@ -128,7 +128,8 @@ fn input_table(target: Option<&str>, sets: &[String]) -> Result<toml::Table, Fai
     match target {
         None => {}
         Some(t) if t.ends_with(".toml") || Path::new(t).is_file() => {
-            let text = std::fs::read_to_string(t).map_err(|e| bad_input(format!("{t}: cannot read config file: {e}")))?;
+            let text =
+                std::fs::read_to_string(t).map_err(|e| bad_input(format!("{t}: cannot read config file: {e}")))?;
             table = toml::from_str(&text).map_err(|e| {
                 bad_input(format!("{t}: not valid TOML: {}", e.to_string().lines().collect::<Vec<_>>().join(" ")))
             })?;
@@ -156,8 +157,11 @@ fn input_table(target: Option<&str>, sets: &[String]) -> Result<toml::Table, Fai
 fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
     let table = input_table(target, sets)?;
     let name = match table.get("setup").and_then(|s| s.get("name")) {
-        Some(v) => SetupName::from_toml(v, Dim::NONE, &UnitSystem::default())
-            .map_err(|m| ConfigError { key: "setup.name".into(), value: v.to_string(), message: m })?,
+        Some(v) => SetupName::from_toml(v, Dim::NONE, &UnitSystem::default()).map_err(|m| ConfigError {
+            key: "setup.name".into(),
+            value: v.to_string(),
+            message: m,
+        })?,
         None => SetupName::Sod,
     };
     let mut cfg = setups::default_config(name);
@@ -241,7 +245,12 @@ fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Resul
     let (tree, dens, force) = (per(t.tree), per(t.density), per(t.force));
     let total = tree + dens + force;
     let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
-    println!("bench {target}: N = {n}, {} threads, kernel {}, ~{neighbours:.0} neighbours, {} evaluations", rayon::current_num_threads(), sim.cfg.sph.kernel.name(), t.evaluations);
+    println!(
+        "bench {target}: N = {n}, {} threads, kernel {}, ~{neighbours:.0} neighbours, {} evaluations",
+        rayon::current_num_threads(),
+        sim.cfg.sph.kernel.name(),
+        t.evaluations
+    );
     println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
     for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("total", total)] {
         println!("{name:<10} {s:>14.6} {:>18.4e}", n as f64 / s);

@@ -26,8 +26,19 @@ fn header_time(path: &Path) -> f64 {
 fn run_with_overrides_writes_snapshots_at_output_times() {
     let out = scratch("run");
     let o = dustysph(&[
-        "run", "sod", "--out", out.to_str().unwrap(), "--quiet",
-        "--set", "setup.nx=16", "--set", "run.t_end=0.05", "--set", "run.dt_output=0.02", "--set", "run.name=\"tube\"",
+        "run",
+        "sod",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "setup.nx=16",
+        "--set",
+        "run.t_end=0.05",
+        "--set",
+        "run.dt_output=0.02",
+        "--set",
+        "run.name=\"tube\"",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let times: Vec<f64> = (0..4).map(|i| header_time(&out.join(format!("tube_{i:05}.h5")))).collect();
@@ -40,7 +51,8 @@ fn run_with_overrides_writes_snapshots_at_output_times() {
     assert!(ev.lines().count() > 3);
     // the file records the resolved config
     let f = hdf5::File::open(out.join("tube_00003.h5")).unwrap();
-    let nx: hdf5::types::VarLenUnicode = f.group("Parameters").unwrap().attr("setup:nx").unwrap().read_scalar().unwrap();
+    let nx: hdf5::types::VarLenUnicode =
+        f.group("Parameters").unwrap().attr("setup:nx").unwrap().read_scalar().unwrap();
     assert_eq!(nx.as_str(), "16");
     let n = f.group("PartType0").unwrap().dataset("Coordinates").unwrap().shape();
     assert_eq!(n[1], 3);
@@ -97,7 +109,23 @@ fn params_round_trips() {
     let o = dustysph(&["params", "sedov", "--set", "eos.gamma=1.4", "--set", "timestep.dt_fixed=\"1 yr\""]);
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8(o.stdout).unwrap();
-    for key in ["name", "t_end", "dt_output", "nx", "kernel", "hfact", "alpha", "beta", "type", "gamma", "C_cour", "C_force", "dt_fixed", "length", "mass"] {
+    for key in [
+        "name",
+        "t_end",
+        "dt_output",
+        "nx",
+        "kernel",
+        "hfact",
+        "alpha",
+        "beta",
+        "type",
+        "gamma",
+        "C_cour",
+        "C_force",
+        "dt_fixed",
+        "length",
+        "mass",
+    ] {
         assert!(text.contains(&format!("\n{key} = ")), "key {key} missing from params");
     }
     assert!(text.contains("range: (0, 1]"));
@@ -110,7 +138,19 @@ fn params_round_trips() {
     assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
     // and the file runs
     let out = dir.join("out");
-    let o = dustysph(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet", "--set", "setup.nx=8", "--set", "run.t_end=0.001", "--set", "timestep.dt_fixed=5e-4"]);
+    let o = dustysph(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "setup.nx=8",
+        "--set",
+        "run.t_end=0.001",
+        "--set",
+        "timestep.dt_fixed=5e-4",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(out.join("sedov_00001.h5").exists());
     let _ = std::fs::remove_dir_all(&dir);
@@ -129,7 +169,19 @@ fn setups_lists_every_setup() {
 fn output_is_identical_with_1_and_2_threads() {
     let run = |threads: &str| {
         let out = scratch(&format!("threads{threads}"));
-        let o = dustysph(&["run", "sedov", "--out", out.to_str().unwrap(), "--quiet", "--threads", threads, "--set", "setup.nx=12", "--set", "run.t_end=0.01"]);
+        let o = dustysph(&[
+            "run",
+            "sedov",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--threads",
+            threads,
+            "--set",
+            "setup.nx=12",
+            "--set",
+            "run.t_end=0.01",
+        ]);
         assert!(o.status.success(), "{}", stderr(&o));
         let f = hdf5::File::open(out.join("sedov_00001.h5")).unwrap();
         let g = f.group("PartType0").unwrap();

@@ -113,10 +113,18 @@ pub fn float_text(x: f64) -> String {
     if x.is_nan() {
         "nan".into()
     } else if x.is_infinite() {
-        if x > 0.0 { "inf".into() } else { "-inf".into() }
+        if x > 0.0 {
+            "inf".into()
+        } else {
+            "-inf".into()
+        }
     } else {
         let s = format!("{x:?}");
-        if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+        if s.contains('.') || s.contains('e') {
+            s
+        } else {
+            format!("{s}.0")
+        }
     }
 }
 
@@ -271,7 +279,17 @@ pub enum SetupName {
     Uniform,
 }
 
-enum_config_value!(KernelChoice, [KernelChoice::Cubic, KernelChoice::Quartic, KernelChoice::Quintic, KernelChoice::WendlandC2, KernelChoice::WendlandC4, KernelChoice::WendlandC6]);
+enum_config_value!(
+    KernelChoice,
+    [
+        KernelChoice::Cubic,
+        KernelChoice::Quartic,
+        KernelChoice::Quintic,
+        KernelChoice::WendlandC2,
+        KernelChoice::WendlandC4,
+        KernelChoice::WendlandC6
+    ]
+);
 enum_config_value!(Viscosity, [Viscosity::SignalVelocity, Viscosity::MonaghanGingold]);
 enum_config_value!(EosKind, [EosKind::Isothermal, EosKind::LocallyIsothermal, EosKind::Adiabatic]);
 enum_config_value!(RadiusKind, [RadiusKind::Cylindrical, RadiusKind::Spherical]);
@@ -618,7 +636,11 @@ impl Config {
                 });
             }
             if !val.is_table() {
-                return Err(ConfigError { key: sec.clone(), value: val.to_string(), message: "must be a table of keys".into() });
+                return Err(ConfigError {
+                    key: sec.clone(),
+                    value: val.to_string(),
+                    message: "must be a table of keys".into(),
+                });
             }
         }
         let empty = toml::Table::new();
@@ -647,7 +669,7 @@ impl Config {
                 message: "must be a non-empty file-name prefix without slashes".into(),
             });
         }
-        if self.eos.r#type == EosKind::Adiabatic && !(self.eos.gamma > 1.0) {
+        if self.eos.r#type == EosKind::Adiabatic && (self.eos.gamma <= 1.0 || self.eos.gamma.is_nan()) {
             return Err(ConfigError {
                 key: "eos.gamma".into(),
                 value: float_text(self.eos.gamma),
@@ -758,7 +780,12 @@ impl<S: Section> SectionDyn for S {
     }
 }
 
-fn apply_section<S: Section>(s: &mut S, table: &toml::Table, units: &UnitSystem, all: &[String]) -> Result<(), ConfigError> {
+fn apply_section<S: Section>(
+    s: &mut S,
+    table: &toml::Table,
+    units: &UnitSystem,
+    all: &[String],
+) -> Result<(), ConfigError> {
     let names: Vec<&'static str> = S::fields().iter().map(|f| f.name).collect();
     for (key, val) in table {
         let field = if key == "type" { "r#type" } else { key.as_str() };
@@ -794,7 +821,11 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), C
     };
     let parts: Vec<&str> = key.split('.').collect();
     if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
-        return Err(ConfigError { key: key.into(), value: text.into(), message: "key must be a dotted path such as run.t_end".into() });
+        return Err(ConfigError {
+            key: key.into(),
+            value: text.into(),
+            message: "key must be a dotted path such as run.t_end".into(),
+        });
     }
     let mut t = table;
     for p in &parts[..parts.len() - 1] {

@@ -41,16 +41,15 @@ pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, pos: &[Vec3], m: &[f64]) -> (f6
     let h_inv = 1.0 / h;
     let r2_max = (K::SUPPORT * h) * (K::SUPPORT * h);
     let (mut w_sum, mut dwdh_sum, mut n) = (0.0, 0.0, 0u32);
+    // branch-free: the kernels vanish outside their support
     for (p, &mb) in pos.iter().zip(m) {
         let dx = [xa[0] - p[0], xa[1] - p[1], xa[2] - p[2]];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        if r2 < r2_max {
-            let q = r2.sqrt() * h_inv;
-            let (f, df) = (K::f(q), K::df(q));
-            w_sum += mb * f;
-            dwdh_sum -= mb * (3.0 * f + q * df);
-            n += 1;
-        }
+        let q = r2.sqrt() * h_inv;
+        let (f, df) = (K::f(q), K::df(q));
+        w_sum += mb * f;
+        dwdh_sum -= mb * (3.0 * f + q * df);
+        n += u32::from(r2 < r2_max);
     }
     let h3_inv = h_inv * h_inv * h_inv;
     (K::C_NORM * h3_inv * w_sum, K::C_NORM * h3_inv * h_inv * dwdh_sum, n)
@@ -187,7 +186,8 @@ mod tests {
         let xa = [0.13, -0.21, 0.07];
         let h = 1.3;
         let (rho, drho, _) = density_sums::<Cubic>(xa, h, &pos, &m);
-        let fd = (density_sums::<Cubic>(xa, h + 1e-6, &pos, &m).0 - density_sums::<Cubic>(xa, h - 1e-6, &pos, &m).0) / 2e-6;
+        let fd =
+            (density_sums::<Cubic>(xa, h + 1e-6, &pos, &m).0 - density_sums::<Cubic>(xa, h - 1e-6, &pos, &m).0) / 2e-6;
         assert!((drho - fd).abs() < 1e-6 * rho.abs().max(1.0));
     }
 

@@ -40,7 +40,9 @@ pub enum RunError {
 impl std::fmt::Display for RunError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            RunError::Engine { error, snapshot: Some(s) } => write!(f, "{error}; final snapshot written to {}", s.display()),
+            RunError::Engine { error, snapshot: Some(s) } => {
+                write!(f, "{error}; final snapshot written to {}", s.display())
+            }
             RunError::Engine { error, snapshot: None } => write!(f, "{error}"),
             RunError::Output(e) => write!(f, "output failed: {e}"),
         }

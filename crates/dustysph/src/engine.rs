@@ -400,7 +400,17 @@ impl Simulation {
         let views: Vec<HydroView> = (0..p.len())
             .into_par_iter()
             .map(|i| {
-                HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], self.pressure[i], self.sound_speed[i], p.u[i])
+                HydroView::new(
+                    p.x[i],
+                    p.v[i],
+                    p.m[i],
+                    p.h[i],
+                    p.rho[i],
+                    p.omega[i],
+                    self.pressure[i],
+                    self.sound_speed[i],
+                    p.u[i],
+                )
             })
             .collect();
         let mut out = vec![HydroSums::default(); p.len()];

@@ -123,7 +123,11 @@ pub struct HydroSums {
 /// Accumulate the force on particle `a` over neighbours `nb` (a itself may be among them, and
 /// particles out of both kernels' reach are skipped).
 #[inline]
-pub fn force_sums<'a, K: Kernel>(a: &HydroView, nb: impl IntoIterator<Item = &'a HydroView>, prm: &HydroParams) -> HydroSums {
+pub fn force_sums<'a, K: Kernel>(
+    a: &HydroView,
+    nb: impl IntoIterator<Item = &'a HydroView>,
+    prm: &HydroParams,
+) -> HydroSums {
     let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
     let r2_a = (K::SUPPORT * a.h) * (K::SUPPORT * a.h);
     let pa_term = a.p_term;

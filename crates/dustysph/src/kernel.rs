@@ -51,6 +51,35 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     }
 }
 
+/// `max(x, 0)`: kernels are written with truncated powers `(x)₊^n`, which are zero outside the
+/// support without a branch.
+#[inline(always)]
+fn pos(x: f64) -> f64 {
+    x.max(0.0)
+}
+#[inline(always)]
+fn p2(x: f64) -> f64 {
+    let t = pos(x);
+    t * t
+}
+#[inline(always)]
+fn p3(x: f64) -> f64 {
+    let t = pos(x);
+    t * t * t
+}
+#[inline(always)]
+fn p4(x: f64) -> f64 {
+    let t = pos(x);
+    let t2 = t * t;
+    t2 * t2
+}
+#[inline(always)]
+fn p5(x: f64) -> f64 {
+    let t = pos(x);
+    let t2 = t * t;
+    t2 * t2 * t
+}
+
 /// M4 cubic spline (default), support 2h.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cubic;
@@ -61,25 +90,12 @@ impl Kernel for Cubic {
     const DEFAULT_HFACT: f64 = 1.2;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        if q < 1.0 {
-            1.0 - 1.5 * q * q + 0.75 * q * q * q
-        } else if q < 2.0 {
-            let t = 2.0 - q;
-            0.25 * t * t * t
-        } else {
-            0.0
-        }
+        // Schoenberg truncated-power form: branch-free, so the neighbour loops vectorise
+        0.25 * p3(2.0 - q) - p3(1.0 - q)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        if q < 1.0 {
-            q * (-3.0 + 2.25 * q)
-        } else if q < 2.0 {
-            let t = 2.0 - q;
-            -0.75 * t * t
-        } else {
-            0.0
-        }
+        -0.75 * p2(2.0 - q) + 3.0 * p2(1.0 - q)
     }
 }
 
@@ -93,29 +109,11 @@ impl Kernel for Quartic {
     const DEFAULT_HFACT: f64 = 1.1;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        let p4 = |x: f64| x * x * x * x;
-        if q < 0.5 {
-            p4(2.5 - q) - 5.0 * p4(1.5 - q) + 10.0 * p4(0.5 - q)
-        } else if q < 1.5 {
-            p4(2.5 - q) - 5.0 * p4(1.5 - q)
-        } else if q < 2.5 {
-            p4(2.5 - q)
-        } else {
-            0.0
-        }
+        p4(2.5 - q) - 5.0 * p4(1.5 - q) + 10.0 * p4(0.5 - q)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        let d4 = |x: f64| -4.0 * x * x * x;
-        if q < 0.5 {
-            d4(2.5 - q) - 5.0 * d4(1.5 - q) + 10.0 * d4(0.5 - q)
-        } else if q < 1.5 {
-            d4(2.5 - q) - 5.0 * d4(1.5 - q)
-        } else if q < 2.5 {
-            d4(2.5 - q)
-        } else {
-            0.0
-        }
+        -4.0 * (p3(2.5 - q) - 5.0 * p3(1.5 - q) + 10.0 * p3(0.5 - q))
     }
 }
 
@@ -129,29 +127,11 @@ impl Kernel for Quintic {
     const DEFAULT_HFACT: f64 = 1.0;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        let p5 = |x: f64| x * x * x * x * x;
-        if q < 1.0 {
-            p5(3.0 - q) - 6.0 * p5(2.0 - q) + 15.0 * p5(1.0 - q)
-        } else if q < 2.0 {
-            p5(3.0 - q) - 6.0 * p5(2.0 - q)
-        } else if q < 3.0 {
-            p5(3.0 - q)
-        } else {
-            0.0
-        }
+        p5(3.0 - q) - 6.0 * p5(2.0 - q) + 15.0 * p5(1.0 - q)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        let d5 = |x: f64| -5.0 * x * x * x * x;
-        if q < 1.0 {
-            d5(3.0 - q) - 6.0 * d5(2.0 - q) + 15.0 * d5(1.0 - q)
-        } else if q < 2.0 {
-            d5(3.0 - q) - 6.0 * d5(2.0 - q)
-        } else if q < 3.0 {
-            d5(3.0 - q)
-        } else {
-            0.0
-        }
+        -5.0 * (p4(3.0 - q) - 6.0 * p4(2.0 - q) + 15.0 * p4(1.0 - q))
     }
 }
 
@@ -165,18 +145,12 @@ impl Kernel for WendlandC2 {
     const DEFAULT_HFACT: f64 = 1.3;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         t * t * t * t * (2.0 * q + 1.0)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         -5.0 * q * t * t * t
     }
 }
@@ -191,18 +165,12 @@ impl Kernel for WendlandC4 {
     const DEFAULT_HFACT: f64 = 1.5;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         t.powi(6) * (35.0 / 12.0 * q * q + 3.0 * q + 1.0)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         -14.0 / 3.0 * q * (1.0 + 2.5 * q) * t.powi(5)
     }
 }
@@ -217,18 +185,12 @@ impl Kernel for WendlandC6 {
     const DEFAULT_HFACT: f64 = 1.6;
     #[inline(always)]
     fn f(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         t.powi(8) * (4.0 * q * q * q + 6.25 * q * q + 4.0 * q + 1.0)
     }
     #[inline(always)]
     fn df(q: f64) -> f64 {
-        if q >= 2.0 {
-            return 0.0;
-        }
-        let t = 1.0 - 0.5 * q;
+        let t = pos(1.0 - 0.5 * q);
         -5.5 * q * t.powi(7) * (4.0 * q * q + 3.5 * q + 1.0)
     }
 }
@@ -322,7 +284,13 @@ mod tests {
         let mut s = 0.0;
         for i in 0..=n {
             let q = i as f64 * dq;
-            let wgt = if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+            let wgt = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
             s += wgt * K::f(q) * q * q;
         }
         4.0 * PI * K::C_NORM * s * dq / 3.0
@@ -351,10 +319,12 @@ mod tests {
         // second moment <q^2> (PHYSICS.md §1.1)
         let n = 20_000;
         let dq = K::SUPPORT / n as f64;
-        let m2: f64 = (0..n).map(|i| {
-            let q = (i as f64 + 0.5) * dq;
-            4.0 * PI * K::C_NORM * K::f(q) * q.powi(4) * dq
-        }).sum();
+        let m2: f64 = (0..n)
+            .map(|i| {
+                let q = (i as f64 + 0.5) * dq;
+                4.0 * PI * K::C_NORM * K::f(q) * q.powi(4) * dq
+            })
+            .sum();
         assert!((m2 - q2_moment).abs() < 1e-6, "{}: <q^2> = {m2}", K::NAME);
         // neighbour number at the default h_fact
         let nn = 4.0 * PI / 3.0 * (K::SUPPORT * K::DEFAULT_HFACT).powi(3);

@@ -11,6 +11,8 @@
 //! time unit yr/2π); the smoothing length `h` is the Phantom one (the cubic kernel has support 2h).
 //! See `ARCHITECTURE.md` at the repository root for the map of modules and the life of one step.
 #![deny(missing_docs)]
+// physics loops index several arrays with one particle index; pair functions take the pair
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 pub mod config;
 pub mod density;

@@ -46,7 +46,10 @@ impl Riemann {
                 ((p - s.p) * sq, sq * (1.0 - 0.5 * (p - s.p) / (b + p)))
             } else {
                 let e = (gamma - 1.0) / (2.0 * gamma);
-                (2.0 * c / (gamma - 1.0) * ((p / s.p).powf(e) - 1.0), (p / s.p).powf(-(gamma + 1.0) / (2.0 * gamma)) / (s.rho * c))
+                (
+                    2.0 * c / (gamma - 1.0) * ((p / s.p).powf(e) - 1.0),
+                    (p / s.p).powf(-(gamma + 1.0) / (2.0 * gamma)) / (s.rho * c),
+                )
             }
         };
         let mut p = 0.5 * (left.p + right.p);
@@ -125,7 +128,9 @@ mod tests {
     /// Star-region values of PHYSICS.md §8.6 (Toro's Test 1 for γ = 1.4).
     #[test]
     fn sod_star_region() {
-        for (gamma, p, v, rl, rr) in [(1.4, 0.30313, 0.92745, 0.42632, 0.26557), (5.0 / 3.0, 0.29395, 0.84119, 0.47969, 0.22981)] {
+        for (gamma, p, v, rl, rr) in
+            [(1.4, 0.30313, 0.92745, 0.42632, 0.26557), (5.0 / 3.0, 0.29395, 0.84119, 0.47969, 0.22981)]
+        {
             let r = sod(gamma);
             assert!((r.p_star - p).abs() < 1e-5, "p* {}", r.p_star);
             assert!((r.v_star - v).abs() < 1e-5, "v* {}", r.v_star);

@@ -276,7 +276,16 @@ impl Tree {
     /// Candidate neighbours of node `leaf` (a leaf or a group): every particle b (with its periodic
     /// image) whose distance to the leaf's bounding box is below `radius` (or, with
     /// [`Reach::Symmetric`], below `max(radius, support h_b)`).
-    pub fn candidates(&self, leaf: usize, radius: f64, reach: Reach, x: &[Vec3], h: &[f64], domain: &Domain, out: &mut Candidates) {
+    pub fn candidates(
+        &self,
+        leaf: usize,
+        radius: f64,
+        reach: Reach,
+        x: &[Vec3],
+        h: &[f64],
+        domain: &Domain,
+        out: &mut Candidates,
+    ) {
         out.clear();
         let ln = &self.nodes[leaf];
         let root = &self.nodes[0];

@@ -207,9 +207,7 @@ pub fn parse_unit_expr(expr: &str, c: &Constants) -> Result<(f64, Dim), String> 
             return Err(format!("empty unit in `{expr}`"));
         }
         let (name, power) = match tok.split_once('^') {
-            Some((n, p)) => {
-                (n.trim(), p.trim().parse::<i32>().map_err(|_| format!("bad power `{p}` in `{expr}`"))?)
-            }
+            Some((n, p)) => (n.trim(), p.trim().parse::<i32>().map_err(|_| format!("bad power `{p}` in `{expr}`"))?),
             None => (tok, 1),
         };
         let (f, d) = named_unit(name, c).ok_or_else(|| format!("unknown unit `{name}` (known: {KNOWN_UNITS})"))?;

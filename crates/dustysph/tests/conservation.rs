@@ -43,7 +43,12 @@ fn check_pair_sums(visc: &str) {
         de += dei;
         e_scale += p.m[i] * (dot(p.v[i], p.a[i]).abs() + p.du_dt[i].abs());
     }
-    eprintln!("{visc}: |sum F|/sum|F| = {:.2e}, |sum torque|/sum|torque| = {:.2e}, dE/dt rel = {:.2e}", norm(f) / f_scale, norm(torque) / t_scale, de.abs() / e_scale);
+    eprintln!(
+        "{visc}: |sum F|/sum|F| = {:.2e}, |sum torque|/sum|torque| = {:.2e}, dE/dt rel = {:.2e}",
+        norm(f) / f_scale,
+        norm(torque) / t_scale,
+        de.abs() / e_scale
+    );
     assert!(norm(f) < 1e-13 * f_scale, "{visc}: net force {f:?}");
     assert!(norm(torque) < 1e-13 * t_scale, "{visc}: net torque {torque:?}");
     assert!(de.abs() < 1e-13 * e_scale, "{visc}: dE/dt {de}");

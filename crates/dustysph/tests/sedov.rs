@@ -10,7 +10,13 @@ use dustysph::vec3::norm;
 fn sedov_energy_error(c: f64) -> (f64, f64) {
     let cfg = config(
         SetupName::Sedov,
-        &["setup.nx=16", "setup.blast_energy=1.0", "timestep.tolv=1e-3", "sph.tolh=1e-5", &format!("timestep.C_cour={c}")],
+        &[
+            "setup.nx=16",
+            "setup.blast_energy=1.0",
+            "timestep.tolv=1e-3",
+            "sph.tolh=1e-5",
+            &format!("timestep.C_cour={c}"),
+        ],
     );
     let mut sim = simulation(&cfg);
     let e0 = energy(&sim);
@@ -45,9 +51,11 @@ fn sedov_shock_radius() {
     let r_peak = sedov::density_peak_radius(&sim.particles, 0.01);
     let err = (r_peak - exact).abs() / exact;
     let rho_max = sim.particles.rho.iter().cloned().fold(0.0, f64::max);
-    eprintln!("Sedov 32^3: R_peak = {r_peak:.4}, R_s = {exact:.4}, error = {err:.4}, rho_max = {rho_max:.3}, steps = {}", sim.step);
+    eprintln!(
+        "Sedov 32^3: R_peak = {r_peak:.4}, R_s = {exact:.4}, error = {err:.4}, rho_max = {rho_max:.3}, steps = {}",
+        sim.step
+    );
     assert!(err < 0.05, "shock radius {r_peak} vs {exact}");
     // a compressed shell (1.67 measured at 32^3, smoothed over ~2h) below the strong-shock limit 4
     assert!(rho_max > 1.4 && rho_max < 4.5, "peak density {rho_max}");
 }
-

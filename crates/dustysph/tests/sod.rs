@@ -46,7 +46,10 @@ fn sod_converges_gamma_1_4() {
 fn sod_star_plateaus() {
     let cfg = config(SetupName::Sod, &["setup.nx=64"]);
     let mut sim = simulation(&cfg);
-    let fixed_before: Vec<_> = (0..sim.particles.len()).filter(|&i| sim.particles.fixed[i]).map(|i| (sim.particles.id[i], sim.particles.x[i])).collect();
+    let fixed_before: Vec<_> = (0..sim.particles.len())
+        .filter(|&i| sim.particles.fixed[i])
+        .map(|i| (sim.particles.id[i], sim.particles.x[i]))
+        .collect();
     run_to(&mut sim, 0.2);
     let r = sod::exact(&cfg);
     for (lo, hi) in [(0.0, 0.12), (0.2, 0.32)] {
@@ -75,7 +78,9 @@ fn sod_profile_debug() {
         let mut bins = vec![(0.0, 0.0, 0usize, 0.0); 20];
         for i in 0..sim.particles.len() {
             let x = sim.particles.x[i][0];
-            if sim.particles.fixed[i] || x.abs() >= 0.5 { continue; }
+            if sim.particles.fixed[i] || x.abs() >= 0.5 {
+                continue;
+            }
             let b = ((x + 0.5) * 20.0) as usize;
             let ex = r.sample(x / sim.t).rho;
             bins[b].0 += sim.particles.rho[i];
@@ -90,10 +95,21 @@ fn sod_profile_debug() {
             let (mut pv, mut pp, mut cnt) = (0.0, 0.0, 0.0);
             for i in 0..sim.particles.len() {
                 if ((sim.particles.x[i][0] + 0.5) * 20.0) as usize == k && !sim.particles.fixed[i] {
-                    pv += sim.particles.v[i][0]; pp += sim.pressure[i]; cnt += 1.0;
+                    pv += sim.particles.v[i][0];
+                    pp += sim.pressure[i];
+                    cnt += 1.0;
                 }
             }
-            eprintln!("nx={nx} x={xc:+.3} rho={:.4} exact={:.4} v={:.4} ({:.4}) P={:.4} ({:.4}) n={}", b.0 / n, b.1 / n, pv / cnt, ex.v, pp / cnt, ex.p, b.2);
+            eprintln!(
+                "nx={nx} x={xc:+.3} rho={:.4} exact={:.4} v={:.4} ({:.4}) P={:.4} ({:.4}) n={}",
+                b.0 / n,
+                b.1 / n,
+                pv / cnt,
+                ex.v,
+                pp / cnt,
+                ex.p,
+                b.2
+            );
         }
     }
 }

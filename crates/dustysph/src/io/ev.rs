@@ -13,19 +13,52 @@ use std::path::Path;
 
 /// Column labels, in order.
 pub const COLUMNS: [&str; 25] = [
-    "time", "ekin", "etherm", "emag", "epot", "etot", "erad", "totmom", "angtot", "rho max", "rho ave", "dt",
-    "totentrop", "rmsmach", "vrms", "xcom", "ycom", "zcom", "px", "py", "pz", "Lx", "Ly", "Lz", "npart",
+    "time",
+    "ekin",
+    "etherm",
+    "emag",
+    "epot",
+    "etot",
+    "erad",
+    "totmom",
+    "angtot",
+    "rho max",
+    "rho ave",
+    "dt",
+    "totentrop",
+    "rmsmach",
+    "vrms",
+    "xcom",
+    "ycom",
+    "zcom",
+    "px",
+    "py",
+    "pz",
+    "Lx",
+    "Ly",
+    "Lz",
+    "npart",
 ];
 
 /// Fortran `1pe18.10`: one digit before the point, 10 after, `E±XX` exponent, width 18.
 pub fn fortran_e18_10(x: f64) -> String {
     if !x.is_finite() {
-        return format!("{:>18}", if x.is_nan() { "NaN" } else if x > 0.0 { "Infinity" } else { "-Infinity" });
+        return format!(
+            "{:>18}",
+            if x.is_nan() {
+                "NaN"
+            } else if x > 0.0 {
+                "Infinity"
+            } else {
+                "-Infinity"
+            }
+        );
     }
     let s = format!("{x:.10E}");
     let (mant, exp) = s.split_once('E').expect("exponent");
     let e: i32 = exp.parse().expect("integer exponent");
-    let exp_txt = if e.abs() < 100 { format!("E{}{:02}", if e < 0 { '-' } else { '+' }, e.abs()) } else { format!("{e:+04}") };
+    let exp_txt =
+        if e.abs() < 100 { format!("E{}{:02}", if e < 0 { '-' } else { '+' }, e.abs()) } else { format!("{e:+04}") };
     format!("{:>18}", format!("{mant}{exp_txt}"))
 }
 
@@ -57,9 +90,31 @@ impl EvFile {
         let etot = tot.ekin + tot.etherm;
         let mach = if mean_c_s > 0.0 { tot.v_rms / mean_c_s } else { 0.0 };
         let values = [
-            t, tot.ekin, tot.etherm, 0.0, 0.0, etot, 0.0, norm(tot.momentum), norm(tot.angular_momentum), tot.rho_max,
-            tot.rho_mean, dt, 0.0, mach, tot.v_rms, tot.com[0], tot.com[1], tot.com[2], tot.momentum[0], tot.momentum[1],
-            tot.momentum[2], tot.angular_momentum[0], tot.angular_momentum[1], tot.angular_momentum[2], npart as f64,
+            t,
+            tot.ekin,
+            tot.etherm,
+            0.0,
+            0.0,
+            etot,
+            0.0,
+            norm(tot.momentum),
+            norm(tot.angular_momentum),
+            tot.rho_max,
+            tot.rho_mean,
+            dt,
+            0.0,
+            mach,
+            tot.v_rms,
+            tot.com[0],
+            tot.com[1],
+            tot.com[2],
+            tot.momentum[0],
+            tot.momentum[1],
+            tot.momentum[2],
+            tot.angular_momentum[0],
+            tot.angular_momentum[1],
+            tot.angular_momentum[2],
+            npart as f64,
         ];
         let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
         writeln!(self.out, "{}", row.trim_end())?;

@@ -179,16 +179,59 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     let gamma_k = swift_kernel_gamma(sim.cfg.sph.kernel);
     let h_swift = sim.cfg.sph.kernel.support() / gamma_k;
     let ul = "code length (au by default)";
-    dataset(&g, "Coordinates", &flat3(&p.x, shift), 3, Dim::LENGTH, &units, "Positions, shifted by Header/Shift into [0, BoxSize)", ul)?;
+    dataset(
+        &g,
+        "Coordinates",
+        &flat3(&p.x, shift),
+        3,
+        Dim::LENGTH,
+        &units,
+        "Positions, shifted by Header/Shift into [0, BoxSize)",
+        ul,
+    )?;
     dataset(&g, "Velocities", &flat3(&p.v, [0.0; 3]), 3, Dim::VELOCITY, &units, "Velocities", "code velocity")?;
-    dataset(&g, "Accelerations", &flat3(&p.a, [0.0; 3]), 3, Dim::ACCELERATION, &units, "Hydrodynamic accelerations", "code acceleration")?;
+    dataset(
+        &g,
+        "Accelerations",
+        &flat3(&p.a, [0.0; 3]),
+        3,
+        Dim::ACCELERATION,
+        &units,
+        "Hydrodynamic accelerations",
+        "code acceleration",
+    )?;
     dataset(&g, "Masses", &col(&p.m), 1, Dim::MASS, &units, "Particle masses", "code mass")?;
-    dataset(&g, "SmoothingLengths", &col32(&p.h, h_swift), 1, Dim::LENGTH, &units,
-        "SWIFT smoothing lengths: kernel support = Kernel gamma x this", ul)?;
-    dataset(&g, "PhantomSmoothingLengths", &col(&p.h), 1, Dim::LENGTH, &units,
-        "Phantom smoothing lengths h (cubic kernel support 2h)", ul)?;
+    dataset(
+        &g,
+        "SmoothingLengths",
+        &col32(&p.h, h_swift),
+        1,
+        Dim::LENGTH,
+        &units,
+        "SWIFT smoothing lengths: kernel support = Kernel gamma x this",
+        ul,
+    )?;
+    dataset(
+        &g,
+        "PhantomSmoothingLengths",
+        &col(&p.h),
+        1,
+        Dim::LENGTH,
+        &units,
+        "Phantom smoothing lengths h (cubic kernel support 2h)",
+        ul,
+    )?;
     dataset(&g, "Densities", &col32(&p.rho, 1.0), 1, Dim::DENSITY, &units, "SPH densities", "code density")?;
-    dataset(&g, "InternalEnergies", &col(&p.u), 1, Dim::SPECIFIC_ENERGY, &units, "Specific internal energies", "code energy/mass")?;
+    dataset(
+        &g,
+        "InternalEnergies",
+        &col(&p.u),
+        1,
+        Dim::SPECIFIC_ENERGY,
+        &units,
+        "Specific internal energies",
+        "code energy/mass",
+    )?;
     dataset(&g, "Pressures", &col32(&sim.pressure, 1.0), 1, Dim::PRESSURE, &units, "Pressures", "code pressure")?;
     dataset(&g, "GradHTerms", &col32(&p.omega, 1.0), 1, Dim::NONE, &units, "Grad-h terms Omega", "dimensionless")?;
     let ids: Vec<i64> = order.iter().map(|&i| p.id[i] as i64).collect();
