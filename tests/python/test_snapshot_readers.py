@@ -73,3 +73,14 @@ def test_swiftsimio_loads_it(snapshot):
     assert float(d.metadata.time.to("s").value) == pytest.approx(0.02 * ut, rel=1e-4)
     dens = d.gas.densities.to("g/cm**3").value
     assert np.allclose(dens, rho * conv, rtol=1e-5)
+
+
+def test_sarracen_reads_the_ev_file(snapshot):
+    sarracen = pytest.importorskip("sarracen")
+    ev = sarracen.read_phantom_ev(str(snapshot.parent / "sod01.ev"))
+    assert list(ev.columns[:6]) == ["time", "ekin", "etherm", "emag", "epot", "etot"]
+    assert ev["time"].iloc[0] == 0.0 and ev["time"].iloc[-1] == pytest.approx(0.02, abs=1e-14)
+    # energy is conserved by the adiabatic run to well below 1e-3 over these few steps
+    assert abs(ev["etot"].iloc[-1] / ev["etot"].iloc[0] - 1) < 1e-3
+    with h5py.File(snapshot, "r") as f:
+        assert ev["npart"].iloc[-1] == f["Header"].attrs["NumPart_ThisFile"][0]

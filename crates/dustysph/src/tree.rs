@@ -350,20 +350,7 @@ pub fn brute_force_neighbours(a: usize, radius: f64, x: &[Vec3], domain: &Domain
 mod tests {
     use super::*;
 
-    /// A small deterministic generator (SplitMix64) so tests need no extra crate.
-    pub(crate) struct Rng(u64);
-    impl Rng {
-        pub fn new(seed: u64) -> Self {
-            Rng(seed)
-        }
-        pub fn uniform(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::setups::uniform::SplitMix as Rng;
 
     fn check_against_brute_force(x: Vec<Vec3>, domain: Domain, radius: f64, bucket: usize) {
         let order = morton_order(&x);
