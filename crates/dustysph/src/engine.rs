@@ -28,7 +28,7 @@ use crate::kernel::Kernel;
 use crate::particles::Particles;
 use crate::setups::InitialConditions;
 use crate::timestep::{courant_dt, force_dt};
-use crate::tree::{bounding_box, morton_order, Candidates, Reach, Tree};
+use crate::tree::{bounding_box, morton_sort, Candidates, Reach, Tree};
 use crate::vec3::{cross, dot, Vec3};
 use rayon::prelude::*;
 use std::fmt;
@@ -309,10 +309,10 @@ impl Simulation {
 
     /// Morton-sort the particles and build the tree over them.
     fn rebuild_tree(&mut self) {
-        let order = morton_order(&self.particles.x);
+        let (order, keys) = morton_sort(&self.particles.x);
         self.particles.permute(&order);
         let p = &self.particles;
-        self.tree = Tree::build(&p.x, &p.h, &p.m, self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        self.tree = Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, self.cfg.sph.bucket_size, self.cfg.sph.group_size);
     }
 
     /// Density loop: h, ρ, Ω of every particle.

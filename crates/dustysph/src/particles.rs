@@ -78,9 +78,10 @@ impl Particles {
 
     /// Reorder every array so that new index `i` holds old index `perm[i]`.
     pub fn permute(&mut self, perm: &[u32]) {
-        fn apply<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+        fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, perm: &[u32]) {
+            use rayon::prelude::*;
             let old = std::mem::take(v);
-            *v = perm.iter().map(|&i| old[i as usize]).collect();
+            *v = perm.par_iter().map(|&i| old[i as usize]).collect();
         }
         apply(&mut self.id, perm);
         apply(&mut self.x, perm);

@@ -115,10 +115,16 @@ pub fn bounding_box(x: &[Vec3]) -> (Vec3, Vec3) {
 
 /// The permutation that sorts particles by Morton key (ties broken by index: deterministic).
 pub fn morton_order(x: &[Vec3]) -> Vec<u32> {
+    morton_sort(x).0
+}
+
+/// The Morton-sorting permutation and the keys in sorted order.
+pub fn morton_sort(x: &[Vec3]) -> (Vec<u32>, Vec<u64>) {
     let keys = morton_keys(x);
     let mut order: Vec<u32> = (0..x.len() as u32).collect();
     order.par_sort_unstable_by_key(|&i| (keys[i as usize], i));
-    order
+    let sorted = order.par_iter().map(|&i| keys[i as usize]).collect();
+    (order, sorted)
 }
 
 /// Squared distance between two boxes (0 if they overlap).
@@ -177,16 +183,21 @@ impl Candidates {
 impl Tree {
     /// Build the tree over particles already in Morton order (see [`morton_order`]).
     pub fn build(x: &[Vec3], h: &[f64], m: &[f64], bucket: usize, group_size: usize) -> Tree {
-        let keys = morton_keys(x);
+        Self::build_with_keys(&morton_keys(x), x, h, m, bucket, group_size)
+    }
+
+    /// As [`Tree::build`], with the (sorted) Morton keys of the particles already known.
+    pub fn build_with_keys(keys: &[u64], x: &[Vec3], h: &[f64], m: &[f64], bucket: usize, group_size: usize) -> Tree {
         debug_assert!(keys.windows(2).all(|w| w[0] <= w[1]), "particles must be in Morton order");
         let mut tree = Tree { nodes: Vec::with_capacity(2 * x.len() / bucket.max(1) + 8), ..Default::default() };
         if x.is_empty() {
             return tree;
         }
-        tree.nodes.push(Self::leaf_node(0, x.len(), x, h, m));
-        tree.split(0, 0, &keys, x, h, m, bucket.max(1));
+        tree.nodes.push(Self::empty_node(0, x.len()));
+        tree.split(0, 0, keys, bucket.max(1));
         tree.leaves = (0..tree.nodes.len() as u32).filter(|&i| tree.nodes[i as usize].kind == NodeKind::Leaf).collect();
         tree.leaves.sort_unstable_by_key(|&i| tree.nodes[i as usize].start);
+        tree.compute_moments(x, h, m);
         tree.groups = tree.make_groups(group_size.max(1));
         tree
     }
@@ -205,6 +216,56 @@ impl Tree {
             }
         }
         groups
+    }
+
+    fn empty_node(start: usize, end: usize) -> Node {
+        Node {
+            lo: [0.0; 3],
+            hi: [0.0; 3],
+            start: start as u32,
+            end: end as u32,
+            h_max: 0.0,
+            kind: NodeKind::Leaf,
+            moments: Moments::default(),
+        }
+    }
+
+    /// Boxes, h_max and moments: leaves from their particles (in parallel), then internal nodes
+    /// from their children (children come after their parent in `nodes`).
+    fn compute_moments(&mut self, x: &[Vec3], h: &[f64], m: &[f64]) {
+        let leaf_nodes: Vec<Node> = self
+            .leaves
+            .par_iter()
+            .map(|&l| {
+                let n = &self.nodes[l as usize];
+                Self::leaf_node(n.start as usize, n.end as usize, x, h, m)
+            })
+            .collect();
+        for (&l, node) in self.leaves.iter().zip(leaf_nodes) {
+            self.nodes[l as usize] = node;
+        }
+        for n in (0..self.nodes.len()).rev() {
+            if let NodeKind::Internal { first_child, n_children } = self.nodes[n].kind {
+                let children = &self.nodes[first_child as usize..(first_child + n_children as u32) as usize];
+                let mut merged = self.nodes[n];
+                merged.lo = [f64::INFINITY; 3];
+                merged.hi = [f64::NEG_INFINITY; 3];
+                merged.h_max = 0.0;
+                let (mut mass, mut com) = (0.0, [0.0; 3]);
+                for c in children {
+                    for d in 0..3 {
+                        merged.lo[d] = merged.lo[d].min(c.lo[d]);
+                        merged.hi[d] = merged.hi[d].max(c.hi[d]);
+                        com[d] += c.moments.mass * c.moments.com[d];
+                    }
+                    merged.h_max = merged.h_max.max(c.h_max);
+                    mass += c.moments.mass;
+                }
+                let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
+                merged.moments = Moments { mass, com: [com[0] * inv, com[1] * inv, com[2] * inv] };
+                self.nodes[n] = merged;
+            }
+        }
     }
 
     fn leaf_node(start: usize, end: usize, x: &[Vec3], h: &[f64], m: &[f64]) -> Node {
@@ -230,8 +291,7 @@ impl Tree {
     }
 
     /// Split node `n` (at octree `level`) into its non-empty octants, recursively.
-    #[allow(clippy::too_many_arguments)]
-    fn split(&mut self, n: usize, level: u32, keys: &[u64], x: &[Vec3], h: &[f64], m: &[f64], bucket: usize) {
+    fn split(&mut self, n: usize, level: u32, keys: &[u64], bucket: usize) {
         let (start, end) = (self.nodes[n].start as usize, self.nodes[n].end as usize);
         if end - start <= bucket || level > 20 {
             return;
@@ -248,15 +308,15 @@ impl Tree {
         }
         if ranges.len() == 1 {
             // all particles in one octant: descend without creating a node
-            return self.split(n, level + 1, keys, x, h, m, bucket);
+            return self.split(n, level + 1, keys, bucket);
         }
         let first = self.nodes.len();
         for &(s, e) in &ranges {
-            self.nodes.push(Self::leaf_node(s, e, x, h, m));
+            self.nodes.push(Self::empty_node(s, e));
         }
         self.nodes[n].kind = NodeKind::Internal { first_child: first as u32, n_children: ranges.len() as u8 };
         for c in first..first + ranges.len() {
-            self.split(c, level + 1, keys, x, h, m, bucket);
+            self.split(c, level + 1, keys, bucket);
         }
     }
 
