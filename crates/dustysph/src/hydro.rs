@@ -129,45 +129,41 @@ pub fn force_sums<'a, K: Kernel>(
     prm: &HydroParams,
 ) -> HydroSums {
     let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
-    let r2_a = (K::SUPPORT * a.h) * (K::SUPPORT * a.h);
-    let pa_term = a.p_term;
     let grad_a = K::C_NORM * a.h_inv.powi(4);
     for b in nb {
         let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let r2_b = (K::SUPPORT * b.h) * (K::SUPPORT * b.h);
-        if r2 == 0.0 || (r2 >= r2_a && r2 >= r2_b) {
-            continue;
+        if r2 == 0.0 {
+            continue; // self
         }
         let r = r2.sqrt();
         let r_inv = 1.0 / r;
         let rhat = [dx[0] * r_inv, dx[1] * r_inv, dx[2] * r_inv];
-        let f_a = if r2 < r2_a { grad_a * K::df(r * a.h_inv) } else { 0.0 };
-        let f_b = if r2 < r2_b { K::C_NORM * b.h_inv.powi(4) * K::df(r * b.h_inv) } else { 0.0 };
+        // F_ab(h_a), F_ab(h_b): zero outside each kernel's support (truncated-power kernels)
+        let f_a = grad_a * K::df(r * a.h_inv);
+        let f_b = K::C_NORM * b.h_inv.powi(4) * K::df(r * b.h_inv);
         let dv = [a.v[0] - b.v[0], a.v[1] - b.v[1], a.v[2] - b.v[2]];
         let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
-        let approaching = proj < 0.0;
-        if approaching {
-            s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj);
-        }
-        let pb_term = b.p_term;
+        // v_ab·r̂_ab for approaching pairs, 0 for receding ones: the viscosity terms vanish
+        // for receding pairs without a branch
+        let proj_in = proj.min(0.0);
+        s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj_in);
         // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
-        let (mut term_a, mut term_b) = (pa_term * f_a, pb_term * f_b);
-        let mut du = pa_term * f_a * proj;
+        let (mut term_a, mut term_b) = (a.p_term * f_a, b.p_term * f_b);
+        let mut du = a.p_term * f_a * proj;
         match prm.viscosity {
-            Viscosity::SignalVelocity if approaching => {
-                let vsig_a = prm.alpha * a.c_s - prm.beta * proj;
-                let vsig_b = prm.alpha * b.c_s - prm.beta * proj;
-                let qa = -0.5 * a.rho * vsig_a * proj;
-                let qb = -0.5 * b.rho * vsig_b * proj;
-                let qa_term = qa * a.omega_rho_inv / a.rho * f_a;
+            Viscosity::SignalVelocity => {
+                // q^a_ab / (Ω_a ρ_a²) = -½ v_sig,a (v_ab·r̂_ab) / (Ω_a ρ_a)
+                let vsig_a = prm.alpha * a.c_s - prm.beta * proj_in;
+                let vsig_b = prm.alpha * b.c_s - prm.beta * proj_in;
+                let qa_term = -0.5 * vsig_a * proj_in * a.omega_rho_inv * f_a;
                 term_a += qa_term;
-                term_b += qb * b.omega_rho_inv / b.rho * f_b;
+                term_b += -0.5 * vsig_b * proj_in * b.omega_rho_inv * f_b;
                 du += qa_term * proj;
             }
-            Viscosity::MonaghanGingold if approaching => {
+            Viscosity::MonaghanGingold => {
                 let h_bar = 0.5 * (a.h + b.h);
-                let mu = h_bar * proj * r / (r2 + ETA2 * h_bar * h_bar);
+                let mu = h_bar * proj_in * r / (r2 + ETA2 * h_bar * h_bar);
                 let c_bar = 0.5 * (a.c_s + b.c_s);
                 let rho_bar = 0.5 * (a.rho + b.rho);
                 let pi_ab = (-prm.alpha * c_bar * mu + prm.beta * mu * mu) / rho_bar;
@@ -176,7 +172,6 @@ pub fn force_sums<'a, K: Kernel>(
                 term_b += 0.5 * pi_ab * f_bar;
                 du += 0.5 * pi_ab * f_bar * proj;
             }
-            _ => {}
         }
         let fm = -b.m * (term_a + term_b);
         s.a[0] += fm * rhat[0];
