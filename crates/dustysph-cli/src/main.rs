@@ -186,8 +186,7 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1000);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} t = {msg} [{elapsed_precise}]")
-                .expect("valid template"),
+            indicatif::ProgressStyle::with_template("{bar:40} t = {msg} [{elapsed_precise}]").expect("valid template"),
         );
         b
     });

@@ -25,6 +25,9 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     const C_NORM: f64;
     /// Default `h_fact` (Phantom's).
     const DEFAULT_HFACT: f64;
+    /// Second moment `<q²> = ∫ q² W dV` in units of h² (PHYSICS.md §1.1); normalises the drag
+    /// kernel `D = (C_norm / <q²>) q² f(q) / h³`.
+    const Q2_MOMENT: f64;
     /// Shape function `f(q)`, zero for `q >= SUPPORT`.
     fn f(q: f64) -> f64;
     /// Derivative `f'(q)`.
@@ -41,6 +44,14 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     fn grad(r: f64, h: f64) -> f64 {
         let h_inv = 1.0 / h;
         Self::C_NORM * h_inv.powi(4) * Self::df(r * h_inv)
+    }
+    /// Double-hump drag kernel `D(r, h) = C_norm q² f(q) / (<q²> h³)` [1/length^3], normalised to
+    /// `∫ D dV = 1` (Laibe & Price 2012a; Phantom `wkern_drag`).
+    #[inline(always)]
+    fn drag(r: f64, h: f64) -> f64 {
+        let h_inv = 1.0 / h;
+        let q = r * h_inv;
+        Self::C_NORM / Self::Q2_MOMENT * h_inv * h_inv * h_inv * q * q * Self::f(q)
     }
     /// `∂W/∂h` [1/length^4].
     #[inline(always)]
@@ -88,6 +99,7 @@ impl Kernel for Cubic {
     const SUPPORT: f64 = 2.0;
     const C_NORM: f64 = 1.0 / PI;
     const DEFAULT_HFACT: f64 = 1.2;
+    const Q2_MOMENT: f64 = 0.9;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         // Schoenberg truncated-power form: branch-free, so the neighbour loops vectorise
@@ -107,6 +119,7 @@ impl Kernel for Quartic {
     const SUPPORT: f64 = 2.5;
     const C_NORM: f64 = 1.0 / (20.0 * PI);
     const DEFAULT_HFACT: f64 = 1.1;
+    const Q2_MOMENT: f64 = 23.0 / 20.0;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         p4(2.5 - q) - 5.0 * p4(1.5 - q) + 10.0 * p4(0.5 - q)
@@ -125,6 +138,7 @@ impl Kernel for Quintic {
     const SUPPORT: f64 = 3.0;
     const C_NORM: f64 = 1.0 / (120.0 * PI);
     const DEFAULT_HFACT: f64 = 1.0;
+    const Q2_MOMENT: f64 = 7.0 / 5.0;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         p5(3.0 - q) - 6.0 * p5(2.0 - q) + 15.0 * p5(1.0 - q)
@@ -143,6 +157,7 @@ impl Kernel for WendlandC2 {
     const SUPPORT: f64 = 2.0;
     const C_NORM: f64 = 21.0 / (16.0 * PI);
     const DEFAULT_HFACT: f64 = 1.3;
+    const Q2_MOMENT: f64 = 0.8;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         let t = pos(1.0 - 0.5 * q);
@@ -163,6 +178,7 @@ impl Kernel for WendlandC4 {
     const SUPPORT: f64 = 2.0;
     const C_NORM: f64 = 495.0 / (256.0 * PI);
     const DEFAULT_HFACT: f64 = 1.5;
+    const Q2_MOMENT: f64 = 8.0 / 13.0;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         let t = pos(1.0 - 0.5 * q);
@@ -183,6 +199,7 @@ impl Kernel for WendlandC6 {
     const SUPPORT: f64 = 2.0;
     const C_NORM: f64 = 1365.0 / (512.0 * PI);
     const DEFAULT_HFACT: f64 = 1.6;
+    const Q2_MOMENT: f64 = 0.5;
     #[inline(always)]
     fn f(q: f64) -> f64 {
         let t = pos(1.0 - 0.5 * q);
@@ -326,6 +343,19 @@ mod tests {
             })
             .sum();
         assert!((m2 - q2_moment).abs() < 1e-6, "{}: <q^2> = {m2}", K::NAME);
+        assert_eq!(K::Q2_MOMENT, q2_moment);
+        // the drag kernel integrates to 1 and vanishes at r = 0
+        let n = 20_000;
+        let dq = K::SUPPORT / n as f64;
+        let h = 0.7;
+        let d_int: f64 = (0..n)
+            .map(|i| {
+                let r = (i as f64 + 0.5) * dq * h;
+                4.0 * PI * r * r * K::drag(r, h) * dq * h
+            })
+            .sum();
+        assert!((d_int - 1.0).abs() < 1e-6, "{}: drag kernel integral {d_int}", K::NAME);
+        assert_eq!(K::drag(0.0, h), 0.0);
         // neighbour number at the default h_fact
         let nn = 4.0 * PI / 3.0 * (K::SUPPORT * K::DEFAULT_HFACT).powi(3);
         assert!((nn - neighbours).abs() < 1.0, "{}: {nn} neighbours", K::NAME);

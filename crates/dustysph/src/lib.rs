@@ -17,6 +17,7 @@
 pub mod config;
 pub mod density;
 pub mod domain;
+pub mod drag;
 pub mod driver;
 pub mod engine;
 pub mod eos;

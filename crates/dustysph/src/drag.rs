@@ -1,0 +1,408 @@
+//! Gas–dust drag: stopping times of every regime and the SPH pair drag term.
+//!
+//! Stopping time (PHYSICS.md §2.2, two-fluid convention of Laibe & Price 2012a and Phantom):
+//! `t_s = ρ_g ρ_d / (K (ρ_g + ρ_d))`, the e-folding time of `Δv` in a uniform mixture.
+//!
+//! Regimes (§3; Weidenschilling 1977; Laibe & Price 2012b; Phantom `dust.f90`):
+//! * `constant_k`: `t_s = ρ_g ρ_d / (K ρ)`; `constant_ts`: `t_s` given;
+//! * Epstein (`s < 9λ/4`), with Kwok's (1975) supersonic correction:
+//!   `t_s = ρ_s s / (ρ v_th f)`, `v_th = p c_iso` (`p = sqrt(8/π)` physically, 1 in the
+//!   original code's sound-speed form), `f = sqrt(1 + 9π/128 Δv²/c_iso²)`;
+//! * Stokes, with `λ = s_eff/ρ_g` (Phantom's `s_eff = 5π/(64√2) · 2 m_p/σ_H2`),
+//!   `ν_mol = λ v_th / 2`, `Re = 2 s Δv / ν_mol`:
+//!   `Re ≤ 1: t_s = 2 ρ_s s² / (9 ν_mol ρ)`, `1 < Re ≤ 800: t_s = ρ_s s Re^0.6 / (9 ρ Δv)`,
+//!   `Re > 800: t_s = ρ_s s / (0.163075 ρ Δv)` (`0.163075 = (3/8) 24 / 800^0.6`, continuous).
+//!
+//! Here `ρ = ρ_g + ρ_d`, `Δv = |v_aj · r̂_aj|` is the pair-projected relative speed and
+//! `c_iso` the gas isothermal sound speed (`c_s/√γ` for adiabatic gas, §11 item 3).
+//!
+//! SPH drag (§2.3; Laibe & Price 2012a eqs. 43–45; Phantom `force.F90`), for the pair (a, j):
+//! `a_a = -ν Σ_j m_j (v_aj·r̂) r̂ D_aj / ((ρ_a + ρ_j) t_s,aj)`, the same with a ↔ j for the dust,
+//! gas heating `du_a/dt = ν Σ_j m_j (v_aj·r̂)² D_aj / ((ρ_a + ρ_j) t_s,aj)`, ν = 3 dimensions,
+//! `D_aj` the double-hump drag kernel ([`Kernel::drag`]) at `h = max(h_a, h_j)`, the same for both
+//! members of the pair. Momentum and angular momentum are conserved pair by pair, and kinetic +
+//! thermal energy exactly (§2.4).
+
+use crate::kernel::Kernel;
+use crate::vec3::Vec3;
+use serde::{Deserialize, Serialize};
+
+/// The drag law (`dust.drag`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DragLaw {
+    /// No drag.
+    Off,
+    /// Constant drag coefficient K (tests).
+    ConstantK,
+    /// Constant stopping time (tests).
+    ConstantTs,
+    /// Epstein with the Kwok supersonic correction.
+    Epstein,
+    /// Stokes, three Reynolds-number regimes.
+    Stokes,
+    /// Epstein below s = 9λ/4, Stokes above (the physical default).
+    #[default]
+    EpsteinStokes,
+}
+
+/// Which regime gave a stopping time (diagnostics).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Regime {
+    /// Constant K or t_s.
+    Constant,
+    /// Epstein, subsonic (Kwok term below 0.1).
+    Epstein,
+    /// Epstein with a significant Kwok correction.
+    EpsteinSupersonic,
+    /// Stokes, Re ≤ 1.
+    StokesLinear,
+    /// Stokes, 1 < Re ≤ 800.
+    StokesIntermediate,
+    /// Stokes, Re > 800.
+    StokesQuadratic,
+}
+
+/// Drag parameters in code units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DragParams {
+    /// The law.
+    pub law: DragLaw,
+    /// Drag coefficient K for `constant_k` [mass/length³/time].
+    pub k: f64,
+    /// Stopping time for `constant_ts` [time].
+    pub t_s: f64,
+    /// `v_th / c_iso`: sqrt(8/π) physically, 1 in the original code's form.
+    pub epstein_prefactor: f64,
+    /// `s_eff` of the mean free path `λ = s_eff/ρ_g` [mass/length²].
+    pub s_eff: f64,
+}
+
+/// One dust species' grains.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grain {
+    /// Grain radius s [length].
+    pub size: f64,
+    /// Intrinsic (material) density ρ_s [mass/length³].
+    pub density: f64,
+}
+
+/// Phantom's `s_eff = (5π/(64√2)) · 2 m_p / σ_H2` in g/cm² (`init_drag`, PHYSICS.md §3.2).
+pub const S_EFF_CGS: f64 =
+    5.0 * std::f64::consts::PI / (64.0 * std::f64::consts::SQRT_2) * 2.0 * 1.67262158e-24 / 2.367e-15;
+
+/// Kwok (1975) factor `sqrt(1 + 9π/128 Δv²/c_iso²)`.
+#[inline]
+pub fn kwok_factor(dv: f64, c_iso: f64) -> f64 {
+    (1.0 + 9.0 * std::f64::consts::PI / 128.0 * dv * dv / (c_iso * c_iso)).sqrt()
+}
+
+/// Stopping time `t_s` [time] of a gas–dust pair and the regime that gave it.
+pub fn stopping_time(prm: &DragParams, grain: &Grain, rho_g: f64, rho_d: f64, c_iso: f64, dv: f64) -> (f64, Regime) {
+    let rho = rho_g + rho_d;
+    match prm.law {
+        DragLaw::Off => (f64::INFINITY, Regime::Constant),
+        DragLaw::ConstantK => (rho_g * rho_d / (prm.k * rho), Regime::Constant),
+        DragLaw::ConstantTs => (prm.t_s, Regime::Constant),
+        DragLaw::Epstein => epstein(prm, grain, rho, c_iso, dv),
+        DragLaw::Stokes => stokes(prm, grain, rho_g, rho, c_iso, dv),
+        DragLaw::EpsteinStokes => {
+            let lambda = prm.s_eff / rho_g;
+            if grain.size < 2.25 * lambda {
+                epstein(prm, grain, rho, c_iso, dv)
+            } else {
+                stokes(prm, grain, rho_g, rho, c_iso, dv)
+            }
+        }
+    }
+}
+
+fn epstein(prm: &DragParams, grain: &Grain, rho: f64, c_iso: f64, dv: f64) -> (f64, Regime) {
+    let f = kwok_factor(dv, c_iso);
+    let v_th = prm.epstein_prefactor * c_iso;
+    let regime = if f * f - 1.0 > 0.1 { Regime::EpsteinSupersonic } else { Regime::Epstein };
+    (grain.density * grain.size / (rho * v_th * f), regime)
+}
+
+fn stokes(prm: &DragParams, grain: &Grain, rho_g: f64, rho: f64, c_iso: f64, dv: f64) -> (f64, Regime) {
+    let lambda = prm.s_eff / rho_g;
+    let nu_mol = 0.5 * lambda * prm.epstein_prefactor * c_iso;
+    let re = 2.0 * grain.size * dv / nu_mol;
+    let (rs, s) = (grain.density, grain.size);
+    if re <= 1.0 {
+        (2.0 * rs * s * s / (9.0 * nu_mol * rho), Regime::StokesLinear)
+    } else if re <= 800.0 {
+        (rs * s * re.powf(0.6) / (9.0 * rho * dv), Regime::StokesIntermediate)
+    } else {
+        (rs * s / (0.163075 * rho * dv), Regime::StokesQuadratic)
+    }
+}
+
+/// What the drag loop needs to know about one particle of either phase.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DragView {
+    /// Position (periodic image applied) [length].
+    pub x: Vec3,
+    /// Velocity [length/time].
+    pub v: Vec3,
+    /// Mass [mass].
+    pub m: f64,
+    /// Smoothing length [length].
+    pub h: f64,
+    /// Density of its own phase [mass/length³].
+    pub rho: f64,
+    /// Isothermal sound speed of the gas (gas particles only) [velocity].
+    pub c_iso: f64,
+}
+
+/// Drag sums of one particle over its partners of the other phase.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DragSums {
+    /// Drag acceleration [length/time²].
+    pub a: Vec3,
+    /// Drag heating (gas particles) [energy/mass/time].
+    pub du_dt: f64,
+    /// Smallest pair stopping time [time] (infinite without partners).
+    pub t_s_min: f64,
+}
+
+/// Explicit drag on particle `a` from partners `nb` of the other phase; `a_is_gas` says which
+/// member of each pair is the gas (its density and sound speed enter t_s).
+#[inline]
+pub fn drag_sums<'a, K: Kernel>(
+    a: &DragView,
+    nb: impl IntoIterator<Item = &'a DragView>,
+    a_is_gas: bool,
+    grain: &Grain,
+    prm: &DragParams,
+) -> DragSums {
+    let mut s = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
+    for b in nb {
+        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
+        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let h = a.h.max(b.h);
+        if r2 == 0.0 || r2 >= (K::SUPPORT * h).powi(2) {
+            continue; // D(0) = 0: coincident pairs exert no drag
+        }
+        let r = r2.sqrt();
+        let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
+        let w = (a.v[0] - b.v[0]) * rhat[0] + (a.v[1] - b.v[1]) * rhat[1] + (a.v[2] - b.v[2]) * rhat[2];
+        let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
+        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, w.abs());
+        s.t_s_min = s.t_s_min.min(t_s);
+        // ν m_b D_ab / ((ρ_a + ρ_b) t_s), ν = 3
+        let coef = 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s);
+        for d in 0..3 {
+            s.a[d] -= coef * w * rhat[d];
+        }
+        if a_is_gas {
+            s.du_dt += coef * w * w;
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::{Cubic, Quintic};
+    use std::f64::consts::PI;
+
+    fn params(law: DragLaw) -> DragParams {
+        DragParams { law, k: 0.35, t_s: 0.1, epstein_prefactor: (8.0 / PI).sqrt(), s_eff: S_EFF_CGS }
+    }
+
+    /// erf by Abramowitz & Stegun 7.1.26 is too coarse; use a series/continued fraction.
+    fn erf(x: f64) -> f64 {
+        // series for |x| < 3, asymptotic complement above
+        if x.abs() < 3.0 {
+            let mut sum = x;
+            let mut term = x;
+            for n in 1..200 {
+                term *= -x * x / n as f64;
+                sum += term / (2 * n + 1) as f64;
+            }
+            2.0 / PI.sqrt() * sum
+        } else {
+            let mut t = 1.0;
+            let mut sum = 1.0;
+            for n in 1..10 {
+                t *= -((2 * n - 1) as f64) / (2.0 * x * x);
+                sum += t;
+            }
+            1.0 - (-x * x).exp() / (x * PI.sqrt()) * sum
+        }
+    }
+
+    /// RMS over 0 < Δv/c ≤ 10 of Kwok's t_s/t_s(0) against the exact free-molecular value
+    /// `prefactor / (ψ H(ψ))` (PHYSICS.md §3.1).
+    fn kwok_rms(prefactor: f64) -> f64 {
+        let prm = params(DragLaw::Epstein);
+        let grain = Grain { size: 0.1, density: 1.0 };
+        let (rho_g, c) = (1e-13, 1.0);
+        let t0 = stopping_time(&prm, &grain, rho_g, 0.0, c, 0.0).0;
+        let (mut sum, n) = (0.0, 1000);
+        for i in 1..=n {
+            let dv = 10.0 * c * i as f64 / n as f64;
+            let psi = dv / (std::f64::consts::SQRT_2 * c);
+            let hh = (1.0 / psi + 0.5 / psi.powi(3)) * (-psi * psi).exp()
+                + (1.0 + 1.0 / (psi * psi) - 0.25 / psi.powi(4)) * PI.sqrt() * erf(psi);
+            let exact = prefactor / (psi * hh);
+            let kwok = stopping_time(&prm, &grain, rho_g, 0.0, c, dv).0 / t0;
+            sum += (kwok - exact).powi(2);
+        }
+        (sum / n as f64).sqrt()
+    }
+
+    /// Supersonic Epstein: Kwok's interpolation against the exact free-molecular drag at Mach
+    /// 0–10. Phantom's bound 3.9e-3 holds against Phantom's reference, whose prefactor
+    /// `20/(3 sqrt(2π))` is 0.27% below the exact 8/3 (measured 3.87e-3); against the exact
+    /// reference Kwok's formula deviates by 5.03e-3 RMS (measured), bounded here at 5.1e-3.
+    #[test]
+    fn kwok_against_exact_epstein() {
+        let phantom = kwok_rms(20.0 / (3.0 * (2.0 * PI).sqrt()));
+        assert!(phantom < 3.9e-3, "rms against Phantom's reference {phantom}");
+        let exact = kwok_rms(8.0 / 3.0);
+        assert!(exact < 5.1e-3, "rms against the exact reference {exact}");
+        let c = 1.0;
+        let prm = params(DragLaw::Epstein);
+        let grain = Grain { size: 0.1, density: 1.0 };
+        // and the limits: Kwok factor 1 at rest, supersonic limit π s² ρ |Δv|² (§3.1)
+        assert_eq!(kwok_factor(0.0, c), 1.0);
+        let dv = 1e4;
+        let t_s = stopping_time(&prm, &grain, 1.0, 0.0, c, dv).0;
+        let force_per_mass = dv / t_s; // single grain: F/m_gr with rho = rho_g
+        let m_gr = 4.0 / 3.0 * PI * grain.size.powi(3) * grain.density;
+        let limit = PI * grain.size.powi(2) * dv * dv / m_gr;
+        assert!((force_per_mass / limit - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn epstein_prefactor_and_two_fluid_density() {
+        let grain = Grain { size: 0.1, density: 3.0 };
+        let mut prm = params(DragLaw::Epstein);
+        let t_phys = stopping_time(&prm, &grain, 1e-10, 1e-12, 1e4, 0.0).0;
+        assert!((t_phys - 3.0 * 0.1 / ((1e-10 + 1e-12) * (8.0 / PI).sqrt() * 1e4)).abs() < 1e-12 * t_phys);
+        prm.epstein_prefactor = 1.0;
+        let t_legacy = stopping_time(&prm, &grain, 1e-10, 1e-12, 1e4, 0.0).0;
+        assert!((t_legacy / t_phys - (8.0 / PI).sqrt()).abs() < 1e-12);
+        let k = params(DragLaw::ConstantK);
+        assert!((stopping_time(&k, &grain, 1.0, 1.0, 1.0, 0.0).0 - 1.0 / 0.7).abs() < 1e-15);
+    }
+
+    /// Continuity across s = 9λ/4 on Phantom's grid (§3.3): neighbouring sizes on a 1001-point
+    /// log grid change t_s by less than 6.3%.
+    #[test]
+    fn epstein_stokes_continuity() {
+        let prm = params(DragLaw::EpsteinStokes);
+        let c = 0.6e5;
+        let (mut saw_epstein, mut saw_stokes) = (false, false);
+        for k in 0..11 {
+            let rho_g = 10f64.powf(-19.0 + k as f64);
+            let mut prev: Option<f64> = None;
+            for i in 0..1001 {
+                let s = 10f64.powf(-6.0 + 14.0 * i as f64 / 1000.0);
+                let (t, r) = stopping_time(&prm, &Grain { size: s, density: 1.0 }, rho_g, 0.0, c, 0.01 * c);
+                saw_epstein |= r == Regime::Epstein;
+                saw_stokes |= r == Regime::StokesLinear;
+                if let Some(p) = prev {
+                    // Phantom's measure: |Δt_s| / max; the smooth s² growth of linear Stokes
+                    // drag between grid points is itself 6.25%
+                    assert!((t - p).abs() / t.max(p) < 6.3e-2, "jump at s = {s}, rho = {rho_g}: {p} -> {t}");
+                }
+                prev = Some(t);
+            }
+        }
+        assert!(saw_epstein && saw_stokes, "both regimes on the grid");
+        // at the switch itself the two laws agree (4s/(9λ) = 1, §3.3)
+        let rho_g = 1e-12;
+        let s = 2.25 * S_EFF_CGS / rho_g;
+        let grain = Grain { size: s, density: 1.0 };
+        let e = epstein(&prm, &grain, rho_g, c, 1e-6 * c).0;
+        let st = stokes(&prm, &grain, rho_g, rho_g, c, 1e-6 * c).0;
+        assert!((e / st - 1.0).abs() < 1e-9, "Epstein {e} vs Stokes {st} at s = 9 lambda / 4");
+    }
+
+    /// Each Stokes branch against its formula, at Reynolds numbers inside it.
+    #[test]
+    fn stokes_branches() {
+        let prm = params(DragLaw::Stokes);
+        let (rho_g, c) = (1e-9, 1e4);
+        let lambda = S_EFF_CGS / rho_g;
+        let nu = 0.5 * lambda * (8.0 / PI).sqrt() * c;
+        let grain = Grain { size: 100.0, density: 2.0 };
+        for (re, regime) in
+            [(0.5, Regime::StokesLinear), (30.0, Regime::StokesIntermediate), (5000.0, Regime::StokesQuadratic)]
+        {
+            let dv = re * nu / (2.0 * grain.size);
+            let (t, r) = stopping_time(&prm, &grain, rho_g, 0.0, c, dv);
+            assert_eq!(r, regime);
+            // T_s = 8 ρ_s s / (3 C_D ρ |Δv|), C_D = 24/Re, 24 Re^-0.6, 0.4349
+            let cd: f64 = if re <= 1.0 {
+                24.0 / re
+            } else if re <= 800.0 {
+                24.0 * re.powf(-0.6)
+            } else {
+                24.0 * 800f64.powf(-0.6)
+            };
+            let expect = 8.0 * grain.density * grain.size / (3.0 * cd * rho_g * dv);
+            assert!((t / expect - 1.0).abs() < 1e-4, "Re = {re}: {t} vs {expect}");
+        }
+        // continuity at Re = 1 and Re = 800
+        for re in [1.0, 800.0] {
+            let dv = re * nu / (2.0 * grain.size);
+            let below = stopping_time(&prm, &grain, rho_g, 0.0, c, dv * (1.0 - 1e-9)).0;
+            let above = stopping_time(&prm, &grain, rho_g, 0.0, c, dv * (1.0 + 1e-9)).0;
+            assert!((below / above - 1.0).abs() < 1e-3, "Re = {re}: {below} vs {above}");
+        }
+    }
+
+    fn dv(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64) -> DragView {
+        DragView { x, v, m, h, rho, c_iso: 0.7 }
+    }
+
+    /// Pair drag: equal and opposite central forces; kinetic energy lost = heat gained.
+    #[test]
+    fn pair_drag_conserves() {
+        for law in [DragLaw::ConstantK, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes] {
+            let prm = DragParams { s_eff: 1e-3, ..params(law) };
+            let grain = Grain { size: 0.01, density: 3.0 };
+            let g = dv([0.1, 0.2, 0.0], [1.0, -0.3, 0.2], 0.7, 0.5, 1.3);
+            let d = dv([0.3, -0.1, 0.25], [-0.4, 0.1, 0.9], 0.2, 0.4, 0.6);
+            let sg = drag_sums::<Cubic>(&g, &[d], true, &grain, &prm);
+            let sd = drag_sums::<Cubic>(&d, &[g], false, &grain, &prm);
+            for k in 0..3 {
+                assert!((g.m * sg.a[k] + d.m * sd.a[k]).abs() < 1e-15, "{law:?}");
+            }
+            let de_kin = g.m * crate::vec3::dot(g.v, sg.a) + d.m * crate::vec3::dot(d.v, sd.a);
+            assert!(de_kin < 0.0);
+            assert!((de_kin + g.m * sg.du_dt).abs() < 1e-14, "{law:?} energy");
+            assert_eq!(sd.du_dt, 0.0);
+            assert_eq!(sg.t_s_min, sd.t_s_min);
+        }
+    }
+
+    /// The drag sum over a lattice of partners converges to K Δv / ρ_g (the factor ν = 3 and the
+    /// kernel normalisation).
+    #[test]
+    fn lattice_sum_gives_continuum_drag() {
+        let prm = params(DragLaw::ConstantK);
+        let grain = Grain { size: 1.0, density: 1.0 };
+        let (rho_g, rho_d) = (1.0, 0.5);
+        let h = 1.5;
+        let mut nb = Vec::new();
+        for i in -8..=8 {
+            for j in -8..=8 {
+                for k in -8..=8 {
+                    let x = [i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5];
+                    nb.push(DragView { x, v: [0.0; 3], m: rho_d, h, rho: rho_d, c_iso: 1.0 });
+                }
+            }
+        }
+        let g = DragView { x: [0.0; 3], v: [0.01, 0.0, 0.0], m: 1.0, h, rho: rho_g, c_iso: 1.0 };
+        let s = drag_sums::<Quintic>(&g, &nb, true, &grain, &prm);
+        let expect = -prm.k * 0.01 / rho_g;
+        assert!((s.a[0] / expect - 1.0).abs() < 2e-3, "{} vs {expect}", s.a[0]);
+        assert!(s.a[1].abs() < 1e-12 && s.a[2].abs() < 1e-12);
+    }
+}
