@@ -8,6 +8,7 @@
 //! Values are TOML. A dimensional value may be a bare number (code units) or a string with
 //! units, e.g. `t_end = "1000 yr"` (see [`crate::units`]).
 
+use crate::drag::{DragLaw, DragParams, Grain, S_EFF_CGS};
 use crate::eos::{Eos, RadiusKind};
 use crate::hydro::{HydroParams, Viscosity};
 use crate::kernel::KernelChoice;
@@ -263,8 +264,18 @@ pub enum ConstantsKind {
 pub enum Lattice {
     /// Simple cubic.
     Cubic,
-    /// Face-centred cubic (close packed).
+    /// Hexagonal close packed (Phantom's `closepacked`).
     ClosePacked,
+    /// Face-centred cubic.
+    Fcc,
+}
+
+/// How the drag is integrated in time (`dust.integration`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DragIntegration {
+    /// Explicit pair drag in the leapfrog, with the time step limited to 0.9 t_s.
+    Explicit,
 }
 
 /// The built-in setups.
@@ -277,6 +288,8 @@ pub enum SetupName {
     Sedov,
     /// Uniform periodic box.
     Uniform,
+    /// Uniform gas and dust with a relative velocity (Laibe & Price 2011).
+    Dustybox,
 }
 
 enum_config_value!(
@@ -294,8 +307,64 @@ enum_config_value!(Viscosity, [Viscosity::SignalVelocity, Viscosity::MonaghanGin
 enum_config_value!(EosKind, [EosKind::Isothermal, EosKind::LocallyIsothermal, EosKind::Adiabatic]);
 enum_config_value!(RadiusKind, [RadiusKind::Cylindrical, RadiusKind::Spherical]);
 enum_config_value!(ConstantsKind, [ConstantsKind::Phantom, ConstantsKind::Codata]);
-enum_config_value!(Lattice, [Lattice::Cubic, Lattice::ClosePacked]);
-enum_config_value!(SetupName, [SetupName::Sod, SetupName::Sedov, SetupName::Uniform]);
+enum_config_value!(Lattice, [Lattice::Cubic, Lattice::ClosePacked, Lattice::Fcc]);
+enum_config_value!(SetupName, [SetupName::Sod, SetupName::Sedov, SetupName::Uniform, SetupName::Dustybox]);
+enum_config_value!(
+    DragLaw,
+    [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
+);
+enum_config_value!(DragIntegration, [DragIntegration::Explicit]);
+
+/// One dust species (`[[dust.species]]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SpeciesConfig {
+    /// Grain radius s [code length; e.g. "1 mm"].
+    pub grain_size: f64,
+    /// Intrinsic grain density [code density]; unset: `dust.grain_density`.
+    pub grain_density: Option<f64>,
+}
+
+impl ConfigValue for Vec<SpeciesConfig> {
+    fn from_toml(v: &toml::Value, _: Dim, units: &UnitSystem) -> Result<Self, String> {
+        let arr = v.as_array().ok_or("expected an array of tables such as [{ grain_size = \"1 mm\" }]")?;
+        arr.iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let t = t.as_table().ok_or(format!("species {i}: expected a table"))?;
+                let mut sp = SpeciesConfig { grain_size: f64::NAN, grain_density: None };
+                for (k, val) in t {
+                    match k.as_str() {
+                        "grain_size" => sp.grain_size = f64::from_toml(val, Dim::LENGTH, units)?,
+                        "grain_density" => sp.grain_density = Some(f64::from_toml(val, Dim::DENSITY, units)?),
+                        other => return Err(format!("species {i}: unknown key `{other}` (grain_size, grain_density)")),
+                    }
+                }
+                if !(sp.grain_size > 0.0 && sp.grain_size.is_finite()) {
+                    return Err(format!("species {i}: grain_size must be given and > 0"));
+                }
+                if sp.grain_density.is_some_and(|d| d <= 0.0 || d.is_nan()) {
+                    return Err(format!("species {i}: grain_density must be > 0"));
+                }
+                Ok(sp)
+            })
+            .collect()
+    }
+    fn to_toml(&self) -> Option<String> {
+        let items: Vec<String> = self
+            .iter()
+            .map(|sp| match sp.grain_density {
+                Some(d) => {
+                    format!("{{ grain_size = {}, grain_density = {} }}", float_text(sp.grain_size), float_text(d))
+                }
+                None => format!("{{ grain_size = {} }}", float_text(sp.grain_size)),
+            })
+            .collect();
+        Some(format!("[{}]", items.join(", ")))
+    }
+    fn kind() -> String {
+        "array of { grain_size, grain_density (optional) } tables".into()
+    }
+}
 
 /// Description of one key.
 #[derive(Clone, Debug)]
@@ -418,7 +487,7 @@ config_section! {
     SetupConfig "setup" {
         /// Which built-in setup builds the initial conditions.
         name: SetupName = SetupName::Sod, "", Dim::NONE, Range::ANY;
-        /// Particles across x in the densest region of a lattice setup (close_packed: rounded down to even).
+        /// Particles across x in the densest region of a lattice setup (fcc: rounded down to even).
         nx: usize = 64, "", Dim::NONE, Range::within(4.0, 4096.0);
         /// Particle lattice.
         lattice: Lattice = Lattice::Cubic, "", Dim::NONE, Range::ANY;
@@ -444,6 +513,10 @@ config_section! {
         v_rms: f64 = 0.0, "code velocity", Dim::VELOCITY, Range::ge(0.0);
         /// (uniform) seed of the random velocities.
         seed: usize = 1, "", Dim::NONE, Range::ANY;
+        /// (dust setups) dust-to-gas mass ratio, shared equally between the species.
+        dust_to_gas: f64 = 0.01, "", Dim::NONE, Range::ge(0.0);
+        /// (dustybox) initial dust velocity along x (the gas starts at rest).
+        dv0: f64 = 1.0, "code velocity", Dim::VELOCITY, Range::ANY;
     }
 }
 
@@ -496,6 +569,26 @@ config_section! {
 }
 
 config_section! {
+    /// Dust as particles, coupled to the gas by drag (two-fluid; Laibe & Price 2012a,b).
+    DustConfig "dust" {
+        /// Drag law: off, constant_k, constant_ts, epstein, stokes, epstein_stokes.
+        drag: DragLaw = DragLaw::EpsteinStokes, "", Dim::NONE, Range::ANY;
+        /// Time integration of the drag.
+        integration: DragIntegration = DragIntegration::Explicit, "", Dim::NONE, Range::ANY;
+        /// Drag coefficient K (constant_k).
+        K: f64 = 1.0, "code mass/length^3/time", Dim { l: -3, m: 1, t: -1 }, Range::gt(0.0);
+        /// Stopping time t_s = rho_g rho_d / (K (rho_g + rho_d)) (constant_ts).
+        t_s: f64 = 0.1, "code time", Dim::TIME, Range::gt(0.0);
+        /// Intrinsic grain density of species that give none; unset: 3 g/cm^3 (Phantom's default).
+        grain_density: Option<f64> = None, "code density", Dim::DENSITY, Range::gt(0.0);
+        /// Epstein v_th / c_iso: sqrt(8/pi) = 1.5957691216057308 (physical) or 1 (the original code's form).
+        epstein_prefactor: f64 = (8.0 / std::f64::consts::PI).sqrt(), "", Dim::NONE, Range::above_upto(0.0, 10.0);
+        /// Dust species, e.g. [{ grain_size = "1 mm" }, { grain_size = "1 cm", grain_density = "2.4 g/cm^3" }].
+        species: Vec<SpeciesConfig> = Vec::new(), "", Dim::NONE, Range::ANY;
+    }
+}
+
+config_section! {
     /// Time stepping (global KDK leapfrog).
     TimestepConfig "timestep" {
         /// Courant number.
@@ -529,6 +622,8 @@ pub struct Config {
     pub eos: EosConfig,
     /// `[timestep]`.
     pub timestep: TimestepConfig,
+    /// `[dust]`.
+    pub dust: DustConfig,
 }
 
 /// Apply `f` to every section as (key, doc, fields, getter) — the one list of sections.
@@ -541,11 +636,12 @@ macro_rules! for_each_section {
         $f(&$cfg.viscosity);
         $f(&$cfg.eos);
         $f(&$cfg.timestep);
+        $f(&$cfg.dust);
     }};
 }
 
 /// Names of all sections.
-pub const SECTIONS: [&str; 7] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep"];
+pub const SECTIONS: [&str; 8] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep", "dust"];
 
 /// Levenshtein distance, for "did you mean" suggestions.
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -591,6 +687,7 @@ impl Config {
         collect(fields_of(&cfg.viscosity));
         collect(fields_of(&cfg.eos));
         collect(fields_of(&cfg.timestep));
+        collect(fields_of(&cfg.dust));
         keys
     }
 
@@ -657,6 +754,7 @@ impl Config {
         apply_section(&mut self.viscosity, sub("viscosity"), &units, &all)?;
         apply_section(&mut self.eos, sub("eos"), &units, &all)?;
         apply_section(&mut self.timestep, sub("timestep"), &units, &all)?;
+        apply_section(&mut self.dust, sub("dust"), &units, &all)?;
         self.validate()
     }
 
@@ -688,6 +786,32 @@ impl Config {
             }
             EosKind::Adiabatic => Eos::Adiabatic { gamma: self.eos.gamma },
         }
+    }
+
+    /// Drag parameters in code units.
+    pub fn drag_params(&self) -> DragParams {
+        let units = self.unit_system().expect("validated units");
+        DragParams {
+            law: self.dust.drag,
+            k: self.dust.K,
+            t_s: self.dust.t_s,
+            epstein_prefactor: self.dust.epstein_prefactor,
+            s_eff: S_EFF_CGS / (units.umass / (units.udist * units.udist)),
+        }
+    }
+
+    /// The grains of each dust species, in code units.
+    pub fn grains(&self) -> Vec<Grain> {
+        let units = self.unit_system().expect("validated units");
+        let default_density = 3.0 / units.cgs_per_code(Dim::DENSITY);
+        self.dust
+            .species
+            .iter()
+            .map(|sp| Grain {
+                size: sp.grain_size,
+                density: sp.grain_density.or(self.dust.grain_density).unwrap_or(default_density),
+            })
+            .collect()
     }
 
     /// Parameters of the force loop.
@@ -740,6 +864,7 @@ impl Config {
         write(&self.viscosity, &defaults.viscosity);
         write(&self.eos, &defaults.eos);
         write(&self.timestep, &defaults.timestep);
+        write(&self.dust, &defaults.dust);
         out
     }
 

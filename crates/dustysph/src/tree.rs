@@ -346,14 +346,33 @@ impl Tree {
         domain: &Domain,
         out: &mut Candidates,
     ) {
-        out.clear();
         let ln = &self.nodes[leaf];
+        self.candidates_near_box(ln.lo, ln.hi, radius, reach, x, h, domain, out);
+    }
+
+    /// Candidate neighbours of the box `[lo, hi]`, which may come from another tree (a group of
+    /// gas particles querying a dust tree), with the rules of [`Tree::candidates`].
+    pub fn candidates_near_box(
+        &self,
+        lo: Vec3,
+        hi: Vec3,
+        radius: f64,
+        reach: Reach,
+        x: &[Vec3],
+        h: &[f64],
+        domain: &Domain,
+        out: &mut Candidates,
+    ) {
+        out.clear();
+        if self.nodes.is_empty() {
+            return;
+        }
         let root = &self.nodes[0];
         let mut stack = std::mem::take(&mut out.stack);
         for shift in domain.image_shifts() {
-            // walking with the leaf box moved by -shift is walking nodes moved by +shift
-            let llo = [ln.lo[0] - shift[0], ln.lo[1] - shift[1], ln.lo[2] - shift[2]];
-            let lhi = [ln.hi[0] - shift[0], ln.hi[1] - shift[1], ln.hi[2] - shift[2]];
+            // walking with the query box moved by -shift is walking nodes moved by +shift
+            let llo = [lo[0] - shift[0], lo[1] - shift[1], lo[2] - shift[2]];
+            let lhi = [hi[0] - shift[0], hi[1] - shift[1], hi[2] - shift[2]];
             let node_radius = |n: &Node| match reach {
                 Reach::Gather => radius,
                 Reach::Symmetric { support } => radius.max(support * n.h_max),

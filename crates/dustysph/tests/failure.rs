@@ -15,7 +15,8 @@ fn nan_stops_the_run_after_a_final_snapshot() {
     let dir = std::env::temp_dir().join(format!("dustysph-nan-{}", std::process::id()));
     let err = driver::run(&mut sim, &dir, |_| {}).unwrap_err();
     match &err {
-        RunError::Engine { error: EngineError::NonFinite { id, quantity, step }, snapshot: Some(s) } => {
+        RunError::Engine { error: EngineError::NonFinite { id, phase, quantity, step }, snapshot: Some(s) } => {
+            assert_eq!(phase, "gas");
             assert_eq!(*id, 17);
             assert_eq!(*quantity, "velocity");
             assert_eq!(*step, 0);

@@ -4,6 +4,7 @@
 //! [`InitialConditions`] from a resolved config. Setups are pure: no threads, no files.
 //! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
 
+pub mod dustybox;
 pub mod lattice;
 pub mod sedov;
 pub mod sod;
@@ -18,6 +19,8 @@ use crate::particles::Particles;
 pub struct InitialConditions {
     /// The gas particles.
     pub particles: Particles,
+    /// The dust particles of each species, in `dust.species` order.
+    pub dust: Vec<Particles>,
     /// The box and its periodicity.
     pub domain: Domain,
 }
@@ -37,7 +40,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 3] = [
+pub const REGISTRY: [SetupEntry; 4] = [
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",
@@ -58,6 +61,13 @@ pub const REGISTRY: [SetupEntry; 3] = [
         summary: "relaxed uniform periodic box of gas, for benchmarks and conservation tests",
         defaults: uniform::defaults,
         build: uniform::build,
+    },
+    SetupEntry {
+        name: SetupName::Dustybox,
+        key: "dustybox",
+        summary: "uniform gas and dust with a relative velocity, any number of species (exact exponential decay)",
+        defaults: dustybox::defaults,
+        build: dustybox::build,
     },
 ];
 

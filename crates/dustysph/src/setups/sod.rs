@@ -22,7 +22,7 @@ pub fn defaults(cfg: &mut Config) {
     cfg.setup.nx = 64;
     // a cubic lattice stretched along x by the rarefaction biases the SPH density by ~10% in the
     // star region (h < the x spacing); the close-packed lattice does not (measured, see tests/sod.rs)
-    cfg.setup.lattice = Lattice::ClosePacked;
+    cfg.setup.lattice = Lattice::Fcc;
     cfg.setup.cross_section = 8;
     cfg.eos.r#type = EosKind::Adiabatic;
     cfg.eos.gamma = 5.0 / 3.0;
@@ -74,7 +74,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     add_side(x_lo, 0.0, s.nx + nb, s.rho_left, s.p_left);
     add_side(0.0, x_hi, n_r + nb, s.rho_right, s.p_right);
     let domain = Domain { lo: [x_lo, 0.0, 0.0], hi: [x_hi, width, width], periodic: [false, true, true] };
-    Ok(InitialConditions { particles, domain })
+    Ok(InitialConditions { particles, dust: Vec::new(), domain })
 }
 
 /// L1 norm of the density error against the exact solution at time `t`, over live particles

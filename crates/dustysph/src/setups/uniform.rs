@@ -14,7 +14,7 @@ pub fn defaults(cfg: &mut Config) {
     cfg.run.t_end = 0.1;
     cfg.run.dt_output = 0.05;
     cfg.setup.nx = 32;
-    cfg.setup.lattice = Lattice::ClosePacked;
+    cfg.setup.lattice = Lattice::Fcc;
     cfg.eos.r#type = EosKind::Isothermal;
     cfg.eos.cs0 = 1.0;
 }
@@ -57,5 +57,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let v = [s.v_rms * rng.normal(), s.v_rms * rng.normal(), s.v_rms * rng.normal()];
         particles.push(NewParticle { x, v, m, h: cfg.sph.hfact * vol.cbrt(), u, fixed: false });
     }
-    Ok(InitialConditions { particles, domain: Domain::periodic([-0.5 * l; 3], [0.5 * l; 3]) })
+    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::periodic([-0.5 * l; 3], [0.5 * l; 3]) })
 }

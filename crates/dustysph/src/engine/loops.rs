@@ -1,0 +1,272 @@
+//! The parallel loops over query groups: tree rebuild, density, hydro forces and drag. Each is a
+//! function of the particle data it reads, returning per-particle results in particle order;
+//! the physics of each pair lives in `density`, `hydro` and `drag`.
+
+use super::EngineError;
+use crate::density::{solve_h, DensityError, DensityResult};
+use crate::domain::Domain;
+use crate::drag::{drag_sums, DragParams, DragSums, DragView, Grain};
+use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
+use crate::kernel::Kernel;
+use crate::particles::Particles;
+use crate::tree::{morton_sort, Candidates, Reach, Tree};
+use crate::vec3::Vec3;
+use rayon::prelude::*;
+
+/// Headroom of the density search radius over the group's largest h from the last step.
+const H_SEARCH_MARGIN: f64 = 1.05;
+
+/// A group's candidates in struct-of-arrays form, for a vectorisable distance pass per particle
+/// followed by a branch-free compaction (most candidates of a group are not neighbours of a
+/// given particle, so this pass dominates the cost when written as a branchy loop).
+#[derive(Default)]
+struct CandidateSoa {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    h2: Vec<f64>,
+    m: Vec<f64>,
+    r2: Vec<f64>,
+    selected: Vec<u32>,
+}
+
+impl CandidateSoa {
+    fn load(&mut self, cand: &Candidates, h: &[f64], m: &[f64]) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.h2.clear();
+        self.m.clear();
+        for (&b, p) in cand.idx.iter().zip(&cand.pos) {
+            self.x.push(p[0]);
+            self.y.push(p[1]);
+            self.z.push(p[2]);
+            self.h2.push(h[b as usize] * h[b as usize]);
+            self.m.push(m[b as usize]);
+        }
+        let n = cand.idx.len();
+        self.r2.resize(n, 0.0);
+        self.selected.resize(n, 0);
+    }
+
+    /// Indices (into the candidates) with `r² < r2_max` or `r² < scale_b h_b²`; returns how many
+    /// were written to `selected`, in candidate order.
+    #[inline]
+    fn select(&mut self, xa: Vec3, r2_max: f64, scale_b: f64) -> usize {
+        let n = self.x.len();
+        let (x, y, z, h2, r2) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.h2[..n], &mut self.r2[..n]);
+        for j in 0..n {
+            let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
+            let d2 = dx * dx + dy * dy + dz * dz;
+            // a value that passes the r2_max test exactly when either condition holds
+            r2[j] = if d2 < scale_b * h2[j] { 0.0 } else { d2 };
+        }
+        let mut count = 0;
+        for j in 0..n {
+            self.selected[count] = j as u32;
+            count += usize::from(r2[j] < r2_max);
+        }
+        count
+    }
+}
+
+/// Split `s` into the consecutive pieces that the tree's query groups own.
+fn split_by_groups<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(tree.groups.len());
+    for &l in &tree.groups {
+        let node = &tree.nodes[l as usize];
+        let (head, tail) = s.split_at_mut((node.end - node.start) as usize);
+        out.push(head);
+        s = tail;
+    }
+    out
+}
+
+/// Morton-sort `p` and build its tree.
+pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tree {
+    let (order, keys) = morton_sort(&p.x);
+    p.permute(&order);
+    Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, bucket, group)
+}
+
+/// Density loop: h, ρ, Ω of every particle of one phase, over neighbours of that phase.
+pub(super) fn density_pass<K: Kernel>(
+    p: &mut Particles,
+    tree: &mut Tree,
+    domain: &Domain,
+    h_limit: f64,
+    hfact: f64,
+    tolh: f64,
+) -> Result<(), EngineError> {
+    let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; p.len()];
+    {
+        let p = &*p;
+        let tree = &*tree;
+        let chunks = split_by_groups(&mut out, tree);
+        let failures: Vec<EngineError> = tree
+            .groups
+            .par_iter()
+            .zip(chunks)
+            .map_init(
+                || (Candidates::default(), CandidateSoa::default(), Vec::<Vec3>::new(), Vec::<f64>::new()),
+                |(cand, soa, pos, masses), (&group, chunk)| {
+                    let node = tree.nodes[group as usize];
+                    // headroom: h changes little per step, so one walk usually suffices
+                    let mut h_search = (H_SEARCH_MARGIN * node.h_max).min(h_limit);
+                    loop {
+                        let r_search = K::SUPPORT * h_search;
+                        tree.candidates(group as usize, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
+                        soa.load(cand, &p.h, &p.m);
+                        let mut need: Option<(u64, f64)> = None;
+                        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                            // this particle's neighbours within the search radius, gathered once
+                            // for all Newton-Raphson iterations
+                            let n = soa.select(p.x[a], r_search * r_search, 0.0);
+                            pos.clear();
+                            masses.clear();
+                            for &j in &soa.selected[..n] {
+                                pos.push(cand.pos[j as usize]);
+                                masses.push(soa.m[j as usize]);
+                            }
+                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, pos, masses) {
+                                Ok(r) => chunk[k] = r,
+                                Err(DensityError::NeedsLargerSearch(h)) => {
+                                    if need.is_none_or(|(_, hn)| h > hn) {
+                                        need = Some((p.id[a], h));
+                                    }
+                                }
+                            }
+                        }
+                        match need {
+                            None => return None,
+                            Some((id, h)) if h_search >= h_limit => {
+                                return Some(EngineError::SmoothingLength { id, h, h_limit })
+                            }
+                            Some((_, h)) => h_search = (1.1 * h).min(h_limit),
+                        }
+                    }
+                },
+            )
+            .flatten()
+            .collect();
+        if let Some(e) = failures.into_iter().next() {
+            return Err(e);
+        }
+    }
+    for (i, r) in out.iter().enumerate() {
+        p.h[i] = r.h;
+        p.rho[i] = r.rho;
+        p.omega[i] = r.omega;
+    }
+    // the tree's h_max must bound the new h for the force searches
+    tree.refresh_h_max(&p.h);
+    Ok(())
+}
+
+/// Hydro force loop over the gas: acceleration, du/dt and signal speed of every particle.
+pub(super) fn hydro_pass<K: Kernel>(
+    p: &Particles,
+    tree: &Tree,
+    domain: &Domain,
+    prm: &HydroParams,
+    pressure: &[f64],
+    sound_speed: &[f64],
+) -> Vec<HydroSums> {
+    let views: Vec<HydroView> = (0..p.len())
+        .into_par_iter()
+        .map(|i| {
+            HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i])
+        })
+        .collect();
+    let mut out = vec![HydroSums::default(); p.len()];
+    let chunks = split_by_groups(&mut out, tree);
+    tree.groups.par_iter().zip(chunks).for_each_init(
+        || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
+        |(cand, soa, nb), (&group, chunk)| {
+            let node = tree.nodes[group as usize];
+            let reach = Reach::Symmetric { support: K::SUPPORT };
+            tree.candidates(group as usize, K::SUPPORT * node.h_max, reach, &p.x, &p.h, domain, cand);
+            soa.load(cand, &p.h, &p.m);
+            // the group's candidates, gathered once into a contiguous buffer
+            nb.clear();
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| HydroView { x, ..views[b as usize] }));
+            let support2 = K::SUPPORT * K::SUPPORT;
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                // this particle's interacting neighbours: r < R max(h_a, h_b)
+                let n = soa.select(p.x[a], support2 * p.h[a] * p.h[a], support2);
+                let neighbours = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
+                chunk[k] = force_sums::<K>(&views[a], neighbours, prm);
+            }
+        },
+    );
+    out
+}
+
+/// One phase's particles as seen by the drag loop.
+pub(super) struct DragSide<'a> {
+    pub particles: &'a Particles,
+    pub tree: &'a Tree,
+    /// Isothermal sound speed per particle (gas) or empty (dust).
+    pub c_iso: &'a [f64],
+}
+
+impl DragSide<'_> {
+    fn view(&self, i: usize) -> DragView {
+        let p = self.particles;
+        DragView {
+            x: p.x[i],
+            v: p.v[i],
+            m: p.m[i],
+            h: p.h[i],
+            rho: p.rho[i],
+            c_iso: self.c_iso.get(i).copied().unwrap_or(0.0),
+        }
+    }
+}
+
+/// Drag on every particle of `targets` from the partners in `sources` (the other phase), for
+/// pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3).
+pub(super) fn drag_pass<K: Kernel>(
+    targets: &DragSide,
+    sources: &DragSide,
+    targets_are_gas: bool,
+    domain: &Domain,
+    grain: &Grain,
+    prm: &DragParams,
+) -> Vec<DragSums> {
+    let (tp, sp) = (targets.particles, sources.particles);
+    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
+    let mut out = vec![DragSums { t_s_min: f64::INFINITY, ..Default::default() }; tp.len()];
+    if sp.is_empty() {
+        return out;
+    }
+    let chunks = split_by_groups(&mut out, targets.tree);
+    let tree = targets.tree;
+    tree.groups.par_iter().zip(chunks).for_each_init(
+        || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
+        |(cand, soa, nb), (&group, chunk)| {
+            let node = tree.nodes[group as usize];
+            let reach = Reach::Symmetric { support: K::SUPPORT };
+            sources.tree.candidates_near_box(
+                node.lo,
+                node.hi,
+                K::SUPPORT * node.h_max,
+                reach,
+                &sp.x,
+                &sp.h,
+                domain,
+                cand,
+            );
+            soa.load(cand, &sp.h, &sp.m);
+            nb.clear();
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
+            let support2 = K::SUPPORT * K::SUPPORT;
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
+                let partners = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
+                chunk[k] = drag_sums::<K>(&targets.view(a), partners, targets_are_gas, grain, prm);
+            }
+        },
+    );
+    out
+}

@@ -1,0 +1,570 @@
+//! The engine: owns the particles, the tree and the parallel loops, and advances the system.
+//!
+//! Life of one step (PHYSICS.md §1.7; Phantom `step_leapfrog.f90`), kick–drift–kick leapfrog
+//! written so that velocity-dependent forces (viscosity) see predicted velocities:
+//!
+//! 1. `x ← x + Δt (v + ½Δt a)`, predicted `v* = v + Δt a`, `u* = u + Δt du/dt` (one pass);
+//! 2. rebuild the tree: Morton sort, permute particles, build nodes;
+//!    (the gas and each dust species have a tree of their own);
+//! 3. density loops: h–ρ solve per particle over its group's candidates of the same phase;
+//! 4. ghost: pressure and sound speed from the EOS;
+//! 5. force loops from `(x, v*, u*)`: gas hydro (acceleration, du/dt, signal speed), then drag
+//!    for each dust species, gas ← dust and dust ← gas (explicit, `drag`);
+//! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
+//!    while the correction exceeds `timestep.tolv` (relative to the largest |v|, |u|), take
+//!    `v* = v` and redo 4–6 (Phantom's reversibility iteration): at convergence the energy
+//!    error of velocity-dependent forces telescopes and stays O(Δt²);
+//! 7. next Δt = min over particles of the Courant, force and explicit-drag (0.9 t_s) limits
+//!    (or `dt_fixed`).
+//!
+//! Loops run with rayon over the tree's query groups (nodes of up to `sph.group_size` particles); each particle's result is computed by one task from
+//! its leaf's candidate list in tree order, and every reduction is sequential, so results are
+//! bit-for-bit independent of the number of threads. Individual block steps (a later issue)
+//! will run the same loops over the active leaves only.
+
+mod loops;
+
+use crate::config::{Config, DragIntegration};
+use crate::domain::Domain;
+use crate::drag::{DragLaw, DragParams, DragSums, Grain};
+use crate::eos::Eos;
+use crate::hydro::{HydroParams, HydroSums};
+use crate::particles::Particles;
+use crate::setups::InitialConditions;
+use crate::timestep::{courant_dt, force_dt};
+use crate::tree::{bounding_box, Tree};
+use crate::vec3::{cross, dot, Vec3};
+use loops::DragSide;
+use rayon::prelude::*;
+use std::fmt;
+use std::time::{Duration, Instant};
+
+/// Safety factor of the explicit drag time step, `Δt ≤ 0.9 t_s` (Phantom; PHYSICS.md §2.6).
+pub const DRAG_DT_FACTOR: f64 = 0.9;
+
+/// An error that stops a run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EngineError {
+    /// A NaN or infinity appeared.
+    NonFinite {
+        /// Particle id (unique over gas and dust).
+        id: u64,
+        /// "gas" or "dust species N".
+        phase: String,
+        /// Quantity name.
+        quantity: &'static str,
+        /// Step number.
+        step: u64,
+    },
+    /// The h–ρ solve could not find enough neighbours inside the allowed search radius.
+    SmoothingLength {
+        /// Particle id.
+        id: u64,
+        /// The h it needed.
+        h: f64,
+        /// The largest h allowed (half the smallest periodic box side / kernel support).
+        h_limit: f64,
+    },
+    /// The initial conditions do not match the configuration.
+    Setup(String),
+}
+
+impl fmt::Display for EngineError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EngineError::NonFinite { id, phase, quantity, step } => {
+                write!(f, "non-finite {quantity} of {phase} particle {id} at step {step}")
+            }
+            EngineError::SmoothingLength { id, h, h_limit } => write!(
+                f,
+                "particle {id} needs h = {h:.4e} but at most {h_limit:.4e} is allowed (too few neighbours, or the periodic box is smaller than two kernel radii)"
+            ),
+            EngineError::Setup(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::error::Error for EngineError {}
+
+/// Wall time spent in each loop since the last reset.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoopTimings {
+    /// Tree builds (sort, permute, nodes).
+    pub tree: Duration,
+    /// Density loops.
+    pub density: Duration,
+    /// Hydro force loop.
+    pub force: Duration,
+    /// Drag loops.
+    pub drag: Duration,
+    /// Number of density evaluations timed.
+    pub evaluations: u64,
+}
+
+/// Conserved and monitored totals (gas and dust together unless said otherwise).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Totals {
+    /// Kinetic energy [energy].
+    pub ekin: f64,
+    /// Thermal energy of the gas [energy].
+    pub etherm: f64,
+    /// Linear momentum [mass length/time].
+    pub momentum: Vec3,
+    /// Angular momentum about the origin [mass length²/time].
+    pub angular_momentum: Vec3,
+    /// Maximum gas density.
+    pub rho_max: f64,
+    /// Mean gas density.
+    pub rho_mean: f64,
+    /// rms gas velocity.
+    pub v_rms: f64,
+    /// Centre of mass.
+    pub com: Vec3,
+    /// Total mass.
+    pub mass: f64,
+    /// Mass of each dust species.
+    pub dust_mass: Vec<f64>,
+    /// Momentum of each dust species.
+    pub dust_momentum: Vec<Vec3>,
+}
+
+/// One dust species: its grains, particles and tree.
+pub struct DustSpecies {
+    /// Grain size and material density.
+    pub grain: Grain,
+    /// The dust particles (in tree order).
+    pub particles: Particles,
+    /// Smallest pair stopping time of each particle at the last force evaluation [time].
+    pub t_s: Vec<f64>,
+    tree: Tree,
+}
+
+/// The simulation state: configuration, particles, box, trees and time.
+pub struct Simulation {
+    /// The resolved configuration.
+    pub cfg: Config,
+    /// Gas particles (in tree order).
+    pub particles: Particles,
+    /// Dust species.
+    pub dust: Vec<DustSpecies>,
+    /// The box.
+    pub domain: Domain,
+    /// Equation of state.
+    pub eos: Eos,
+    /// Force-loop parameters.
+    pub hydro: HydroParams,
+    /// Drag parameters.
+    pub drag: DragParams,
+    /// Current time.
+    pub t: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// The time step the criteria allow next.
+    pub dt_next: f64,
+    /// Loop timings.
+    pub timings: LoopTimings,
+    /// Pressure of each gas particle at the last force evaluation.
+    pub pressure: Vec<f64>,
+    /// Sound speed of each gas particle at the last force evaluation.
+    pub sound_speed: Vec<f64>,
+    /// Largest relative change of v (or u) made by the last corrector (PHYSICS.md §1.7 step 5).
+    pub correction_error: f64,
+    /// Force re-evaluations made for `tolv` so far.
+    pub reevaluations: u64,
+    tree: Tree,
+}
+
+/// Drift every movable particle by `dt` with `v + ½ dt a` and predict `v* = v + dt a`.
+fn drift_and_predict(p: &mut Particles, dt: f64, domain: &Domain, evolve_u: bool) {
+    (&mut p.x, &mut p.v, &p.a, &p.fixed).into_par_iter().for_each(|(x, v, a, &fixed)| {
+        if !fixed {
+            for d in 0..3 {
+                x[d] += dt * (v[d] + 0.5 * dt * a[d]);
+                v[d] += dt * a[d];
+            }
+            *x = domain.wrap(*x);
+        }
+    });
+    if evolve_u {
+        (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
+            if !fixed {
+                *u += dt * du;
+            }
+        });
+    }
+}
+
+/// What the corrector changed, for the tolv test.
+#[derive(Default)]
+struct Correction {
+    dv_max: f64,
+    v_max: f64,
+    du_max: f64,
+    u_max: f64,
+}
+
+impl Correction {
+    fn error(&self) -> f64 {
+        let rel = |d: f64, scale: f64| if scale > 0.0 { d / scale } else { 0.0 };
+        rel(self.dv_max, self.v_max).max(rel(self.du_max, self.u_max))
+    }
+}
+
+/// Store new accelerations (and du/dt) of one phase, correcting predicted v and u (step 6).
+fn apply_accelerations(
+    p: &mut Particles,
+    a_new: &[Vec3],
+    du_new: Option<&[f64]>,
+    correct: Option<f64>,
+    c: &mut Correction,
+) {
+    for i in 0..p.len() {
+        if p.fixed[i] {
+            p.a[i] = [0.0; 3];
+            p.du_dt[i] = 0.0;
+            continue;
+        }
+        if let Some(dt) = correct {
+            let mut dv2 = 0.0;
+            for d in 0..3 {
+                let dv = 0.5 * dt * (a_new[i][d] - p.a[i][d]);
+                p.v[i][d] += dv;
+                dv2 += dv * dv;
+            }
+            c.dv_max = c.dv_max.max(dv2.sqrt());
+            c.v_max = c.v_max.max(dot(p.v[i], p.v[i]).sqrt());
+            if let Some(du) = du_new {
+                let d = 0.5 * dt * (du[i] - p.du_dt[i]);
+                p.u[i] += d;
+                c.du_max = c.du_max.max(d.abs());
+                c.u_max = c.u_max.max(p.u[i].abs());
+            }
+        }
+        p.a[i] = a_new[i];
+        p.du_dt[i] = du_new.map_or(0.0, |du| du[i]);
+    }
+}
+
+/// First particle (in id order) of `p` holding a NaN or infinity, with the quantity.
+fn first_non_finite(p: &Particles) -> Option<(u64, &'static str)> {
+    let bad3 = |v: &Vec3| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite());
+    for i in p.order_by_id() {
+        let quantity = if bad3(&p.x[i]) {
+            "position"
+        } else if bad3(&p.v[i]) {
+            "velocity"
+        } else if bad3(&p.a[i]) {
+            "acceleration"
+        } else if !p.h[i].is_finite() {
+            "smoothing length"
+        } else if !p.rho[i].is_finite() {
+            "density"
+        } else if !p.u[i].is_finite() {
+            "internal energy"
+        } else if !p.du_dt[i].is_finite() {
+            "du/dt"
+        } else {
+            continue;
+        };
+        return Some((p.id[i], quantity));
+    }
+    None
+}
+
+impl Simulation {
+    /// Set up from initial conditions and compute the forces at t = 0.
+    pub fn new(cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+        let grains = cfg.grains();
+        if ic.dust.len() != grains.len() {
+            return Err(EngineError::Setup(format!(
+                "the initial conditions have {} dust species but dust.species lists {}",
+                ic.dust.len(),
+                grains.len()
+            )));
+        }
+        let n = ic.particles.len();
+        let mut next_id = n as u64;
+        let dust = ic
+            .dust
+            .into_iter()
+            .zip(grains)
+            .map(|(mut particles, grain)| {
+                // ids are unique over all phases: dust continues after the gas
+                for id in particles.id.iter_mut() {
+                    *id += next_id;
+                }
+                next_id += particles.len() as u64;
+                let t_s = vec![f64::INFINITY; particles.len()];
+                DustSpecies { grain, particles, t_s, tree: Tree::default() }
+            })
+            .collect();
+        let mut sim = Simulation {
+            eos: cfg.eos(),
+            hydro: cfg.hydro_params(),
+            drag: cfg.drag_params(),
+            cfg,
+            particles: ic.particles,
+            dust,
+            domain: ic.domain,
+            t: 0.0,
+            step: 0,
+            dt_next: 0.0,
+            timings: LoopTimings::default(),
+            pressure: vec![0.0; n],
+            sound_speed: vec![0.0; n],
+            correction_error: 0.0,
+            reevaluations: 0,
+            tree: Tree::default(),
+        };
+        let domain = sim.domain;
+        for p in std::iter::once(&mut sim.particles).chain(sim.dust.iter_mut().map(|d| &mut d.particles)) {
+            p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
+        }
+        sim.derivatives(None)?;
+        Ok(sim)
+    }
+
+    /// The largest h the neighbour search allows.
+    fn h_limit(&self) -> f64 {
+        let support = self.cfg.sph.kernel.support();
+        let periodic = self.domain.min_periodic_size();
+        if periodic.is_finite() {
+            0.5 * periodic / support * (1.0 - 1e-12)
+        } else {
+            let (lo, hi) = bounding_box(&self.particles.x);
+            let diag = ((0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>()).sqrt();
+            10.0 * diag.max(1e-300) / support
+        }
+    }
+
+    /// True if any dust species feels drag.
+    fn has_drag(&self) -> bool {
+        !self.dust.is_empty() && self.drag.law != DragLaw::Off
+    }
+
+    /// Advance by one step of length `dt` (step 1–7 of the module doc).
+    pub fn step(&mut self, dt: f64) -> Result<(), EngineError> {
+        self.check_finite()?;
+        let evolve_u = self.eos.evolves_u();
+        let domain = self.domain;
+        drift_and_predict(&mut self.particles, dt, &domain, evolve_u);
+        for d in &mut self.dust {
+            drift_and_predict(&mut d.particles, dt, &domain, false);
+        }
+        self.check_finite()?;
+        self.derivatives(Some(dt))?;
+        // step 6: re-evaluate the forces with v* = v until the prediction error is below tolv
+        for _ in 0..self.cfg.timestep.max_iterations {
+            if self.correction_error <= self.cfg.timestep.tolv {
+                break;
+            }
+            self.forces(Some(dt));
+            self.reevaluations += 1;
+        }
+        self.t += dt;
+        self.step += 1;
+        self.check_finite()
+    }
+
+    /// Rebuild the trees and compute densities and forces. With `Some(dt)` the velocities and
+    /// energies are corrected from the predicted values (step 6).
+    fn derivatives(&mut self, correct: Option<f64>) -> Result<(), EngineError> {
+        let t0 = Instant::now();
+        let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        self.tree = loops::rebuild_tree(&mut self.particles, bucket, group);
+        for d in &mut self.dust {
+            d.tree = loops::rebuild_tree(&mut d.particles, bucket, group);
+        }
+        let t1 = Instant::now();
+        let h_limit = self.h_limit();
+        let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
+        crate::with_kernel!(self.cfg.sph.kernel, K => {
+            loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh)?;
+            for d in &mut self.dust {
+                loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh)?;
+            }
+        });
+        self.timings.tree += t1 - t0;
+        self.timings.density += t1.elapsed();
+        self.timings.evaluations += 1;
+        self.forces(correct);
+        Ok(())
+    }
+
+    /// Steps 4–7 at fixed positions and densities.
+    fn forces(&mut self, correct: Option<f64>) {
+        let t0 = Instant::now();
+        self.prepare_forces();
+        let hydro = crate::with_kernel!(self.cfg.sph.kernel, K => loops::hydro_pass::<K>(
+            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed));
+        let t1 = Instant::now();
+        let (gas_drag, dust_drag) = self.drag_forces();
+        self.timings.force += t1 - t0;
+        self.timings.drag += t1.elapsed();
+        self.apply_forces(&hydro, &gas_drag, &dust_drag, correct);
+    }
+
+    /// Drag on the gas from each species, and on each species from the gas.
+    fn drag_forces(&self) -> (Vec<Vec<DragSums>>, Vec<Vec<DragSums>>) {
+        if !self.has_drag() {
+            return (Vec::new(), Vec::new());
+        }
+        let c_iso: Vec<f64> = match self.eos {
+            Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
+            _ => self.sound_speed.clone(),
+        };
+        let gas = DragSide { particles: &self.particles, tree: &self.tree, c_iso: &c_iso };
+        let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
+        crate::with_kernel!(self.cfg.sph.kernel, K => {
+            for d in &self.dust {
+                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[] };
+                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag));
+                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag));
+            }
+        });
+        (on_gas, on_dust)
+    }
+
+    /// The ghost stage: pressure and sound speed of every gas particle.
+    fn prepare_forces(&mut self) {
+        let eos = self.eos;
+        let p = &self.particles;
+        let (pr, cs): (Vec<f64>, Vec<f64>) =
+            (0..p.len()).into_par_iter().map(|i| eos.pressure_sound_speed(p.rho[i], p.u[i], p.x[i])).unzip();
+        self.pressure = pr;
+        self.sound_speed = cs;
+    }
+
+    /// Store the new derivatives of every phase, correct predicted v and u, and find the next
+    /// time step.
+    fn apply_forces(
+        &mut self,
+        hydro: &[HydroSums],
+        gas_drag: &[Vec<DragSums>],
+        dust_drag: &[Vec<DragSums>],
+        correct: Option<f64>,
+    ) {
+        let evolve_u = self.eos.evolves_u();
+        let tcfg = self.cfg.timestep.clone();
+        let explicit_drag = self.cfg.dust.integration == DragIntegration::Explicit;
+        let alpha = self.cfg.viscosity.alpha;
+        let mut dt_min = f64::INFINITY;
+        let mut c = Correction::default();
+        // gas: hydro plus drag from every species
+        let n = self.particles.len();
+        let mut a_gas: Vec<Vec3> = hydro.iter().map(|s| s.a).collect();
+        let mut du_gas: Vec<f64> = hydro.iter().map(|s| s.du_dt).collect();
+        let mut ts_gas = vec![f64::INFINITY; n];
+        for species in gas_drag {
+            for (i, s) in species.iter().enumerate() {
+                for d in 0..3 {
+                    a_gas[i][d] += s.a[d];
+                }
+                du_gas[i] += s.du_dt;
+                ts_gas[i] = ts_gas[i].min(s.t_s_min);
+            }
+        }
+        {
+            let p = &self.particles;
+            for i in 0..n {
+                if p.fixed[i] {
+                    continue;
+                }
+                let dt_c = courant_dt(p.h[i], self.sound_speed[i], hydro[i].v_sig_max, alpha, tcfg.C_cour);
+                let dt_f = force_dt(p.h[i], a_gas[i], tcfg.C_force);
+                dt_min = dt_min.min(dt_c).min(dt_f);
+                if explicit_drag {
+                    dt_min = dt_min.min(DRAG_DT_FACTOR * ts_gas[i]);
+                }
+            }
+        }
+        apply_accelerations(&mut self.particles, &a_gas, evolve_u.then_some(&du_gas[..]), correct, &mut c);
+        // dust: drag only (gravity comes with the gravity issue)
+        for (k, d) in self.dust.iter_mut().enumerate() {
+            let m = d.particles.len();
+            let (a, t_s): (Vec<Vec3>, Vec<f64>) = match dust_drag.get(k) {
+                Some(s) => s.iter().map(|s| (s.a, s.t_s_min)).unzip(),
+                None => (vec![[0.0; 3]; m], vec![f64::INFINITY; m]),
+            };
+            for i in 0..m {
+                dt_min = dt_min.min(force_dt(d.particles.h[i], a[i], tcfg.C_force));
+                if explicit_drag {
+                    dt_min = dt_min.min(DRAG_DT_FACTOR * t_s[i]);
+                }
+            }
+            apply_accelerations(&mut d.particles, &a, None, correct, &mut c);
+            d.t_s = t_s;
+        }
+        self.dt_next = tcfg.dt_fixed.unwrap_or(dt_min);
+        self.correction_error = c.error();
+    }
+
+    /// Stop with the first particle (in id order, gas first) holding a NaN or infinity.
+    pub fn check_finite(&self) -> Result<(), EngineError> {
+        let phases = std::iter::once(("gas".to_string(), &self.particles))
+            .chain(self.dust.iter().enumerate().map(|(k, d)| (format!("dust species {k}"), &d.particles)));
+        for (phase, p) in phases {
+            if let Some((id, quantity)) = first_non_finite(p) {
+                return Err(EngineError::NonFinite { id, phase, quantity, step: self.step });
+            }
+        }
+        Ok(())
+    }
+
+    /// Totals over all particles, summed sequentially in id order (thread-count independent).
+    pub fn totals(&self) -> Totals {
+        let mut t = Totals { rho_max: 0.0, ..Default::default() };
+        let add = |p: &Particles, t: &mut Totals, gas: bool| -> (f64, Vec3) {
+            let (mut mass, mut mom) = (0.0, [0.0; 3]);
+            for i in p.order_by_id() {
+                let m = p.m[i];
+                mass += m;
+                t.ekin += 0.5 * m * dot(p.v[i], p.v[i]);
+                if gas {
+                    t.etherm += m * self.eos.thermal_energy(p.rho[i], p.u[i], p.x[i]);
+                }
+                let l = cross(p.x[i], p.v[i]);
+                for d in 0..3 {
+                    mom[d] += m * p.v[i][d];
+                    t.angular_momentum[d] += m * l[d];
+                    t.com[d] += m * p.x[i][d];
+                }
+            }
+            t.mass += mass;
+            for d in 0..3 {
+                t.momentum[d] += mom[d];
+            }
+            (mass, mom)
+        };
+        add(&self.particles, &mut t, true);
+        for d in &self.dust {
+            let (m, mom) = add(&d.particles, &mut t, false);
+            t.dust_mass.push(m);
+            t.dust_momentum.push(mom);
+        }
+        let p = &self.particles;
+        let mut v2 = 0.0;
+        for i in p.order_by_id() {
+            t.rho_max = t.rho_max.max(p.rho[i]);
+            t.rho_mean += p.rho[i];
+            v2 += dot(p.v[i], p.v[i]);
+        }
+        let n = p.len().max(1) as f64;
+        t.rho_mean /= n;
+        t.v_rms = (v2 / n).sqrt();
+        for d in 0..3 {
+            t.com[d] /= t.mass.max(1e-300);
+        }
+        t
+    }
+
+    /// Number of particle updates per force evaluation (all particles are active for now).
+    pub fn active(&self) -> usize {
+        self.particles.len() + self.dust.iter().map(|d| d.particles.len()).sum::<usize>()
+    }
+
+    /// Recompute density and forces without moving anything (used by benchmarks).
+    pub fn recompute(&mut self) -> Result<(), EngineError> {
+        self.derivatives(None)
+    }
+}

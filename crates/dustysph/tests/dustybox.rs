@@ -1,0 +1,109 @@
+//! DUSTYBOX against its exact solution, every particle and every step (PHYSICS.md §8.1).
+mod common;
+use common::*;
+use dustysph::config::SetupName;
+use dustysph::setups::dustybox;
+
+/// Tolerances for the cubic kernel. The dust lattice slides through the gas lattice (by ~3
+/// spacings in 100 steps), and the drag sum over a close-packed lattice at h_fact = 1.2 depends
+/// on the offset by ±0.55% (`dustybox_offset_study`, confirmed by a direct lattice sum), on top
+/// of the 0.3% SPH density bias of the lattice. Measured worst errors over all cases below:
+/// velocities 3.0e-4 (dust at dust-to-gas 0.01), accelerations 1.12e-2, kinetic energy 6.2e-4.
+/// Phantom's cubic bounds (1e-4, 3e-3, 1e-4) are therefore not met; its quintic bounds are (see
+/// `dustybox_quintic_kernel`). A missing factor 3 or 2 in the drag is off by > 50%.
+const TOL: [f64; 5] = [5e-4, 5e-4, 1.5e-2, 1.5e-2, 1e-3];
+const NAMES: [&str; 5] = ["gas velocity", "dust velocity", "gas acceleration", "dust acceleration", "kinetic energy"];
+
+/// Run 100 steps of dt = 1e-3; return the largest error of each quantity over all steps.
+fn worst_errors(sets: &[&str]) -> [f64; 5] {
+    let mut all: Vec<&str> = Vec::new();
+    all.extend_from_slice(sets);
+    let cfg = config(SetupName::Dustybox, &all);
+    let mut sim = simulation(&cfg);
+    let mut worst = dustybox::errors(&sim);
+    for _ in 0..100 {
+        sim.step(1e-3).unwrap();
+        let e = dustybox::errors(&sim);
+        for k in 0..5 {
+            worst[k] = worst[k].max(e[k]);
+        }
+    }
+    eprintln!("dustybox {sets:?}: worst errors {:?}", worst.map(|x| format!("{x:.2e}")));
+    worst
+}
+
+fn assert_within(worst: [f64; 5], what: &str) {
+    for k in 0..5 {
+        assert!(worst[k] < TOL[k], "{what}: {} error {:.3e} > {:.1e}", NAMES[k], worst[k], TOL[k]);
+    }
+}
+
+#[test]
+fn dustybox_explicit_constant_k() {
+    assert_within(worst_errors(&[]), "explicit, K = 0.35");
+}
+
+#[test]
+fn dustybox_explicit_constant_ts_and_low_dust_to_gas() {
+    assert_within(worst_errors(&["dust.drag=constant_ts", "dust.t_s=0.5", "setup.dust_to_gas=0.01"]), "constant t_s");
+}
+
+#[test]
+fn dustybox_explicit_three_species() {
+    let sets = ["dust.species=[{grain_size=\"1 um\"}, {grain_size=\"1 mm\"}, {grain_size=\"1 m\", grain_density=\"2.4 g/cm^3\"}]"];
+    assert_within(worst_errors(&sets), "three species");
+}
+
+#[test]
+fn dustybox_quintic_kernel() {
+    // Phantom's tighter quintic tolerances
+    let worst = worst_errors(&["sph.kernel=quintic"]);
+    let tol = [2.5e-5, 1e-5, 3.3e-4, 3.3e-4, 1e-5];
+    for k in 0..5 {
+        assert!(worst[k] < tol[k], "quintic: {} error {:.3e}", NAMES[k], worst[k]);
+    }
+}
+
+/// The negative twin: with the drag switched off in the code but not in the reference, the
+/// check must fail.
+#[test]
+fn dustybox_check_fails_without_drag() {
+    let cfg = config(SetupName::Dustybox, &[]);
+    let mut off = cfg.clone();
+    off.dust.drag = dustysph::drag::DragLaw::Off;
+    let ic = dustysph::setups::build(&off).unwrap();
+    let mut sim = dustysph::Simulation::new(off, ic).unwrap();
+    for _ in 0..100 {
+        sim.step(1e-3).unwrap();
+    }
+    sim.cfg = cfg; // judge against the solution with drag
+    let e = dustybox::errors(&sim);
+    assert!(e[1] > 10.0 * TOL[1], "dust velocity error {:.3e} should fail the check without drag", e[1]);
+}
+
+/// The drag on the dust at t = 0 as the dust lattice is offset along x through one spacing.
+#[test]
+#[ignore]
+fn dustybox_offset_study() {
+    let cfg = config(SetupName::Dustybox, &[]);
+    for k in 0..=10 {
+        let mut ic = dustysph::setups::build(&cfg).unwrap();
+        let shift = k as f64 / 10.0 / 24.0;
+        for x in ic.dust[0].x.iter_mut() {
+            x[0] += shift;
+        }
+        let sim = dustysph::Simulation::new(cfg.clone(), ic).unwrap();
+        let (_, _, _, ad) = dustybox::exact(&cfg, 0.0);
+        let p = &sim.dust[0].particles;
+        let (amin, amax) =
+            p.a.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| (lo.min(a[0]), hi.max(a[0])));
+        let hmean = p.h.iter().sum::<f64>() / p.len() as f64;
+        let rmean = p.rho.iter().sum::<f64>() / p.len() as f64;
+        eprintln!(
+            "shift {:.1}: a_d/exact in [{:.4}, {:.4}], h = {hmean:.5}, rho = {rmean:.5}",
+            k as f64 / 10.0,
+            amin / ad,
+            amax / ad
+        );
+    }
+}
