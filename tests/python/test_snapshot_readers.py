@@ -84,3 +84,51 @@ def test_sarracen_reads_the_ev_file(snapshot):
     assert abs(ev["etot"].iloc[-1] / ev["etot"].iloc[0] - 1) < 1e-3
     with h5py.File(snapshot, "r") as f:
         assert ev["npart"].iloc[-1] == f["Header"].attrs["NumPart_ThisFile"][0]
+
+
+@pytest.fixture(scope="module")
+def dusty(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dustybox")
+    subprocess.run(
+        [BIN, "run", "dustybox", "--out", str(out), "--quiet", "--set", "run.t_end=0.01", "--set", "run.dt_output=0.01",
+         "--set", 'dust.species=[{grain_size="1 mm"}, {grain_size="1 cm"}]'],
+        check=True,
+    )
+    return out
+
+
+def test_dust_in_parttype2(dusty):
+    with h5py.File(dusty / "dustybox_00001.h5", "r") as f:
+        n = f["Header"].attrs["NumPart_ThisFile"]
+        d = f["PartType2"]
+        assert n[2] == 2 * n[0], "two species on the gas lattice"
+        assert set(np.unique(d["DustSpecies"][:])) == {0, 1}
+        assert np.allclose(np.unique(d["GrainSizes"][:]) * f["Units"].attrs["Unit length in cgs (U_L)"][0], [0.1, 1.0], rtol=1e-6)
+        # constant K = 0.35, rho_g = 1, each species rho_d = 0.5: t_s = 0.5 / (0.35 * 1.5)
+        assert np.allclose(d["StoppingTimes"][:], 0.5 / (0.35 * 1.5), rtol=1e-2)
+        for name, ds in d.items():
+            for a in UNIT_ATTRS:
+                assert a in ds.attrs, f"PartType2/{name} lacks '{a}'"
+        s = f["DustScheme"].attrs
+        assert s["NumSpecies"][0] == 2 and s["EpsteinPrefactor"][0] == pytest.approx(np.sqrt(8 / np.pi))
+        assert np.allclose(s["GrainSizes_cgs"], [0.1, 1.0])
+        # dust moves along x and has slowed: exact v_d(0.01) = 1 - (2/3)(1 - exp(-1.05 * 0.01)) ... > 0.99
+        vx = d["Velocities"][:, 0]
+        assert np.all(vx < 1.0) and np.all(vx > 0.99)
+
+
+def test_swiftsimio_reads_the_dust(dusty):
+    sw = pytest.importorskip("swiftsimio")
+    d = sw.load(str(dusty / "dustybox_00001.h5"))
+    assert d.metadata.n_boundary == 2 * d.metadata.n_gas
+    assert d.boundary.velocities.shape[1] == 3
+
+
+def test_ev_has_dust_columns(dusty):
+    sarracen = pytest.importorskip("sarracen")
+    ev = sarracen.read_phantom_ev(str(dusty / "dustybox01.ev"))
+    for k in ("001", "002"):
+        assert f"mdust{k}" in ev.columns and f"pxdust{k}" in ev.columns
+    # momentum exchanged between the phases, conserved in total
+    assert ev["pxdust001"].iloc[-1] < ev["pxdust001"].iloc[0]
+    assert ev["px"].iloc[-1] == pytest.approx(ev["px"].iloc[0], rel=1e-12)

@@ -77,6 +77,12 @@ impl From<ConfigError> for Failure {
     }
 }
 
+/// Engine errors at start-up that come from the configuration are bad input (exit 2).
+fn engine_failure(e: dustysph::engine::EngineError) -> Failure {
+    let status = if matches!(e, dustysph::engine::EngineError::Setup(_)) { 2 } else { 1 };
+    Failure { message: e.to_string(), status }
+}
+
 fn bad_input(message: String) -> Failure {
     Failure { message, status: 2 }
 }
@@ -173,16 +179,17 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
     let cfg = resolve(target, sets)?;
     let ic = setups::build(&cfg)?;
     let n = ic.particles.len();
+    let n_dust: usize = ic.dust.iter().map(|d| d.len()).sum();
     let name = cfg.run.name.clone();
     let t_end = cfg.run.t_end;
     println!(
-        "dustysph {}: run `{name}` ({:?}), {n} particles, t_end = {t_end}, output in {}, {} threads",
+        "dustysph {}: run `{name}` ({:?}), {n} gas + {n_dust} dust particles, t_end = {t_end}, output in {}, {} threads",
         env!("CARGO_PKG_VERSION"),
         cfg.setup.name,
         out.display(),
         rayon::current_num_threads()
     );
-    let mut sim = Simulation::new(cfg, ic).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1000);
         b.set_style(

@@ -66,6 +66,26 @@ fn output_err(e: impl std::fmt::Display) -> RunError {
     RunError::Output(e.to_string())
 }
 
+/// Fraction of gas particles above which the over-damping warning is printed.
+pub const OVERDAMPED_WARNING: f64 = 0.1;
+
+/// Warn (on standard error, also with --quiet) about dust species whose drag is over-damped at
+/// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a).
+pub fn report_resolution(sim: &Simulation) {
+    for (k, f) in sim.overdamped_fraction().iter().enumerate() {
+        if *f > OVERDAMPED_WARNING {
+            eprintln!(
+                "warning: t = {}: dust species {k} (grain size {:.3e} code length): {:.0}% of gas particles have h > c_s t_s, \
+                 so the gas-dust relative motion is over-damped at this resolution (Laibe & Price 2012a); \
+                 raise the resolution until h < c_s t_s, or treat these tightly coupled grains with a one-fluid method",
+                sim.t,
+                sim.dust[k].grain.size,
+                100.0 * f
+            );
+        }
+    }
+}
+
 /// Write snapshot number `index` of `sim` into `dir`.
 pub fn write_snapshot(sim: &Simulation, dir: &Path, index: usize) -> Result<PathBuf, RunError> {
     let path = io::snapshot_path(dir, &sim.cfg.run.name, index);
@@ -95,12 +115,13 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
     std::fs::create_dir_all(dir).map_err(|e| output_err(format!("{}: {e}", dir.display())))?;
     let start = Instant::now();
     let mut summary = RunSummary::default();
-    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &sim.cfg.run.name, 1)).map_err(output_err)?;
+    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &sim.cfg.run.name, 1), sim.dust.len()).map_err(output_err)?;
     let write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
         let mean_c = sim.sound_speed.iter().sum::<f64>() / sim.sound_speed.len().max(1) as f64;
-        ev.write_row(sim.t, dt, &sim.totals(), sim.particles.len(), mean_c).map_err(output_err)
+        ev.write_row(sim.t, dt, &sim.totals(), sim.active(), mean_c).map_err(output_err)
     };
     summary.snapshots.push(write_snapshot(sim, dir, 0)?);
+    report_resolution(sim);
     write_ev(&mut ev, sim, 0.0)?;
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let mut updates = 0.0;
@@ -138,6 +159,7 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
             });
         }
         summary.snapshots.push(write_snapshot(sim, dir, summary.snapshots.len())?);
+        report_resolution(sim);
     }
     summary.wall_seconds = start.elapsed().as_secs_f64();
     Ok(summary)

@@ -107,3 +107,17 @@ fn dustybox_offset_study() {
         );
     }
 }
+
+/// The Laibe & Price (2012a) criterion: strong drag (t_s = 5.7e-4, c_s t_s << h) is flagged
+/// for every gas particle, weak drag (t_s = 1.43) for none.
+#[test]
+fn overdamping_diagnostic() {
+    let strong = simulation(&config(SetupName::Dustybox, &["dust.K=1000", "timestep.dt_fixed=1e-4"]));
+    assert_eq!(strong.overdamped_fraction(), vec![1.0]);
+    let weak = simulation(&config(SetupName::Dustybox, &[]));
+    assert_eq!(weak.overdamped_fraction(), vec![0.0]);
+    // and a fixed step above the explicit drag limit is refused
+    let cfg = config(SetupName::Dustybox, &["dust.K=1000"]);
+    let err = dustysph::Simulation::new(cfg.clone(), dustysph::setups::build(&cfg).unwrap()).err().unwrap();
+    assert!(err.to_string().contains("timestep.dt_fixed"), "{err}");
+}

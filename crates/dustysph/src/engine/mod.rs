@@ -171,6 +171,10 @@ pub struct Simulation {
     pub correction_error: f64,
     /// Force re-evaluations made for `tolv` so far.
     pub reevaluations: u64,
+    /// The explicit drag limit `0.9 min t_s` at the last force evaluation [time].
+    pub dt_drag: f64,
+    /// Smallest pair stopping time of each gas particle with each dust species [time].
+    pub gas_t_s: Vec<Vec<f64>>,
     tree: Tree,
 }
 
@@ -314,6 +318,8 @@ impl Simulation {
             sound_speed: vec![0.0; n],
             correction_error: 0.0,
             reevaluations: 0,
+            gas_t_s: Vec::new(),
+            dt_drag: f64::INFINITY,
             tree: Tree::default(),
         };
         let domain = sim.domain;
@@ -321,7 +327,22 @@ impl Simulation {
             p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
         }
         sim.derivatives(None)?;
+        sim.check_fixed_step()?;
         Ok(sim)
+    }
+
+    /// A fixed step above the explicit drag limit would be unstable: refuse it.
+    fn check_fixed_step(&self) -> Result<(), EngineError> {
+        match self.cfg.timestep.dt_fixed {
+            Some(dt) if self.cfg.dust.integration == DragIntegration::Explicit && dt > self.dt_drag => {
+                Err(EngineError::Setup(format!(
+                    "timestep.dt_fixed = {dt:e} exceeds the explicit drag limit 0.9 min t_s = {:e}: \
+                     the explicit drag would be unstable; use a smaller timestep.dt_fixed or leave it unset",
+                    self.dt_drag
+                )))
+            }
+            _ => Ok(()),
+        }
     }
 
     /// The largest h the neighbour search allows.
@@ -449,12 +470,14 @@ impl Simulation {
         let explicit_drag = self.cfg.dust.integration == DragIntegration::Explicit;
         let alpha = self.cfg.viscosity.alpha;
         let mut dt_min = f64::INFINITY;
+        let mut dt_drag = f64::INFINITY;
         let mut c = Correction::default();
         // gas: hydro plus drag from every species
         let n = self.particles.len();
         let mut a_gas: Vec<Vec3> = hydro.iter().map(|s| s.a).collect();
         let mut du_gas: Vec<f64> = hydro.iter().map(|s| s.du_dt).collect();
         let mut ts_gas = vec![f64::INFINITY; n];
+        self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
         for species in gas_drag {
             for (i, s) in species.iter().enumerate() {
                 for d in 0..3 {
@@ -473,9 +496,7 @@ impl Simulation {
                 let dt_c = courant_dt(p.h[i], self.sound_speed[i], hydro[i].v_sig_max, alpha, tcfg.C_cour);
                 let dt_f = force_dt(p.h[i], a_gas[i], tcfg.C_force);
                 dt_min = dt_min.min(dt_c).min(dt_f);
-                if explicit_drag {
-                    dt_min = dt_min.min(DRAG_DT_FACTOR * ts_gas[i]);
-                }
+                dt_drag = dt_drag.min(DRAG_DT_FACTOR * ts_gas[i]);
             }
         }
         apply_accelerations(&mut self.particles, &a_gas, evolve_u.then_some(&du_gas[..]), correct, &mut c);
@@ -488,15 +509,41 @@ impl Simulation {
             };
             for i in 0..m {
                 dt_min = dt_min.min(force_dt(d.particles.h[i], a[i], tcfg.C_force));
-                if explicit_drag {
-                    dt_min = dt_min.min(DRAG_DT_FACTOR * t_s[i]);
-                }
+                dt_drag = dt_drag.min(DRAG_DT_FACTOR * t_s[i]);
             }
             apply_accelerations(&mut d.particles, &a, None, correct, &mut c);
             d.t_s = t_s;
         }
+        if explicit_drag {
+            dt_min = dt_min.min(dt_drag);
+        }
+        self.dt_drag = dt_drag;
         self.dt_next = tcfg.dt_fixed.unwrap_or(dt_min);
         self.correction_error = c.error();
+    }
+
+    /// For each dust species, the fraction of gas particles with drag partners whose h exceeds
+    /// `c_s t_s`: the Laibe & Price (2012a) resolution criterion, above which the relative
+    /// gas–dust motion is over-damped (PHYSICS.md §2.5).
+    pub fn overdamped_fraction(&self) -> Vec<f64> {
+        let p = &self.particles;
+        self.gas_t_s
+            .iter()
+            .map(|ts| {
+                let (mut with_partners, mut over) = (0usize, 0usize);
+                for i in 0..p.len() {
+                    if ts[i].is_finite() && !p.fixed[i] {
+                        with_partners += 1;
+                        over += usize::from(p.h[i] > self.sound_speed[i] * ts[i]);
+                    }
+                }
+                if with_partners == 0 {
+                    0.0
+                } else {
+                    over as f64 / with_partners as f64
+                }
+            })
+            .collect()
     }
 
     /// Stop with the first particle (in id order, gas first) holding a NaN or infinity.

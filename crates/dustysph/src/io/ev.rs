@@ -3,8 +3,9 @@
 //!
 //! Header: `#` then one `(1x,'[',i2.2,1x,a11,']',2x)` label per column; rows: `1pe18.10,1x` per
 //! column. Phantom's columns come first (emag, epot, erad are 0 for gas-only hydro without
-//! gravity), followed by dustysph's extra columns: the linear and angular momentum vectors and
-//! the number of particles. All values in code units.
+//! gravity), followed by dustysph's extra columns: the linear and angular momentum vectors, the
+//! number of particles (gas + dust), and the mass and momentum of each dust species. All values
+//! in code units.
 
 use crate::engine::Totals;
 use std::fs::File;
@@ -62,10 +63,22 @@ pub fn fortran_e18_10(x: f64) -> String {
     format!("{:>18}", format!("{mant}{exp_txt}"))
 }
 
+/// Column labels for a run with `n_species` dust species: Phantom's, dustysph's, then the mass
+/// and momentum of each species.
+pub fn columns(n_species: usize) -> Vec<String> {
+    let mut c: Vec<String> = COLUMNS.iter().map(|s| s.to_string()).collect();
+    for k in 1..=n_species {
+        for q in ["mdust", "pxdust", "pydust", "pzdust"] {
+            c.push(format!("{q}{k:03}"));
+        }
+    }
+    c
+}
+
 /// The header line.
-pub fn header() -> String {
+pub fn header(n_species: usize) -> String {
     let mut s = String::from("#");
-    for (i, c) in COLUMNS.iter().enumerate() {
+    for (i, c) in columns(n_species).iter().enumerate() {
         s.push_str(&format!(" [{:02} {:>11}]  ", i + 1, c));
     }
     s
@@ -78,9 +91,9 @@ pub struct EvFile {
 
 impl EvFile {
     /// Create (truncating) and write the header.
-    pub fn create(path: &Path) -> io::Result<Self> {
+    pub fn create(path: &Path, n_species: usize) -> io::Result<Self> {
         let mut out = BufWriter::new(File::create(path)?);
-        writeln!(out, "{}", header())?;
+        writeln!(out, "{}", header(n_species))?;
         Ok(EvFile { out })
     }
 
@@ -89,7 +102,7 @@ impl EvFile {
         let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         let etot = tot.ekin + tot.etherm;
         let mach = if mean_c_s > 0.0 { tot.v_rms / mean_c_s } else { 0.0 };
-        let values = [
+        let mut values = vec![
             t,
             tot.ekin,
             tot.etherm,
@@ -116,6 +129,9 @@ impl EvFile {
             tot.angular_momentum[2],
             npart as f64,
         ];
+        for (m, p) in tot.dust_mass.iter().zip(&tot.dust_momentum) {
+            values.extend([*m, p[0], p[1], p[2]]);
+        }
         let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
         writeln!(self.out, "{}", row.trim_end())?;
         self.out.flush()
@@ -132,6 +148,7 @@ mod tests {
         assert_eq!(fortran_e18_10(-0.00123), " -1.2300000000E-03");
         assert_eq!(fortran_e18_10(0.0), "  0.0000000000E+00");
         assert_eq!(fortran_e18_10(1.5e120), "  1.5000000000+120");
-        assert!(header().starts_with("# [01        time]   [02        ekin]"));
+        assert!(header(0).starts_with("# [01        time]   [02        ekin]"));
+        assert!(header(2).ends_with("[33   pzdust002]  "));
     }
 }

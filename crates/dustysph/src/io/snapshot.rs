@@ -124,6 +124,7 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     attr(&h, "Shift", &shift)?;
     let mut counts = [0u64; 7];
     counts[0] = n as u64;
+    counts[2] = sim.dust.iter().map(|d| d.particles.len() as u64).sum();
     attr(&h, "NumPart_ThisFile", &counts)?;
     attr(&h, "NumPart_Total", &counts)?;
     attr(&h, "NumPart_Total_HighWord", &[0u64; 7])?;
@@ -168,6 +169,7 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     attr(&hs, "Viscosity beta", &[sim.cfg.viscosity.beta])?;
     attr(&hs, "Conductivity alpha_u", &[sim.cfg.viscosity.alpha_u])?;
     f.create_group("SubgridScheme")?;
+    write_dust_scheme(&f, sim, &units)?;
 
     let g = f.create_group("PartType0")?;
     let order = p.order_by_id();
@@ -238,6 +240,109 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     dataset(&g, "ParticleIDs", &ids, 1, Dim::NONE, &units, "Unique particle identifiers", "dimensionless")?;
     let fixed: Vec<i8> = order.iter().map(|&i| i8::from(p.fixed[i])).collect();
     dataset(&g, "BoundaryFlags", &fixed, 1, Dim::NONE, &units, "1 for boundary particles held fixed", "dimensionless")?;
+    if !sim.dust.is_empty() {
+        write_dust(&f, sim, &units)?;
+    }
     f.close()?;
+    Ok(())
+}
+
+/// `/DustScheme`: method, drag law, Epstein prefactor, species and their grains (cgs).
+fn write_dust_scheme(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Result<()> {
+    let g = f.create_group("DustScheme")?;
+    attr_str(&g, "Method", "two-fluid")?;
+    attr_str(&g, "Drag", &format!("{:?}", sim.cfg.dust.drag))?;
+    attr_str(&g, "Integration", &format!("{:?}", sim.cfg.dust.integration))?;
+    attr(&g, "EpsteinPrefactor", &[sim.cfg.dust.epstein_prefactor])?;
+    attr_str(
+        &g,
+        "EpsteinPrefactorMeaning",
+        "v_th / c_iso in the Epstein stopping time: sqrt(8/pi) physical, 1 legacy",
+    )?;
+    attr(&g, "NumSpecies", &[sim.dust.len() as i32])?;
+    let sizes: Vec<f64> = sim.dust.iter().map(|d| d.grain.size * units.udist).collect();
+    let dens: Vec<f64> = sim.dust.iter().map(|d| d.grain.density * units.cgs_per_code(Dim::DENSITY)).collect();
+    attr(&g, "GrainSizes_cgs", &sizes)?;
+    attr(&g, "GrainDensities_cgs", &dens)?;
+    attr(&g, "OverdampedFraction", &sim.overdamped_fraction())?;
+    attr_str(
+        &g,
+        "OverdampedFractionMeaning",
+        "per species: fraction of gas particles with h > c_s t_s (Laibe & Price 2012a)",
+    )?;
+    attr_str(&g, "StoppingTimeConvention", "t_s = rho_g rho_d / (K (rho_g + rho_d)), two-fluid (Laibe & Price 2012a)")?;
+    Ok(())
+}
+
+/// `/PartType2`: every dust species together, with its species index, grain size and stopping time.
+fn write_dust(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Result<()> {
+    let g = f.create_group("PartType2")?;
+    let gamma_k = swift_kernel_gamma(sim.cfg.sph.kernel);
+    let h_swift = sim.cfg.sph.kernel.support() / gamma_k;
+    let (mut x, mut v, mut m, mut hs, mut hp, mut rho, mut ids, mut species, mut size, mut ts) =
+        (vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (_, shift) = box_and_shift(sim);
+    for (k, d) in sim.dust.iter().enumerate() {
+        let p = &d.particles;
+        for i in p.order_by_id() {
+            x.extend((0..3).map(|c| p.x[i][c] + shift[c]));
+            v.extend(p.v[i]);
+            m.push(p.m[i]);
+            hs.push((p.h[i] * h_swift) as f32);
+            hp.push(p.h[i]);
+            rho.push(p.rho[i] as f32);
+            ids.push(p.id[i] as i64);
+            species.push(k as i8);
+            size.push(d.grain.size as f32);
+            ts.push(d.t_s.get(i).copied().unwrap_or(f64::INFINITY) as f32);
+        }
+    }
+    let ul = "code length (au by default)";
+    dataset(&g, "Coordinates", &x, 3, Dim::LENGTH, units, "Positions, shifted by Header/Shift into [0, BoxSize)", ul)?;
+    dataset(&g, "Velocities", &v, 3, Dim::VELOCITY, units, "Velocities", "code velocity")?;
+    dataset(&g, "Masses", &m, 1, Dim::MASS, units, "Particle masses", "code mass")?;
+    dataset(
+        &g,
+        "SmoothingLengths",
+        &hs,
+        1,
+        Dim::LENGTH,
+        units,
+        "SWIFT smoothing lengths: kernel support = Kernel gamma x this",
+        ul,
+    )?;
+    dataset(&g, "PhantomSmoothingLengths", &hp, 1, Dim::LENGTH, units, "Phantom smoothing lengths h", ul)?;
+    dataset(
+        &g,
+        "Densities",
+        &rho,
+        1,
+        Dim::DENSITY,
+        units,
+        "Dust densities (summed over the same species)",
+        "code density",
+    )?;
+    dataset(
+        &g,
+        "ParticleIDs",
+        &ids,
+        1,
+        Dim::NONE,
+        units,
+        "Unique particle identifiers (after the gas)",
+        "dimensionless",
+    )?;
+    dataset(&g, "DustSpecies", &species, 1, Dim::NONE, units, "Index into dust.species (0-based)", "dimensionless")?;
+    dataset(&g, "GrainSizes", &size, 1, Dim::LENGTH, units, "Grain radius s", ul)?;
+    dataset(
+        &g,
+        "StoppingTimes",
+        &ts,
+        1,
+        Dim::TIME,
+        units,
+        "Smallest pair stopping time t_s with the gas (two-fluid convention)",
+        "code time",
+    )?;
     Ok(())
 }

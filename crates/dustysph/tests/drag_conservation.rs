@@ -1,0 +1,100 @@
+//! Drag conserves linear and angular momentum to round-off and kinetic + thermal energy, for
+//! every drag law, on random gas and dust clouds (PHYSICS.md §2.4; Phantom `test_drag`).
+mod common;
+use common::*;
+use dustysph::config::SetupName;
+use dustysph::domain::Domain;
+use dustysph::particles::{NewParticle, Particles};
+use dustysph::setups::uniform::SplitMix;
+use dustysph::setups::InitialConditions;
+use dustysph::vec3::{cross, dot, norm};
+use dustysph::Simulation;
+
+fn cloud(n: usize, rng: &mut SplitMix, u: f64) -> Particles {
+    let mut p = Particles::default();
+    while p.len() < n {
+        let x = [2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0];
+        if norm(x) < 1.0 {
+            let v = [rng.normal(), rng.normal(), rng.normal()];
+            p.push(NewParticle {
+                x,
+                v,
+                m: (0.5 + rng.uniform()) / n as f64,
+                h: 0.15,
+                u: u * (1.0 + rng.uniform()),
+                fixed: false,
+            });
+        }
+    }
+    p
+}
+
+/// Gas plus two dust species, all random, non-periodic.
+fn clouds() -> InitialConditions {
+    let mut rng = SplitMix::new(11);
+    let gas = cloud(2000, &mut rng, 1.0);
+    let dust = vec![cloud(300, &mut rng, 0.0), cloud(500, &mut rng, 0.0)];
+    InitialConditions { particles: gas, dust, domain: Domain::open([-1.0; 3], [1.0; 3]) }
+}
+
+fn check(law: &str) {
+    // grain sizes either side of s = 9λ/4 (λ = s_eff/ρ_g ~ 6e-17 au here), with material
+    // densities chosen so that t_s ~ 1e-4 to 1e-1 in every regime (explicit drag stays stable)
+    let cfg = config(
+        SetupName::Uniform,
+        &[
+            "eos.type=adiabatic",
+            &format!("dust.drag={law}"),
+            "dust.K=3.0",
+            "dust.t_s=0.05",
+            "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
+            "timestep.dt_fixed=2e-5",
+        ],
+    );
+    let mut sim = Simulation::new(cfg, clouds()).unwrap();
+    let phases: Vec<&Particles> =
+        std::iter::once(&sim.particles).chain(sim.dust.iter().map(|d| &d.particles)).collect();
+    let (mut f, mut tq, mut f_scale, mut t_scale, mut de, mut e_scale) = ([0.0; 3], [0.0; 3], 0.0, 0.0, 0.0, 0.0);
+    for (k, p) in phases.iter().enumerate() {
+        for i in 0..p.len() {
+            let fi = [p.m[i] * p.a[i][0], p.m[i] * p.a[i][1], p.m[i] * p.a[i][2]];
+            let ti = cross(p.x[i], fi);
+            for d in 0..3 {
+                f[d] += fi[d];
+                tq[d] += ti[d];
+            }
+            f_scale += norm(fi);
+            t_scale += norm(ti);
+            let work = p.m[i] * dot(p.v[i], p.a[i]);
+            let heat = if k == 0 { p.m[i] * p.du_dt[i] } else { 0.0 };
+            de += work + heat;
+            e_scale += work.abs() + heat.abs();
+        }
+    }
+    eprintln!(
+        "{law}: |sum F|/sum|F| = {:.2e}, torque {:.2e}, dE/dt {:.2e}, min t_s = {:.2e}",
+        norm(f) / f_scale,
+        norm(tq) / t_scale,
+        de.abs() / e_scale,
+        sim.dust.iter().flat_map(|d| d.t_s.iter()).cloned().fold(f64::INFINITY, f64::min)
+    );
+    assert!(norm(f) < 1e-12 * f_scale, "{law}: net force");
+    assert!(norm(tq) < 1e-12 * t_scale, "{law}: net torque");
+    assert!(de.abs() < 1e-12 * e_scale, "{law}: energy rate");
+    // one step: kinetic + thermal energy to 1e-6
+    let e0 = energy(&sim);
+    let p0 = sim.totals().momentum;
+    sim.step(2e-5).unwrap();
+    let e1 = energy(&sim);
+    let p1 = sim.totals().momentum;
+    assert!(((e1 - e0) / e0).abs() < 1e-6, "{law}: energy changed by {:.2e}", (e1 - e0) / e0);
+    let dp = norm([p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]);
+    assert!(dp < 1e-12 * f_scale * 2e-5 + 1e-15, "{law}: momentum changed by {dp:.2e}");
+}
+
+#[test]
+fn drag_conserves_for_every_law() {
+    for law in ["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"] {
+        check(law);
+    }
+}
