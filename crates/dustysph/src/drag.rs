@@ -21,7 +21,9 @@
 //! gas heating `du_a/dt = ν Σ_j m_j (v_aj·r̂)² D_aj / ((ρ_a + ρ_j) t_s,aj)`, ν = 3 dimensions,
 //! `D_aj` the double-hump drag kernel ([`Kernel::drag`]) at `h = max(h_a, h_j)`, the same for both
 //! members of the pair. Momentum and angular momentum are conserved pair by pair, and kinetic +
-//! thermal energy exactly (§2.4).
+//! thermal energy exactly (§2.4). [`DragScheme::Analytic`] replaces `w/t_s` by the mean drag
+//! over a step of Lorén-Aguilar & Bate (2014) (§4.2): still pairwise and momentum-exact, the
+//! heating then taken from the pair's mean relative speed over the step (energy approximate).
 
 use crate::kernel::Kernel;
 use crate::vec3::Vec3;
@@ -153,6 +155,24 @@ pub struct DragView {
     pub rho: f64,
     /// Isothermal sound speed of the gas (gas particles only) [velocity].
     pub c_iso: f64,
+    /// Non-drag acceleration (hydro, gravity) [length/time²], for the analytic scheme.
+    pub a: Vec3,
+}
+
+/// How the pair drag is turned into an acceleration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DragScheme {
+    /// The instantaneous drag `w / t_s` (PHYSICS.md §2.3).
+    Explicit,
+    /// Lorén-Aguilar & Bate (2014) exponential pair scheme over a step `dt` (§4.2): the mean
+    /// drag acceleration over the step of a pair whose relative velocity obeys
+    /// `dw/dt = -w/τ + Δa`, i.e. `(s1 w - s2 Δa)` in place of `w/t_s`, with
+    /// `s1 = (1 - e^{-dt/τ})/dt`, `s2 = [τ (1 - e^{-dt/τ}) - dt]/dt`, `τ = t_s`,
+    /// `Δa = (a_a - a_j)·r̂` the non-drag accelerations. Exact in a uniform box for any dt.
+    Analytic {
+        /// The step [time].
+        dt: f64,
+    },
 }
 
 /// Drag sums of one particle over its partners of the other phase.
@@ -166,8 +186,8 @@ pub struct DragSums {
     pub t_s_min: f64,
 }
 
-/// Explicit drag on particle `a` from partners `nb` of the other phase; `a_is_gas` says which
-/// member of each pair is the gas (its density and sound speed enter t_s).
+/// Drag on particle `a` from partners `nb` of the other phase; `a_is_gas` says which member of
+/// each pair is the gas (its density and sound speed enter t_s).
 #[inline]
 pub fn drag_sums<'a, K: Kernel>(
     a: &DragView,
@@ -175,6 +195,7 @@ pub fn drag_sums<'a, K: Kernel>(
     a_is_gas: bool,
     grain: &Grain,
     prm: &DragParams,
+    scheme: DragScheme,
 ) -> DragSums {
     let mut s = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
     for b in nb {
@@ -190,13 +211,29 @@ pub fn drag_sums<'a, K: Kernel>(
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
         let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, w.abs());
         s.t_s_min = s.t_s_min.min(t_s);
-        // ν m_b D_ab / ((ρ_a + ρ_b) t_s), ν = 3
-        let coef = 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s);
+        if !t_s.is_finite() {
+            continue;
+        }
+        // the pair's relative deceleration along r̂ (rate) and its mean relative speed over the
+        // step (for the heating): w/t_s and w explicitly
+        let (rate, w_mean) = match scheme {
+            DragScheme::Explicit => (w / t_s, w),
+            DragScheme::Analytic { dt } => {
+                let da = (a.a[0] - b.a[0]) * rhat[0] + (a.a[1] - b.a[1]) * rhat[1] + (a.a[2] - b.a[2]) * rhat[2];
+                let one_minus_e = -(-dt / t_s).exp_m1();
+                let s1 = one_minus_e / dt;
+                let s2 = (t_s * one_minus_e - dt) / dt;
+                let w_end = w * (1.0 - one_minus_e) + da * t_s * one_minus_e;
+                (s1 * w - s2 * da, 0.5 * (w + w_end))
+            }
+        };
+        // ν m_b D_ab / (ρ_a + ρ_b), ν = 3
+        let coef = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
         for d in 0..3 {
-            s.a[d] -= coef * w * rhat[d];
+            s.a[d] -= coef * rate * rhat[d];
         }
         if a_is_gas {
-            s.du_dt += coef * w * w;
+            s.du_dt += coef * rate * w_mean;
         }
     }
     s
@@ -358,7 +395,7 @@ mod tests {
     }
 
     fn dv(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64) -> DragView {
-        DragView { x, v, m, h, rho, c_iso: 0.7 }
+        DragView { x, v, m, h, rho, c_iso: 0.7, a: [0.0; 3] }
     }
 
     /// Pair drag: equal and opposite central forces; kinetic energy lost = heat gained.
@@ -369,8 +406,8 @@ mod tests {
             let grain = Grain { size: 0.01, density: 3.0 };
             let g = dv([0.1, 0.2, 0.0], [1.0, -0.3, 0.2], 0.7, 0.5, 1.3);
             let d = dv([0.3, -0.1, 0.25], [-0.4, 0.1, 0.9], 0.2, 0.4, 0.6);
-            let sg = drag_sums::<Cubic>(&g, &[d], true, &grain, &prm);
-            let sd = drag_sums::<Cubic>(&d, &[g], false, &grain, &prm);
+            let sg = drag_sums::<Cubic>(&g, &[d], true, &grain, &prm, DragScheme::Explicit);
+            let sd = drag_sums::<Cubic>(&d, &[g], false, &grain, &prm, DragScheme::Explicit);
             for k in 0..3 {
                 assert!((g.m * sg.a[k] + d.m * sd.a[k]).abs() < 1e-15, "{law:?}");
             }
@@ -395,12 +432,12 @@ mod tests {
             for j in -8..=8 {
                 for k in -8..=8 {
                     let x = [i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5];
-                    nb.push(DragView { x, v: [0.0; 3], m: rho_d, h, rho: rho_d, c_iso: 1.0 });
+                    nb.push(DragView { x, v: [0.0; 3], m: rho_d, h, rho: rho_d, c_iso: 1.0, a: [0.0; 3] });
                 }
             }
         }
-        let g = DragView { x: [0.0; 3], v: [0.01, 0.0, 0.0], m: 1.0, h, rho: rho_g, c_iso: 1.0 };
-        let s = drag_sums::<Quintic>(&g, &nb, true, &grain, &prm);
+        let g = DragView { x: [0.0; 3], v: [0.01, 0.0, 0.0], m: 1.0, h, rho: rho_g, c_iso: 1.0, a: [0.0; 3] };
+        let s = drag_sums::<Quintic>(&g, &nb, true, &grain, &prm, DragScheme::Explicit);
         let expect = -prm.k * 0.01 / rho_g;
         assert!((s.a[0] / expect - 1.0).abs() < 2e-3, "{} vs {expect}", s.a[0]);
         assert!(s.a[1].abs() < 1e-12 && s.a[2].abs() < 1e-12);

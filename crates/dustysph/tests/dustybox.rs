@@ -121,3 +121,53 @@ fn overdamping_diagnostic() {
     let err = dustysph::Simulation::new(cfg.clone(), dustysph::setups::build(&cfg).unwrap()).err().unwrap();
     assert!(err.to_string().contains("timestep.dt_fixed"), "{err}");
 }
+
+/// Worst velocity errors (gas, dust; relative to dv0) over `steps` steps of dt = 1e-3 (well
+/// inside the gas Courant limit) with the analytic (exponential) scheme and K set so that
+/// dt / t_relax = `ratio`, t_relax = 1/λ the mixture's relaxation time.
+fn analytic_errors(ratio: f64, steps: usize, sets: &[&str]) -> (f64, f64) {
+    let dt = 1e-3;
+    let mut all = vec!["dust.integration=analytic", "timestep.dt_fixed=1e-3"];
+    all.extend_from_slice(sets);
+    let mut cfg = config(SetupName::Dustybox, &all);
+    let n = cfg.dust.species.len() as f64;
+    let rho_s = cfg.setup.rho0 * cfg.setup.dust_to_gas / n;
+    cfg.dust.K = ratio / (dt * (1.0 / rho_s + n / cfg.setup.rho0));
+    let mut sim = simulation(&cfg);
+    let (mut eg, mut ed) = (0.0f64, 0.0f64);
+    for _ in 0..steps {
+        sim.step(dt).unwrap();
+        let e = dustybox::errors(&sim);
+        eg = eg.max(e[0]);
+        ed = ed.max(e[1]);
+    }
+    eprintln!("analytic dt/t_s = {ratio} {sets:?}: worst velocity errors gas {eg:.2e}, dust {ed:.2e}");
+    (eg, ed)
+}
+
+/// The analytic scheme relaxes a uniform one-species mixture exactly for any dt/t_s, up to the
+/// lattice-sum error of the drag (see TOL): measured worst velocity errors 1.1e-3 (cubic),
+/// 2.2e-3 for the dust at dust-to-gas 0.01, 1.2e-4 (quintic), for dt/t_s from 0.1 to 1000.
+/// With several species the pair scheme treats each gas–dust pair as isolated and is not exact
+/// (measured 3.4e-3 at dt/t_s = 0.1 and 4.9e-2 at 1 for three species; `analytic_three_species`).
+#[test]
+fn dustybox_analytic_any_step() {
+    for ratio in [0.1, 1.0, 10.0, 100.0, 1000.0] {
+        for sets in [&[][..], &["setup.dust_to_gas=0.01"][..], &["sph.kernel=quintic"][..]] {
+            let (eg, ed) = analytic_errors(ratio, 10, sets);
+            let tol = if sets.contains(&"sph.kernel=quintic") { 5e-4 } else { 4e-3 };
+            assert!(eg < tol && ed < tol, "dt/t_s = {ratio} {sets:?}: errors {eg:.2e}, {ed:.2e}");
+        }
+    }
+}
+
+/// Several species with the analytic scheme: each pair relaxes as if isolated, so the gas
+/// overshoots when dt/t_s is not small. Measured, not a pass/fail bound (see the note above).
+#[test]
+#[ignore]
+fn analytic_three_species() {
+    let three = "dust.species=[{grain_size=1e-14}, {grain_size=1e-13}, {grain_size=1e-12}]";
+    for ratio in [0.01, 0.1, 1.0, 10.0] {
+        analytic_errors(ratio, 10, &[three]);
+    }
+}

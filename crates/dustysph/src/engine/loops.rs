@@ -5,7 +5,7 @@
 use super::EngineError;
 use crate::density::{solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
-use crate::drag::{drag_sums, DragParams, DragSums, DragView, Grain};
+use crate::drag::{drag_sums, DragParams, DragScheme, DragSums, DragView, Grain};
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
 use crate::particles::Particles;
@@ -220,6 +220,7 @@ impl DragSide<'_> {
             h: p.h[i],
             rho: p.rho[i],
             c_iso: self.c_iso.get(i).copied().unwrap_or(0.0),
+            a: p.a[i],
         }
     }
 }
@@ -233,6 +234,7 @@ pub(super) fn drag_pass<K: Kernel>(
     domain: &Domain,
     grain: &Grain,
     prm: &DragParams,
+    scheme: DragScheme,
 ) -> Vec<DragSums> {
     let (tp, sp) = (targets.particles, sources.particles);
     let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
@@ -264,7 +266,7 @@ pub(super) fn drag_pass<K: Kernel>(
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
                 let partners = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
-                chunk[k] = drag_sums::<K>(&targets.view(a), partners, targets_are_gas, grain, prm);
+                chunk[k] = drag_sums::<K>(&targets.view(a), partners, targets_are_gas, grain, prm, scheme);
             }
         },
     );

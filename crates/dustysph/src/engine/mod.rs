@@ -10,6 +10,9 @@
 //! 4. ghost: pressure and sound speed from the EOS;
 //! 5. force loops from `(x, v*, u*)`: gas hydro (acceleration, du/dt, signal speed), then drag
 //!    for each dust species, gas ← dust and dust ← gas (explicit, `drag`);
+//!    with `dust.integration = "analytic"` the drag is instead one impulse per step, the
+//!    Lorén-Aguilar & Bate mean drag over the step times Δt, applied at the start of the step
+//!    before step 1 (operator splitting), and step 7 has no drag limit;
 //! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
 //!    while the correction exceeds `timestep.tolv` (relative to the largest |v|, |u|), take
 //!    `v* = v` and redo 4–6 (Phantom's reversibility iteration): at convergence the energy
@@ -26,7 +29,7 @@ mod loops;
 
 use crate::config::{Config, DragIntegration};
 use crate::domain::Domain;
-use crate::drag::{DragLaw, DragParams, DragSums, Grain};
+use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
 use crate::eos::Eos;
 use crate::hydro::{HydroParams, HydroSums};
 use crate::particles::Particles;
@@ -195,6 +198,21 @@ fn drift_and_predict(p: &mut Particles, dt: f64, domain: &Domain, evolve_u: bool
                 *u += dt * du;
             }
         });
+    }
+}
+
+/// Apply a drag impulse `dt a` (and heating `dt du/dt`) at the current positions: every pair's
+/// impulses are equal, opposite and central, so momentum and angular momentum are exact.
+fn kick_drag(p: &mut Particles, dt: f64, drag: &[DragSums], evolve_u: bool) {
+    for i in 0..p.len() {
+        if !p.fixed[i] {
+            for d in 0..3 {
+                p.v[i][d] += dt * drag[i].a[d];
+            }
+            if evolve_u {
+                p.u[i] += dt * drag[i].du_dt;
+            }
+        }
     }
 }
 
@@ -368,6 +386,17 @@ impl Simulation {
         self.check_finite()?;
         let evolve_u = self.eos.evolves_u();
         let domain = self.domain;
+        // analytic drag: the whole step's drag impulse from the state at its start, applied
+        // before the leapfrog of the other forces (operator splitting)
+        if self.cfg.dust.integration == DragIntegration::Analytic && self.has_drag() {
+            let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Analytic { dt });
+            if let Some(total) = Self::sum_species(&gas_drag, self.particles.len()) {
+                kick_drag(&mut self.particles, dt, &total, evolve_u);
+            }
+            for (d, sums) in self.dust.iter_mut().zip(&dust_drag) {
+                kick_drag(&mut d.particles, dt, sums, false);
+            }
+        }
         drift_and_predict(&mut self.particles, dt, &domain, evolve_u);
         for d in &mut self.dust {
             drift_and_predict(&mut d.particles, dt, &domain, false);
@@ -419,14 +448,32 @@ impl Simulation {
         let hydro = crate::with_kernel!(self.cfg.sph.kernel, K => loops::hydro_pass::<K>(
             &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed));
         let t1 = Instant::now();
-        let (gas_drag, dust_drag) = self.drag_forces();
+        // explicit drag enters the accelerations; the analytic scheme applies its own kick in
+        // `step` and needs only the stopping times here
+        let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Explicit);
         self.timings.force += t1 - t0;
         self.timings.drag += t1.elapsed();
         self.apply_forces(&hydro, &gas_drag, &dust_drag, correct);
     }
 
+    /// The drag on the gas summed over species (None without dust).
+    fn sum_species(per_species: &[Vec<DragSums>], n: usize) -> Option<Vec<DragSums>> {
+        let first = per_species.first()?;
+        let mut total = first.clone();
+        for sp in &per_species[1..] {
+            for i in 0..n {
+                for d in 0..3 {
+                    total[i].a[d] += sp[i].a[d];
+                }
+                total[i].du_dt += sp[i].du_dt;
+                total[i].t_s_min = total[i].t_s_min.min(sp[i].t_s_min);
+            }
+        }
+        Some(total)
+    }
+
     /// Drag on the gas from each species, and on each species from the gas.
-    fn drag_forces(&self) -> (Vec<Vec<DragSums>>, Vec<Vec<DragSums>>) {
+    fn drag_forces(&self, scheme: DragScheme) -> (Vec<Vec<DragSums>>, Vec<Vec<DragSums>>) {
         if !self.has_drag() {
             return (Vec::new(), Vec::new());
         }
@@ -439,8 +486,8 @@ impl Simulation {
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for d in &self.dust {
                 let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[] };
-                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag));
-                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag));
+                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme));
+                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
             }
         });
         (on_gas, on_dust)
@@ -480,10 +527,12 @@ impl Simulation {
         self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
         for species in gas_drag {
             for (i, s) in species.iter().enumerate() {
-                for d in 0..3 {
-                    a_gas[i][d] += s.a[d];
+                if explicit_drag {
+                    for d in 0..3 {
+                        a_gas[i][d] += s.a[d];
+                    }
+                    du_gas[i] += s.du_dt;
                 }
-                du_gas[i] += s.du_dt;
                 ts_gas[i] = ts_gas[i].min(s.t_s_min);
             }
         }
@@ -504,7 +553,7 @@ impl Simulation {
         for (k, d) in self.dust.iter_mut().enumerate() {
             let m = d.particles.len();
             let (a, t_s): (Vec<Vec3>, Vec<f64>) = match dust_drag.get(k) {
-                Some(s) => s.iter().map(|s| (s.a, s.t_s_min)).unzip(),
+                Some(s) => s.iter().map(|s| (if explicit_drag { s.a } else { [0.0; 3] }, s.t_s_min)).unzip(),
                 None => (vec![[0.0; 3]; m], vec![f64::INFINITY; m]),
             };
             for i in 0..m {
