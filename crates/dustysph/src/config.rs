@@ -279,6 +279,9 @@ pub enum DragIntegration {
     /// Lorén-Aguilar & Bate (2014) exponential pair scheme, operator-split from the leapfrog:
     /// exact relaxation of each pair over the step, any dt/t_s.
     Analytic,
+    /// Monaghan (1997) pairwise backward Euler, solved to convergence, operator-split from the
+    /// leapfrog: unconditionally stable, momentum and energy exact.
+    Implicit,
 }
 
 /// The built-in setups.
@@ -316,7 +319,7 @@ enum_config_value!(
     DragLaw,
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
 );
-enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Analytic]);
+enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
 
 /// One dust species (`[[dust.species]]`).
 #[derive(Clone, Debug, PartialEq)]
@@ -576,7 +579,7 @@ config_section! {
     DustConfig "dust" {
         /// Drag law: off, constant_k, constant_ts, epstein, stokes, epstein_stokes.
         drag: DragLaw = DragLaw::EpsteinStokes, "", Dim::NONE, Range::ANY;
-        /// Time integration of the drag: explicit (dt <= 0.9 t_s) or analytic (any dt).
+        /// Time integration of the drag: explicit (dt <= 0.9 t_s), implicit or analytic (any dt).
         integration: DragIntegration = DragIntegration::Explicit, "", Dim::NONE, Range::ANY;
         /// Drag coefficient K (constant_k).
         K: f64 = 1.0, "code mass/length^3/time", Dim { l: -3, m: 1, t: -1 }, Range::gt(0.0);

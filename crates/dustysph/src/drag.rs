@@ -23,7 +23,8 @@
 //! members of the pair. Momentum and angular momentum are conserved pair by pair, and kinetic +
 //! thermal energy exactly (§2.4). [`DragScheme::Analytic`] replaces `w/t_s` by the mean drag
 //! over a step of Lorén-Aguilar & Bate (2014) (§4.2): still pairwise and momentum-exact, the
-//! heating then taken from the pair's mean relative speed over the step (energy approximate).
+//! heating then taken as each pair's share of the kinetic energy lost by the kick (two passes:
+//! the kick, then the heating with the mid-step velocities), so energy stays exact.
 
 use crate::kernel::Kernel;
 use crate::vec3::Vec3;
@@ -157,6 +158,11 @@ pub struct DragView {
     pub c_iso: f64,
     /// Non-drag acceleration (hydro, gravity) [length/time²], for the analytic scheme.
     pub a: Vec3,
+    /// Velocity whose pair projection sets a non-linear t_s in the implicit scheme's linear
+    /// operator (equal to `v` otherwise) [length/time].
+    pub v_ref: Vec3,
+    /// Mid-step velocity `(v_old + v_new)/2`, for the implicit scheme's heating [length/time].
+    pub v_mid: Vec3,
 }
 
 /// How the pair drag is turned into an acceleration.
@@ -172,7 +178,18 @@ pub enum DragScheme {
     Analytic {
         /// The step [time].
         dt: f64,
+        /// Heat with the mid-step velocities `v_mid` (after the kick is known), which makes the
+        /// heating each pair's exact share of the kinetic energy lost; otherwise the pair's
+        /// model mean relative speed is used.
+        exact_heating: bool,
     },
+    /// The linear drag operator of the implicit scheme: `w / t_s` with t_s evaluated from
+    /// `v_ref` (so the operator is linear in `v`), no heating.
+    Linear,
+    /// The heating of the converged implicit step (Monaghan 1997; PHYSICS.md §4.1): each pair
+    /// heats the gas by `(w_new / t_s) w_mid`, its exact share of the kinetic energy lost, where
+    /// `w_new` uses `v` (the new velocities) and `w_mid` the mid-step velocities `v_mid`.
+    ImplicitHeating,
 }
 
 /// Drag sums of one particle over its partners of the other phase.
@@ -207,9 +224,15 @@ pub fn drag_sums<'a, K: Kernel>(
         }
         let r = r2.sqrt();
         let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
-        let w = (a.v[0] - b.v[0]) * rhat[0] + (a.v[1] - b.v[1]) * rhat[1] + (a.v[2] - b.v[2]) * rhat[2];
+        let proj =
+            |va: Vec3, vb: Vec3| (va[0] - vb[0]) * rhat[0] + (va[1] - vb[1]) * rhat[1] + (va[2] - vb[2]) * rhat[2];
+        let w = proj(a.v, b.v);
+        let w_ts = match scheme {
+            DragScheme::Linear | DragScheme::ImplicitHeating => proj(a.v_ref, b.v_ref),
+            _ => w,
+        };
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, w.abs());
+        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, w_ts.abs());
         s.t_s_min = s.t_s_min.min(t_s);
         if !t_s.is_finite() {
             continue;
@@ -218,14 +241,17 @@ pub fn drag_sums<'a, K: Kernel>(
         // step (for the heating): w/t_s and w explicitly
         let (rate, w_mean) = match scheme {
             DragScheme::Explicit => (w / t_s, w),
-            DragScheme::Analytic { dt } => {
+            DragScheme::Analytic { dt, exact_heating } => {
                 let da = (a.a[0] - b.a[0]) * rhat[0] + (a.a[1] - b.a[1]) * rhat[1] + (a.a[2] - b.a[2]) * rhat[2];
                 let one_minus_e = -(-dt / t_s).exp_m1();
                 let s1 = one_minus_e / dt;
                 let s2 = (t_s * one_minus_e - dt) / dt;
                 let w_end = w * (1.0 - one_minus_e) + da * t_s * one_minus_e;
-                (s1 * w - s2 * da, 0.5 * (w + w_end))
+                let w_mean = if exact_heating { proj(a.v_mid, b.v_mid) } else { 0.5 * (w + w_end) };
+                (s1 * w - s2 * da, w_mean)
             }
+            DragScheme::Linear => (w / t_s, 0.0),
+            DragScheme::ImplicitHeating => (w / t_s, proj(a.v_mid, b.v_mid)),
         };
         // ν m_b D_ab / (ρ_a + ρ_b), ν = 3
         let coef = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
@@ -395,7 +421,7 @@ mod tests {
     }
 
     fn dv(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64) -> DragView {
-        DragView { x, v, m, h, rho, c_iso: 0.7, a: [0.0; 3] }
+        DragView { x, v, m, h, rho, c_iso: 0.7, a: [0.0; 3], v_ref: v, v_mid: v }
     }
 
     /// Pair drag: equal and opposite central forces; kinetic energy lost = heat gained.
@@ -432,11 +458,11 @@ mod tests {
             for j in -8..=8 {
                 for k in -8..=8 {
                     let x = [i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5];
-                    nb.push(DragView { x, v: [0.0; 3], m: rho_d, h, rho: rho_d, c_iso: 1.0, a: [0.0; 3] });
+                    nb.push(DragView { x, m: rho_d, h, rho: rho_d, c_iso: 1.0, ..Default::default() });
                 }
             }
         }
-        let g = DragView { x: [0.0; 3], v: [0.01, 0.0, 0.0], m: 1.0, h, rho: rho_g, c_iso: 1.0, a: [0.0; 3] };
+        let g = DragView { v: [0.01, 0.0, 0.0], m: 1.0, h, rho: rho_g, c_iso: 1.0, ..Default::default() };
         let s = drag_sums::<Quintic>(&g, &nb, true, &grain, &prm, DragScheme::Explicit);
         let expect = -prm.k * 0.01 / rho_g;
         assert!((s.a[0] / expect - 1.0).abs() < 2e-3, "{} vs {expect}", s.a[0]);

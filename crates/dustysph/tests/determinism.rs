@@ -38,3 +38,25 @@ fn sedov_identical_with_1_and_3_threads() {
     let b = run_with_threads(3, SetupName::Sedov, &["setup.nx=16"], 0.02);
     assert_bitwise_equal(&a, &b);
 }
+
+#[test]
+fn dust_identical_with_1_and_2_threads() {
+    for scheme in ["explicit", "implicit", "analytic"] {
+        let sets = [&format!("dust.integration={scheme}")[..], "eos.type=adiabatic", "eos.gamma=1.4"];
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let cfg = config(SetupName::Dustybox, &sets);
+                let mut sim = simulation(&cfg);
+                run_to(&mut sim, 0.005);
+                (sim.particles, sim.dust.into_iter().map(|d| d.particles).collect::<Vec<_>>())
+            })
+        };
+        let (g1, d1) = run(1);
+        let (g2, d2) = run(2);
+        assert_bitwise_equal(&g1, &g2);
+        for (a, b) in d1.iter().zip(&d2) {
+            assert_bitwise_equal(a, b);
+        }
+    }
+}

@@ -100,19 +100,29 @@ fn drag_conserves_for_every_law() {
 }
 
 /// The analytic scheme's kick is pairwise too: momentum and angular momentum to round-off over a
-/// step; energy only approximately, the heating coming from the pair's mean relative speed
-/// (measured |dE|/E per step: 1.2e-4 constant K at dt = 0.1 t_s, 8.6e-4 Epstein/Stokes at
-/// dt = 0.5 t_s; bound 1.5e-3).
+/// step, and energy (the heating is each pair's share of the kinetic energy the kick removed).
 #[test]
 fn analytic_drag_conserves_momentum() {
-    for law in ["constant_k", "epstein_stokes"] {
+    step_conservation("analytic", &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"], 1e-12);
+}
+
+/// The converged backward-Euler step conserves momentum and angular momentum to round-off and
+/// kinetic + thermal energy to the solver tolerance (heating = each pair's exact share of the
+/// kinetic energy lost), for every law, at dt up to 10 t_s,min.
+#[test]
+fn implicit_drag_conserves_momentum_and_energy() {
+    step_conservation("implicit", &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"], 1e-12);
+}
+
+fn step_conservation(scheme: &str, laws: &[&str], energy_tol: f64) {
+    for &law in laws {
         let cfg = config(
             SetupName::Uniform,
             &[
                 "eos.type=adiabatic",
                 &format!("dust.drag={law}"),
                 "dust.K=3.0",
-                "dust.integration=analytic",
+                &format!("dust.integration={scheme}"),
                 "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
             ],
         );
@@ -125,18 +135,19 @@ fn analytic_drag_conserves_momentum() {
             .map(|p| (0..p.len()).map(|i| p.m[i] * norm(p.v[i])).sum::<f64>())
             .sum();
         let (p0, l0, e0) = (sim.totals().momentum, sim.totals().angular_momentum, energy(&sim));
-        sim.step(dt).unwrap();
+        // the drag part of a step alone (the hydro leapfrog has its own O(dt²) energy error)
+        sim.split_drag_step(dt).unwrap();
         let (p1, l1, e1) = (sim.totals().momentum, sim.totals().angular_momentum, energy(&sim));
         let dp = norm([p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]);
         let dl = norm([l1[0] - l0[0], l1[1] - l0[1], l1[2] - l0[2]]);
         eprintln!(
-            "analytic {law}: dt = {dt:.2e} ({:.1} t_s,min), |dP|/sum m|v| = {:.2e}, |dL| = {dl:.2e}, dE/E = {:.2e}",
+            "{scheme} {law}: dt = {dt:.2e} ({:.1} t_s,min), |dP|/sum m|v| = {:.2e}, |dL| = {dl:.2e}, dE/E = {:.2e}",
             dt / t_s_min,
             dp / scale,
             (e1 - e0) / e0
         );
         assert!(dp < 1e-12 * scale, "{law}: momentum changed by {dp:.2e}");
         assert!(dl < 1e-12 * scale, "{law}: angular momentum changed by {dl:.2e}");
-        assert!(((e1 - e0) / e0).abs() < 1.5e-3, "{law}: energy changed by {:.2e}", (e1 - e0) / e0);
+        assert!(((e1 - e0) / e0).abs() < energy_tol, "{scheme} {law}: energy changed by {:.2e}", (e1 - e0) / e0);
     }
 }

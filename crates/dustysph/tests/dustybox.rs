@@ -171,3 +171,54 @@ fn analytic_three_species() {
         analytic_errors(ratio, 10, &[three]);
     }
 }
+
+/// Worst velocity errors over 10 steps of the implicit scheme at dt / t_relax = `ratio`, against
+/// the backward-Euler solution of the continuum box, `Δv_n = Δv0 (1 + λ dt)^-n` (PHYSICS.md
+/// §8.1: the scheme is first order; its decay factor differs from e^{-λ dt} by design).
+fn implicit_errors(ratio: f64, sets: &[&str]) -> (f64, f64) {
+    let dt = 1e-3;
+    let mut all = vec!["dust.integration=implicit", "timestep.dt_fixed=1e-3"];
+    all.extend_from_slice(sets);
+    let mut cfg = config(SetupName::Dustybox, &all);
+    let n = cfg.dust.species.len() as f64;
+    let (rho_g, rho_s) = (cfg.setup.rho0, cfg.setup.rho0 * cfg.setup.dust_to_gas / n);
+    let lambda = ratio / dt;
+    cfg.dust.K = lambda / (1.0 / rho_s + n / rho_g);
+    let mut sim = simulation(&cfg);
+    let rho = rho_g + n * rho_s;
+    let v_cm = n * rho_s * cfg.setup.dv0 / rho;
+    let (mut eg, mut ed) = (0.0f64, 0.0f64);
+    for step in 1..=10 {
+        sim.step(dt).unwrap();
+        let dv = cfg.setup.dv0 * (1.0 + lambda * dt).powi(-step);
+        let (vg, vd) = (v_cm - n * rho_s / rho * dv, v_cm + rho_g / rho * dv);
+        for v in &sim.particles.v {
+            eg = eg.max((v[0] - vg).abs() / cfg.setup.dv0);
+        }
+        for d in &sim.dust {
+            for v in &d.particles.v {
+                ed = ed.max((v[0] - vd).abs() / cfg.setup.dv0);
+            }
+        }
+    }
+    eprintln!(
+        "implicit dt/t_s = {ratio} {sets:?}: worst velocity errors gas {eg:.2e}, dust {ed:.2e}, {} re-evaluations",
+        sim.reevaluations
+    );
+    (eg, ed)
+}
+
+/// The implicit scheme is stable and matches the backward-Euler solution of the box for
+/// dt/t_s = 0.1 to 1000, one species (dust-to-gas 1 and 0.01) and three species at once, up to
+/// the drag's lattice-sum error (see TOL).
+#[test]
+fn dustybox_implicit_any_step() {
+    let three = "dust.species=[{grain_size=1e-14}, {grain_size=1e-13}, {grain_size=1e-12}]";
+    for ratio in [0.1, 1.0, 10.0, 100.0, 1000.0] {
+        for sets in [&[][..], &["setup.dust_to_gas=0.01"][..], &[three][..], &["sph.kernel=quintic"][..]] {
+            let (eg, ed) = implicit_errors(ratio, sets);
+            let tol = if sets.contains(&"sph.kernel=quintic") { 5e-4 } else { 4e-3 };
+            assert!(eg < tol && ed < tol, "dt/t_s = {ratio} {sets:?}: errors {eg:.2e}, {ed:.2e}");
+        }
+    }
+}

@@ -208,19 +208,32 @@ pub(super) struct DragSide<'a> {
     pub tree: &'a Tree,
     /// Isothermal sound speed per particle (gas) or empty (dust).
     pub c_iso: &'a [f64],
+    /// Velocity field the drag acts on (the particles' own, or an implicit iterate).
+    pub v: &'a [Vec3],
+    /// Velocities that set non-linear stopping times (implicit scheme).
+    pub v_ref: &'a [Vec3],
+    /// Mid-step velocities (implicit heating).
+    pub v_mid: &'a [Vec3],
 }
 
-impl DragSide<'_> {
+impl<'a> DragSide<'a> {
+    /// A side whose velocity fields are all the particles' own.
+    pub fn new(particles: &'a Particles, tree: &'a Tree, c_iso: &'a [f64]) -> Self {
+        DragSide { particles, tree, c_iso, v: &particles.v, v_ref: &particles.v, v_mid: &particles.v }
+    }
+
     fn view(&self, i: usize) -> DragView {
         let p = self.particles;
         DragView {
             x: p.x[i],
-            v: p.v[i],
+            v: self.v[i],
             m: p.m[i],
             h: p.h[i],
             rho: p.rho[i],
             c_iso: self.c_iso.get(i).copied().unwrap_or(0.0),
             a: p.a[i],
+            v_ref: self.v_ref[i],
+            v_mid: self.v_mid[i],
         }
     }
 }

@@ -25,6 +25,7 @@
 //! bit-for-bit independent of the number of threads. Individual block steps (a later issue)
 //! will run the same loops over the active leaves only.
 
+mod implicit;
 mod loops;
 
 use crate::config::{Config, DragIntegration};
@@ -388,15 +389,7 @@ impl Simulation {
         let domain = self.domain;
         // analytic drag: the whole step's drag impulse from the state at its start, applied
         // before the leapfrog of the other forces (operator splitting)
-        if self.cfg.dust.integration == DragIntegration::Analytic && self.has_drag() {
-            let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Analytic { dt });
-            if let Some(total) = Self::sum_species(&gas_drag, self.particles.len()) {
-                kick_drag(&mut self.particles, dt, &total, evolve_u);
-            }
-            for (d, sums) in self.dust.iter_mut().zip(&dust_drag) {
-                kick_drag(&mut d.particles, dt, sums, false);
-            }
-        }
+        self.split_drag_step(dt)?;
         drift_and_predict(&mut self.particles, dt, &domain, evolve_u);
         for d in &mut self.dust {
             drift_and_predict(&mut d.particles, dt, &domain, false);
@@ -414,6 +407,78 @@ impl Simulation {
         self.t += dt;
         self.step += 1;
         self.check_finite()
+    }
+
+    /// The operator-split drag of one step of length `dt` alone (implicit or analytic
+    /// integration; nothing for explicit drag, which is part of the forces): velocities and gas
+    /// energies change, positions do not. `step` calls it first.
+    pub fn split_drag_step(&mut self, dt: f64) -> Result<(), EngineError> {
+        if !self.has_drag() {
+            return Ok(());
+        }
+        let t0 = Instant::now();
+        let evolve_u = self.eos.evolves_u();
+        match self.cfg.dust.integration {
+            DragIntegration::Explicit => {}
+            DragIntegration::Implicit => self.implicit_drag(dt)?,
+            DragIntegration::Analytic => self.analytic_drag(dt, evolve_u),
+        }
+        self.timings.drag += t0.elapsed();
+        Ok(())
+    }
+
+    /// The Lorén-Aguilar & Bate kick, then (adiabatic gas) the heating that balances exactly the
+    /// kinetic energy it removed.
+    fn analytic_drag(&mut self, dt: f64, evolve_u: bool) {
+        let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Analytic { dt, exact_heating: false });
+        let v0: Vec<Vec<Vec3>> =
+            std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect();
+        if let Some(total) = Self::sum_species(&gas_drag, self.particles.len()) {
+            kick_drag(&mut self.particles, dt, &total, false);
+        }
+        for (d, sums) in self.dust.iter_mut().zip(&dust_drag) {
+            kick_drag(&mut d.particles, dt, sums, false);
+        }
+        if evolve_u {
+            let heat = self.analytic_heating(dt, &v0);
+            for (i, du) in heat.iter().enumerate() {
+                if !self.particles.fixed[i] {
+                    self.particles.u[i] += dt * du;
+                }
+            }
+        }
+    }
+
+    /// Gas heating rate of the analytic kick just applied (`v0` the velocities before it).
+    fn analytic_heating(&self, dt: f64, v0: &[Vec<Vec3>]) -> Vec<f64> {
+        let mid = |p: &Particles, v0: &[Vec3]| -> Vec<Vec3> {
+            p.v.iter().zip(v0).map(|(a, b)| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])]).collect()
+        };
+        let c_iso: Vec<f64> = match self.eos {
+            Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
+            _ => self.sound_speed.clone(),
+        };
+        let gas_mid = mid(&self.particles, &v0[0]);
+        let gas = DragSide {
+            particles: &self.particles,
+            tree: &self.tree,
+            c_iso: &c_iso,
+            v: &v0[0],
+            v_ref: &v0[0],
+            v_mid: &gas_mid,
+        };
+        let mut heat = vec![0.0; self.particles.len()];
+        let scheme = DragScheme::Analytic { dt, exact_heating: true };
+        crate::with_kernel!(self.cfg.sph.kernel, K => {
+            for (k, d) in self.dust.iter().enumerate() {
+                let dust_mid = mid(&d.particles, &v0[k + 1]);
+                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[], v: &v0[k + 1], v_ref: &v0[k + 1], v_mid: &dust_mid };
+                for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme)) {
+                    *h += s.du_dt;
+                }
+            }
+        });
+        heat
     }
 
     /// Rebuild the trees and compute densities and forces. With `Some(dt)` the velocities and
@@ -481,11 +546,11 @@ impl Simulation {
             Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
             _ => self.sound_speed.clone(),
         };
-        let gas = DragSide { particles: &self.particles, tree: &self.tree, c_iso: &c_iso };
+        let gas = DragSide::new(&self.particles, &self.tree, &c_iso);
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for d in &self.dust {
-                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[] };
+                let dust = DragSide::new(&d.particles, &d.tree, &[]);
                 on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme));
                 on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
             }

@@ -1,0 +1,187 @@
+//! The implicit drag step: backward Euler for the pairwise drag (Monaghan 1997, J. Comput. Phys.
+//! 138, 801; PHYSICS.md §4.1), solved to convergence (the fixed point that Laibe & Price 2012b
+//! reach by iterating pairwise sweeps) rather than by one order-dependent sweep.
+//!
+//! Over a step Δt the drag alone obeys `M v' = M v - Δt L v'`, where `L` is the pairwise drag
+//! operator (`(L v)_a = Σ_j c_aj ((v_a - v_j)·r̂) r̂`, `c_aj = ν m_a m_j D_aj/((ρ_a+ρ_j) t_s,aj)`),
+//! symmetric and positive semi-definite with `1ᵀ L = 0`. `A = I + Δt M⁻¹L` is self-adjoint in
+//! the mass-weighted inner product `<x, y> = Σ m x·y`, so conjugate gradients in that product
+//! solve it; every CG direction has zero total momentum, so momentum is conserved at every
+//! iteration, not only at convergence. Non-linear laws (Epstein with the Kwok factor, Stokes)
+//! freeze t_s at the previous iterate and repeat (Picard) until the velocities stop changing.
+//! The gas is then heated by each pair's exact share of the kinetic energy lost,
+//! `Δt c_aj w'_aj w̄_aj / m_a` (`w'` new, `w̄` mid-step relative velocity along r̂), so kinetic
+//! plus thermal energy is conserved too. Every sum is in a fixed order: the result does not
+//! depend on the number of threads.
+
+use super::loops::{self, DragSide};
+use super::{EngineError, Simulation};
+use crate::drag::{DragLaw, DragScheme, DragSums};
+use crate::eos::Eos;
+use crate::vec3::Vec3;
+
+/// Relative tolerance of the CG solve (mass-weighted residual norm over that of the velocities).
+pub const CG_TOL: f64 = 1e-12;
+/// Most CG iterations per solve.
+pub const CG_MAX_ITER: usize = 2000;
+/// Relative change of the velocities below which the non-linear (Picard) iteration stops.
+pub const PICARD_TOL: f64 = 1e-10;
+/// Most Picard iterations.
+pub const PICARD_MAX_ITER: usize = 50;
+
+/// Velocities of every phase: index 0 the gas, k + 1 dust species k.
+type Field = Vec<Vec<Vec3>>;
+
+fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
+    let mut s = 0.0;
+    for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
+        let m = if k == 0 { &sim.particles.m } else { &sim.dust[k - 1].particles.m };
+        for i in 0..xs.len() {
+            s += m[i] * (xs[i][0] * ys[i][0] + xs[i][1] * ys[i][1] + xs[i][2] * ys[i][2]);
+        }
+    }
+    s
+}
+
+/// `x + s y`.
+fn axpy(x: &Field, s: f64, y: &Field) -> Field {
+    x.iter()
+        .zip(y)
+        .map(|(xs, ys)| xs.iter().zip(ys).map(|(a, b)| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]).collect())
+        .collect()
+}
+
+impl Simulation {
+    fn velocity_field(&self) -> Field {
+        std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect()
+    }
+
+    fn gas_c_iso(&self) -> Vec<f64> {
+        match self.eos {
+            Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
+            _ => self.sound_speed.clone(),
+        }
+    }
+
+    /// The drag on every phase for the velocity field `v` (t_s from `v_ref`, heating from
+    /// `v_mid` with [`DragScheme::ImplicitHeating`]); the gas entry sums all species.
+    fn drag_field(&self, v: &Field, v_ref: &Field, v_mid: &Field, scheme: DragScheme) -> Vec<Vec<DragSums>> {
+        let c_iso = self.gas_c_iso();
+        let gas = DragSide {
+            particles: &self.particles,
+            tree: &self.tree,
+            c_iso: &c_iso,
+            v: &v[0],
+            v_ref: &v_ref[0],
+            v_mid: &v_mid[0],
+        };
+        let mut on_gas = vec![DragSums { t_s_min: f64::INFINITY, ..Default::default() }; self.particles.len()];
+        let mut out = Vec::with_capacity(self.dust.len() + 1);
+        let mut on_dust = Vec::with_capacity(self.dust.len());
+        crate::with_kernel!(self.cfg.sph.kernel, K => {
+            for (k, d) in self.dust.iter().enumerate() {
+                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[], v: &v[k + 1], v_ref: &v_ref[k + 1], v_mid: &v_mid[k + 1] };
+                let g = loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme);
+                for (t, s) in on_gas.iter_mut().zip(&g) {
+                    for c in 0..3 {
+                        t.a[c] += s.a[c];
+                    }
+                    t.du_dt += s.du_dt;
+                    t.t_s_min = t.t_s_min.min(s.t_s_min);
+                }
+                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
+            }
+        });
+        out.push(on_gas);
+        out.extend(on_dust);
+        // fixed (boundary) particles do not move
+        for (s, fixed) in out[0].iter_mut().zip(&self.particles.fixed) {
+            if *fixed {
+                *s = DragSums { t_s_min: s.t_s_min, ..Default::default() };
+            }
+        }
+        out
+    }
+
+    /// `A p = p - Δt a_drag(p)`.
+    fn apply_a(&self, dt: f64, p: &Field, v_ref: &Field) -> Field {
+        let a = self.drag_field(p, v_ref, p, DragScheme::Linear);
+        p.iter()
+            .zip(&a)
+            .map(|(ps, as_)| {
+                ps.iter().zip(as_).map(|(x, s)| [x[0] - dt * s.a[0], x[1] - dt * s.a[1], x[2] - dt * s.a[2]]).collect()
+            })
+            .collect()
+    }
+
+    /// Solve `A v' = v0` by conjugate gradients in the mass-weighted inner product.
+    fn solve_backward_euler(&self, dt: f64, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
+        let mut x = v0.clone();
+        let a0 = self.drag_field(v0, v_ref, v0, DragScheme::Linear);
+        // r = v0 - A v0 = Δt a_drag(v0)
+        let mut r: Field =
+            a0.iter().map(|s| s.iter().map(|s| [dt * s.a[0], dt * s.a[1], dt * s.a[2]]).collect()).collect();
+        let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        let mut p = r.clone();
+        let mut rr = dot(self, &r, &r);
+        for _ in 0..CG_MAX_ITER {
+            if rr.sqrt() <= CG_TOL * scale {
+                return Ok(x);
+            }
+            let ap = self.apply_a(dt, &p, v_ref);
+            let alpha = rr / dot(self, &p, &ap);
+            x = axpy(&x, alpha, &p);
+            r = axpy(&r, -alpha, &ap);
+            let rr_new = dot(self, &r, &r);
+            p = axpy(&r, rr_new / rr, &p);
+            rr = rr_new;
+        }
+        Err(EngineError::Setup(format!(
+            "the implicit drag solve did not converge in {CG_MAX_ITER} iterations (residual {:.2e})",
+            rr.sqrt() / scale
+        )))
+    }
+
+    /// One backward-Euler drag step of length `dt`, applied to every phase (with heating).
+    pub(super) fn implicit_drag(&mut self, dt: f64) -> Result<(), EngineError> {
+        let v0 = self.velocity_field();
+        let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
+        let mut v_ref = v0.clone();
+        let mut v_new = self.solve_backward_euler(dt, &v0, &v_ref)?;
+        if nonlinear {
+            for _ in 0..PICARD_MAX_ITER {
+                let change = axpy(&v_new, -1.0, &v_ref);
+                let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
+                v_ref = v_new;
+                v_new = self.solve_backward_euler(dt, &v0, &v_ref)?;
+                if converged {
+                    break;
+                }
+            }
+        }
+        if self.eos.evolves_u() {
+            let v_mid: Field = v0
+                .iter()
+                .zip(&v_new)
+                .map(|(a, b)| {
+                    a.iter()
+                        .zip(b)
+                        .map(|(x, y)| [0.5 * (x[0] + y[0]), 0.5 * (x[1] + y[1]), 0.5 * (x[2] + y[2])])
+                        .collect()
+                })
+                .collect();
+            let heat = self.drag_field(&v_new, &v_ref, &v_mid, DragScheme::ImplicitHeating);
+            for (i, s) in heat[0].iter().enumerate() {
+                if !self.particles.fixed[i] {
+                    self.particles.u[i] += dt * s.du_dt;
+                }
+            }
+        }
+        let mut phases = v_new.into_iter();
+        self.particles.v = phases.next().expect("gas");
+        for (d, v) in self.dust.iter_mut().zip(phases) {
+            d.particles.v = v;
+        }
+        Ok(())
+    }
+}
