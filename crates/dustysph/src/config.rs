@@ -296,6 +296,8 @@ pub enum SetupName {
     Uniform,
     /// Uniform gas and dust with a relative velocity (Laibe & Price 2011).
     Dustybox,
+    /// Sound wave in a dusty gas (Laibe & Price 2011).
+    Dustywave,
 }
 
 enum_config_value!(
@@ -314,7 +316,10 @@ enum_config_value!(EosKind, [EosKind::Isothermal, EosKind::LocallyIsothermal, Eo
 enum_config_value!(RadiusKind, [RadiusKind::Cylindrical, RadiusKind::Spherical]);
 enum_config_value!(ConstantsKind, [ConstantsKind::Phantom, ConstantsKind::Codata]);
 enum_config_value!(Lattice, [Lattice::Cubic, Lattice::ClosePacked, Lattice::Fcc]);
-enum_config_value!(SetupName, [SetupName::Sod, SetupName::Sedov, SetupName::Uniform, SetupName::Dustybox]);
+enum_config_value!(
+    SetupName,
+    [SetupName::Sod, SetupName::Sedov, SetupName::Uniform, SetupName::Dustybox, SetupName::Dustywave]
+);
 enum_config_value!(
     DragLaw,
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
@@ -505,7 +510,7 @@ config_section! {
         rho_right: f64 = 0.125, "code density", Dim::DENSITY, Range::gt(0.0);
         /// (sod) pressure right of x = 0.
         p_right: f64 = 0.1, "code pressure", Dim::PRESSURE, Range::gt(0.0);
-        /// (sod) cross-section width in y and z, in units of the right-hand particle spacing.
+        /// (sod, dustywave) cross-section width in y and z, in units of the (right-hand) particle spacing.
         cross_section: usize = 6, "right-hand particle spacings", Dim::NONE, Range::within(4.0, 1024.0);
         /// (sedov, uniform) background density.
         rho0: f64 = 1.0, "code density", Dim::DENSITY, Range::gt(0.0);
@@ -521,6 +526,8 @@ config_section! {
         seed: usize = 1, "", Dim::NONE, Range::ANY;
         /// (dust setups) dust-to-gas mass ratio, shared equally between the species.
         dust_to_gas: f64 = 0.01, "", Dim::NONE, Range::ge(0.0);
+        /// (dustywave) relative amplitude A of the wave.
+        amplitude: f64 = 1e-4, "", Dim::NONE, Range::within(0.0, 0.5);
         /// (dustybox) initial dust velocity along x (the gas starts at rest).
         dv0: f64 = 1.0, "code velocity", Dim::VELOCITY, Range::ANY;
     }

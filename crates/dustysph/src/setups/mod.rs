@@ -5,6 +5,7 @@
 //! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
 
 pub mod dustybox;
+pub mod dustywave;
 pub mod lattice;
 pub mod sedov;
 pub mod sod;
@@ -40,7 +41,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 4] = [
+pub const REGISTRY: [SetupEntry; 5] = [
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",
@@ -68,6 +69,13 @@ pub const REGISTRY: [SetupEntry; 4] = [
         summary: "uniform gas and dust with a relative velocity, any number of species (exact exponential decay)",
         defaults: dustybox::defaults,
         build: dustybox::build,
+    },
+    SetupEntry {
+        name: SetupName::Dustywave,
+        key: "dustywave",
+        summary: "linear sound wave in a dusty gas with constant drag (exact solution by matrix exponential)",
+        defaults: dustywave::defaults,
+        build: dustywave::build,
     },
 ];
 
