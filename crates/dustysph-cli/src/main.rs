@@ -241,25 +241,30 @@ fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Resul
     let cfg = resolve(Some(target), &all)?;
     let ic = setups::build(&cfg)?;
     let n = ic.particles.len();
-    let mut sim = Simulation::new(cfg, ic).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     sim.timings = Default::default();
+    let start = Instant::now();
     for _ in 0..steps.max(1) {
-        sim.recompute().map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+        let dt = sim.dt_next;
+        sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     }
+    let wall = start.elapsed().as_secs_f64() / steps.max(1) as f64;
     let t = sim.timings;
-    let per = |d: Duration| d.as_secs_f64() / t.evaluations as f64;
-    let (tree, dens, force) = (per(t.tree), per(t.density), per(t.force));
-    let total = tree + dens + force;
+    let per = |d: Duration| d.as_secs_f64() / steps.max(1) as f64;
+    let (tree, dens, force, drag) = (per(t.tree), per(t.density), per(t.force), per(t.drag));
+    let n_all = sim.active();
     let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
     println!(
-        "bench {target}: N = {n}, {} threads, kernel {}, ~{neighbours:.0} neighbours, {} evaluations",
+        "bench {target}: N = {n} gas + {} dust, {} threads, kernel {}, ~{neighbours:.0} neighbours, {steps} steps, {} force re-evaluations",
+        n_all - n,
         rayon::current_num_threads(),
         sim.cfg.sph.kernel.name(),
-        t.evaluations
+        sim.reevaluations
     );
     println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
-    for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("total", total)] {
-        println!("{name:<10} {s:>14.6} {:>18.4e}", n as f64 / s);
+    for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
+        let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
+        println!("{name:<10} {s:>14.6} {rate:>18}");
     }
     Ok(())
 }

@@ -226,6 +226,7 @@ mod tests {
 
     /// The roots of PHYSICS.md §8.2's table (ρ_g0 = ρ_d0 = c = 1, k = 2π).
     #[test]
+    #[allow(clippy::approx_constant)]
     fn dispersion_table() {
         let table = [
             (0.01, 6.28318, -0.00500, -0.01000),
