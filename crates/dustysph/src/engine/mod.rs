@@ -14,7 +14,7 @@
 //!    Lorén-Aguilar & Bate mean drag over the step times Δt, applied at the start of the step
 //!    before step 1 (operator splitting), and step 7 has no drag limit;
 //! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
-//!    while the correction exceeds `timestep.tolv` (relative to the largest |v|, |u|), take
+//!    while the correction exceeds `timestep.tolv` (relative to the largest |v| or sound speed, and |u|), take
 //!    `v* = v` and redo 4–6 (Phantom's reversibility iteration): at convergence the energy
 //!    error of velocity-dependent forces telescopes and stays O(Δt²);
 //! 7. next Δt = min over particles of the Courant, force and explicit-drag (0.9 t_s) limits
@@ -271,6 +271,16 @@ fn apply_accelerations(
 /// First particle (in id order) of `p` holding a NaN or infinity, with the quantity.
 fn first_non_finite(p: &Particles) -> Option<(u64, &'static str)> {
     let bad3 = |v: &Vec3| !(v[0].is_finite() && v[1].is_finite() && v[2].is_finite());
+    // fast path: one parallel scan; the ordered search only when something is wrong
+    let any_bad = (0..p.len()).into_par_iter().any(|i| {
+        bad3(&p.x[i])
+            || bad3(&p.v[i])
+            || bad3(&p.a[i])
+            || !(p.h[i].is_finite() && p.rho[i].is_finite() && p.u[i].is_finite() && p.du_dt[i].is_finite())
+    });
+    if !any_bad {
+        return None;
+    }
     for i in p.order_by_id() {
         let quantity = if bad3(&p.x[i]) {
             "position"
@@ -633,6 +643,9 @@ impl Simulation {
         }
         self.dt_drag = dt_drag;
         self.dt_next = tcfg.dt_fixed.unwrap_or(dt_min);
+        // velocity scale of the tolv test: the fastest particle or the sound speed, so that a
+        // fluid at rest (round-off velocities) does not look unconverged
+        c.v_max = self.sound_speed.iter().fold(c.v_max, |m, &cs| m.max(cs));
         self.correction_error = c.error();
     }
 
@@ -672,12 +685,13 @@ impl Simulation {
         Ok(())
     }
 
-    /// Totals over all particles, summed sequentially in id order (thread-count independent).
+    /// Totals over all particles, summed sequentially in memory (tree) order, which depends only
+    /// on the particle data, never on the thread count.
     pub fn totals(&self) -> Totals {
         let mut t = Totals { rho_max: 0.0, ..Default::default() };
         let add = |p: &Particles, t: &mut Totals, gas: bool| -> (f64, Vec3) {
             let (mut mass, mut mom) = (0.0, [0.0; 3]);
-            for i in p.order_by_id() {
+            for i in 0..p.len() {
                 let m = p.m[i];
                 mass += m;
                 t.ekin += 0.5 * m * dot(p.v[i], p.v[i]);
@@ -705,7 +719,7 @@ impl Simulation {
         }
         let p = &self.particles;
         let mut v2 = 0.0;
-        for i in p.order_by_id() {
+        for i in 0..p.len() {
             t.rho_max = t.rho_max.max(p.rho[i]);
             t.rho_mean += p.rho[i];
             v2 += dot(p.v[i], p.v[i]);
