@@ -29,8 +29,7 @@ fn sedov_energy_error(c: f64) -> (f64, f64) {
 }
 
 /// Energy to 2e-4 (PHYSICS.md §8.7) and linear momentum to round-off. Measured |dE|/E:
-/// 7.7e-4 at C_cour = 0.15 (Phantom's test value; its current bound is 4.7e-4), 2.7e-4 at 0.1,
-/// 1.3e-4 at 0.075. The error is second order in dt and comes mostly from the first steps of
+/// 6.4e-4 at C_cour = 0.15 (Phantom's test value; its current bound is 4.7e-4), 1.0e-4 at 0.075. The error is second order in dt and comes mostly from the first steps of
 /// the top-hat blast, so the test runs at 0.075 and also checks the order.
 #[test]
 fn sedov_conserves_energy_and_momentum() {
