@@ -298,6 +298,8 @@ pub enum SetupName {
     Dustybox,
     /// Sound wave in a dusty gas (Laibe & Price 2011).
     Dustywave,
+    /// Dusty Sod tube in the strong-coupling limit (Laibe & Price 2012a).
+    Dustyshock,
 }
 
 enum_config_value!(

@@ -32,25 +32,25 @@ fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str) -> (f64, f
 
 /// Where the drag is resolved (h < c_s t_s: K = 1 and 10), the wave converges to the exact
 /// solution. Measured L2(v_g)/A, L2(v_d)/A at t = 1 with the quintic kernel and implicit drag:
-/// K = 1: nx = 32: 0.0246, 0.0072; nx = 64: 0.0121, 0.0033.
-/// K = 10: nx = 32: 0.0937, 0.0944; nx = 64: 0.0361, 0.0302.
+/// K = 1: nx = 32: 0.0242, 0.0092; nx = 64: 0.0119, 0.0044.
+/// K = 10: nx = 32: 0.0880, 0.1043; nx = 64: 0.0308, 0.0363.
 /// Bounds: measured + 30%, and the error must fall with resolution. (With the cubic kernel the
 /// gas error stays near 0.11 at both resolutions: its effective sound speed on the fcc lattice
 /// at h_fact = 1.2 is ~4% low, a phase error that dominates — see `gaswave_study`.)
 #[test]
 fn dustywave_converges_where_resolved() {
-    for (k, bounds) in [(1.0, [0.032, 0.0094, 0.016, 0.0043]), (10.0, [0.122, 0.123, 0.047, 0.040])] {
+    for (k, bounds) in [(1.0, [0.032, 0.012, 0.016, 0.0058]), (10.0, [0.115, 0.136, 0.040, 0.047])] {
         let (g32, d32, r32) = wave_l2(k, 32, "implicit", 1.0, "quintic");
         let (g64, d64, r64) = wave_l2(k, 64, "implicit", 1.0, "quintic");
         assert!(r32 < 1.0 && r64 < 1.0, "K = {k} should be resolved (h < c t_s)");
-        assert!(g32 < bounds[0] && d32 < bounds[1], "K = {k}, nx = 32: {g32:.4}, {d32:.4}");
-        assert!(g64 < bounds[2] && d64 < bounds[3], "K = {k}, nx = 64: {g64:.4}, {d64:.4}");
+        let ok = g32 < bounds[0] && d32 < bounds[1] && g64 < bounds[2] && d64 < bounds[3];
+        assert!(ok, "K = {k}: nx = 32: {g32:.4}, {d32:.4}; nx = 64: {g64:.4}, {d64:.4}");
         assert!(g64 < 0.6 * g32 && d64 < 0.6 * d32, "K = {k}: no convergence");
     }
 }
 
 /// The Laibe & Price (2012a) over-damping: with h ≫ c_s t_s (K = 1000: h/(c t_s) ≈ 80) the
-/// two-fluid wave is damped far too fast (measured L2/A = 0.56 at nx = 32, 0.53 at nx = 64,
+/// two-fluid wave is damped far too fast (measured L2/A = 0.54 at nx = 32, 0.53 at nx = 64,
 /// against a few per cent where resolved), and the run says so.
 #[test]
 fn dustywave_overdamped_when_h_exceeds_cs_ts() {

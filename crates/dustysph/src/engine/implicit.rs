@@ -95,9 +95,12 @@ impl Simulation {
         out.push(on_gas);
         out.extend(on_dust);
         // fixed (boundary) particles do not move
-        for (s, fixed) in out[0].iter_mut().zip(&self.particles.fixed) {
-            if *fixed {
-                *s = DragSums { t_s_min: s.t_s_min, ..Default::default() };
+        let fixed = std::iter::once(&self.particles.fixed).chain(self.dust.iter().map(|d| &d.particles.fixed));
+        for (sums, fixed) in out.iter_mut().zip(fixed) {
+            for (s, f) in sums.iter_mut().zip(fixed) {
+                if *f {
+                    *s = DragSums { t_s_min: s.t_s_min, ..Default::default() };
+                }
             }
         }
         out

@@ -12,7 +12,8 @@
 //!    for each dust species, gas ← dust and dust ← gas (explicit, `drag`);
 //!    with `dust.integration = "analytic"` the drag is instead one impulse per step, the
 //!    Lorén-Aguilar & Bate mean drag over the step times Δt, applied at the start of the step
-//!    before step 1 (operator splitting), and step 7 has no drag limit;
+//!    before step 1; with `"implicit"` a converged backward-Euler drag step after step 6
+//!    (operator splitting, `engine/implicit.rs`); either way step 7 has no drag limit;
 //! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
 //!    while the correction exceeds `timestep.tolv` (relative to the largest |v| or sound speed, and |u|), take
 //!    `v* = v` and redo 4–6 (Phantom's reversibility iteration): at convergence the energy
@@ -399,7 +400,9 @@ impl Simulation {
         let domain = self.domain;
         // analytic drag: the whole step's drag impulse from the state at its start, applied
         // before the leapfrog of the other forces (operator splitting)
-        self.split_drag_step(dt)?;
+        if self.cfg.dust.integration == DragIntegration::Analytic {
+            self.split_drag_step(dt)?;
+        }
         drift_and_predict(&mut self.particles, dt, &domain, evolve_u);
         for d in &mut self.dust {
             drift_and_predict(&mut d.particles, dt, &domain, false);
@@ -414,6 +417,13 @@ impl Simulation {
             self.forces(Some(dt));
             self.reevaluations += 1;
         }
+        // implicit drag last (force kick, then drag): the relative velocity left at the end of
+        // the step is then relaxed, and its fixed point is the terminal drift t_s Δa
+        if self.cfg.dust.integration == DragIntegration::Implicit && self.has_drag() {
+            let t0 = Instant::now();
+            self.implicit_drag(dt)?;
+            self.timings.drag += t0.elapsed();
+        }
         self.t += dt;
         self.step += 1;
         self.check_finite()
@@ -421,7 +431,8 @@ impl Simulation {
 
     /// The operator-split drag of one step of length `dt` alone (implicit or analytic
     /// integration; nothing for explicit drag, which is part of the forces): velocities and gas
-    /// energies change, positions do not. `step` calls it first.
+    /// energies change, positions do not. `step` applies the analytic drag at the start of the
+    /// step (it accounts for the other forces through Δa) and the implicit drag at its end.
     pub fn split_drag_step(&mut self, dt: f64) -> Result<(), EngineError> {
         if !self.has_drag() {
             return Ok(());

@@ -5,6 +5,7 @@
 //! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
 
 pub mod dustybox;
+pub mod dustyshock;
 pub mod dustywave;
 pub mod lattice;
 pub mod sedov;
@@ -41,7 +42,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 5] = [
+pub const REGISTRY: [SetupEntry; 6] = [
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",
@@ -76,6 +77,13 @@ pub const REGISTRY: [SetupEntry; 5] = [
         summary: "linear sound wave in a dusty gas with constant drag (exact solution by matrix exponential)",
         defaults: dustywave::defaults,
         build: dustywave::build,
+    },
+    SetupEntry {
+        name: SetupName::Dustyshock,
+        key: "dustyshock",
+        summary: "Sod tube of gas and dust with strong drag (exact solution of the coupled mixture)",
+        defaults: dustyshock::defaults,
+        build: dustyshock::build,
     },
 ];
 
