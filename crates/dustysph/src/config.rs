@@ -598,6 +598,9 @@ config_section! {
         grain_density: Option<f64> = None, "code density", Dim::DENSITY, Range::gt(0.0);
         /// Epstein v_th / c_iso: sqrt(8/pi) = 1.5957691216057308 (physical) or 1 (the original code's form).
         epstein_prefactor: f64 = (8.0 / std::f64::consts::PI).sqrt(), "", Dim::NONE, Range::above_upto(0.0, 10.0);
+        /// Mid-point velocity reconstruction in the drag force (Price & Laibe 2020), which reduces
+        /// the over-damping where h > c_s t_s (explicit and analytic integration).
+        reconstruct: bool = false, "", Dim::NONE, Range::ANY;
         /// Dust species, e.g. [{ grain_size = "1 mm" }, { grain_size = "1 cm", grain_density = "2.4 g/cm^3" }].
         species: Vec<SpeciesConfig> = Vec::new(), "", Dim::NONE, Range::ANY;
     }
@@ -782,6 +785,14 @@ impl Config {
                 message: "must be a non-empty file-name prefix without slashes".into(),
             });
         }
+        if self.dust.reconstruct && self.dust.integration == DragIntegration::Implicit {
+            return Err(ConfigError {
+                key: "dust.reconstruct".into(),
+                value: "true".into(),
+                message: "reconstruction works with dust.integration = \"explicit\" or \"analytic\", not \"implicit\""
+                    .into(),
+            });
+        }
         if self.eos.r#type == EosKind::Adiabatic && (self.eos.gamma <= 1.0 || self.eos.gamma.is_nan()) {
             return Err(ConfigError {
                 key: "eos.gamma".into(),
@@ -812,6 +823,7 @@ impl Config {
             t_s: self.dust.t_s,
             epstein_prefactor: self.dust.epstein_prefactor,
             s_eff: S_EFF_CGS / (units.umass / (units.udist * units.udist)),
+            reconstruct: self.dust.reconstruct,
         }
     }
 

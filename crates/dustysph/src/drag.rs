@@ -79,6 +79,26 @@ pub struct DragParams {
     pub epstein_prefactor: f64,
     /// `s_eff` of the mean free path `λ = s_eff/ρ_g` [mass/length²].
     pub s_eff: f64,
+    /// Reconstruct the pair velocities to the pair mid-point in the drag force (Price & Laibe
+    /// 2020), with the monotonised-central limiter.
+    pub reconstruct: bool,
+}
+
+/// Van Leer's monotonised-central limiter `MC(x, y) = sign(x) min(|x+y|/2, 2|x|, 2|y|)` for
+/// `xy > 0`, else 0 (Price & Laibe 2020; Phantom `reconstruct_dv`).
+#[inline]
+pub fn mc_limiter(x: f64, y: f64) -> f64 {
+    if x * y > 0.0 {
+        x.signum() * (0.5 * (x + y).abs()).min(2.0 * x.abs()).min(2.0 * y.abs())
+    } else {
+        0.0
+    }
+}
+
+/// `r̂ · (G d)` for a velocity gradient `G[i][k] = ∂v_i/∂x_k`.
+#[inline]
+fn project_gradient(g: &[[f64; 3]; 3], d: Vec3, rhat: Vec3) -> f64 {
+    (0..3).map(|i| rhat[i] * (g[i][0] * d[0] + g[i][1] * d[1] + g[i][2] * d[2])).sum()
 }
 
 /// One dust species' grains.
@@ -163,6 +183,8 @@ pub struct DragView {
     pub v_ref: Vec3,
     /// Mid-step velocity `(v_old + v_new)/2`, for the implicit scheme's heating [length/time].
     pub v_mid: Vec3,
+    /// Velocity gradient `∂v_i/∂x_k` of the particle's own phase [1/time] (reconstruction).
+    pub grad_v: [[f64; 3]; 3],
 }
 
 /// How the pair drag is turned into an acceleration.
@@ -226,7 +248,14 @@ pub fn drag_sums<'a, K: Kernel>(
         let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
         let proj =
             |va: Vec3, vb: Vec3| (va[0] - vb[0]) * rhat[0] + (va[1] - vb[1]) * rhat[1] + (va[2] - vb[2]) * rhat[2];
-        let w = proj(a.v, b.v);
+        let w_pair = proj(a.v, b.v);
+        // mid-point reconstruction: w* = w - MC(S_a, S_b), S = r̂·(∇v)·r_ab (symmetric in a, b,
+        // so the force stays antisymmetric); the heating keeps the raw w
+        let w = if prm.reconstruct {
+            w_pair - mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat))
+        } else {
+            w_pair
+        };
         let w_ts = match scheme {
             DragScheme::Linear | DragScheme::ImplicitHeating => proj(a.v_ref, b.v_ref),
             _ => w,
@@ -240,14 +269,14 @@ pub fn drag_sums<'a, K: Kernel>(
         // the pair's relative deceleration along r̂ (rate) and its mean relative speed over the
         // step (for the heating): w/t_s and w explicitly
         let (rate, w_mean) = match scheme {
-            DragScheme::Explicit => (w / t_s, w),
+            DragScheme::Explicit => (w / t_s, w_pair),
             DragScheme::Analytic { dt, exact_heating } => {
                 let da = (a.a[0] - b.a[0]) * rhat[0] + (a.a[1] - b.a[1]) * rhat[1] + (a.a[2] - b.a[2]) * rhat[2];
                 let one_minus_e = -(-dt / t_s).exp_m1();
                 let s1 = one_minus_e / dt;
                 let s2 = (t_s * one_minus_e - dt) / dt;
                 let w_end = w * (1.0 - one_minus_e) + da * t_s * one_minus_e;
-                let w_mean = if exact_heating { proj(a.v_mid, b.v_mid) } else { 0.5 * (w + w_end) };
+                let w_mean = if exact_heating { proj(a.v_mid, b.v_mid) } else { 0.5 * (w_pair + w_end) };
                 (s1 * w - s2 * da, w_mean)
             }
             DragScheme::Linear => (w / t_s, 0.0),
@@ -272,7 +301,14 @@ mod tests {
     use std::f64::consts::PI;
 
     fn params(law: DragLaw) -> DragParams {
-        DragParams { law, k: 0.35, t_s: 0.1, epstein_prefactor: (8.0 / PI).sqrt(), s_eff: S_EFF_CGS }
+        DragParams {
+            law,
+            k: 0.35,
+            t_s: 0.1,
+            epstein_prefactor: (8.0 / PI).sqrt(),
+            s_eff: S_EFF_CGS,
+            reconstruct: false,
+        }
     }
 
     /// erf by Abramowitz & Stegun 7.1.26 is too coarse; use a series/continued fraction.
@@ -421,7 +457,7 @@ mod tests {
     }
 
     fn dv(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64) -> DragView {
-        DragView { x, v, m, h, rho, c_iso: 0.7, a: [0.0; 3], v_ref: v, v_mid: v }
+        DragView { x, v, m, h, rho, c_iso: 0.7, v_ref: v, v_mid: v, ..Default::default() }
     }
 
     /// Pair drag: equal and opposite central forces; kinetic energy lost = heat gained.
@@ -443,6 +479,39 @@ mod tests {
             assert_eq!(sd.du_dt, 0.0);
             assert_eq!(sg.t_s_min, sd.t_s_min);
         }
+    }
+
+    /// With reconstruction the pair force stays equal and opposite, and a linear velocity field
+    /// (for which the mid-point velocities agree) feels no drag.
+    #[test]
+    fn reconstructed_drag_is_antisymmetric_and_exact_for_linear_flow() {
+        let prm = DragParams { reconstruct: true, ..params(DragLaw::ConstantK) };
+        let grain = Grain { size: 0.01, density: 3.0 };
+        let grad = [[0.3, 0.1, 0.0], [0.0, -0.2, 0.05], [0.1, 0.0, 0.4]];
+        let field = |x: Vec3| {
+            [
+                grad[0][0] * x[0] + grad[0][1] * x[1] + grad[0][2] * x[2],
+                grad[1][0] * x[0] + grad[1][1] * x[1] + grad[1][2] * x[2],
+                grad[2][0] * x[0] + grad[2][1] * x[1] + grad[2][2] * x[2],
+            ]
+        };
+        let (xg, xd) = ([0.1, 0.2, 0.0], [0.3, -0.1, 0.25]);
+        let g = DragView { grad_v: grad, v_ref: field(xg), v_mid: field(xg), ..dv(xg, field(xg), 0.7, 0.5, 1.3) };
+        let d = DragView { grad_v: grad, v_ref: field(xd), v_mid: field(xd), ..dv(xd, field(xd), 0.2, 0.4, 0.6) };
+        let sg = drag_sums::<Cubic>(&g, &[d], true, &grain, &prm, DragScheme::Explicit);
+        let sd = drag_sums::<Cubic>(&d, &[g], false, &grain, &prm, DragScheme::Explicit);
+        assert!(crate::vec3::norm(sg.a) < 1e-15 && crate::vec3::norm(sd.a) < 1e-15, "{:?}", sg.a);
+        // a non-linear perturbation: antisymmetric
+        let g2 = DragView { v: [1.0, 0.0, 0.0], ..g };
+        let sg = drag_sums::<Cubic>(&g2, &[d], true, &grain, &prm, DragScheme::Explicit);
+        let sd = drag_sums::<Cubic>(&d, &[g2], false, &grain, &prm, DragScheme::Explicit);
+        for k in 0..3 {
+            assert!((g2.m * sg.a[k] + d.m * sd.a[k]).abs() < 1e-15);
+        }
+        assert!(crate::vec3::norm(sg.a) > 0.0);
+        assert_eq!(mc_limiter(1.0, 3.0), 2.0);
+        assert_eq!(mc_limiter(1.0, -3.0), 0.0);
+        assert_eq!(mc_limiter(-1.0, -1.2), -1.1);
     }
 
     /// The drag sum over a lattice of partners converges to K Δv / ρ_g (the factor ν = 3 and the

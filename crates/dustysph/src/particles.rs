@@ -31,6 +31,9 @@ pub struct Particles {
     pub du_dt: Vec<f64>,
     /// True for boundary particles held fixed (they act as neighbours but never move).
     pub fixed: Vec<bool>,
+    /// Velocity gradient `∂v_i/∂x_k` over the same phase [1/time]; computed only when the drag
+    /// reconstruction needs it (empty otherwise).
+    pub grad_v: Vec<[[f64; 3]; 3]>,
 }
 
 /// One particle's initial state, used by setups to build a [`Particles`] set.
@@ -94,6 +97,9 @@ impl Particles {
         apply(&mut self.u, perm);
         apply(&mut self.du_dt, perm);
         apply(&mut self.fixed, perm);
+        if self.grad_v.len() == perm.len() {
+            apply(&mut self.grad_v, perm);
+        }
     }
 
     /// Indices sorted by particle id (for output in a stable order).

@@ -151,3 +151,34 @@ fn step_conservation(scheme: &str, laws: &[&str], energy_tol: f64) {
         assert!(((e1 - e0) / e0).abs() < energy_tol, "{scheme} {law}: energy changed by {:.2e}", (e1 - e0) / e0);
     }
 }
+
+/// The reconstructed pair force is still equal, opposite and central: momentum and angular
+/// momentum stay at round-off (the heating uses the raw relative velocity, so energy is only
+/// approximately conserved, as in Phantom).
+#[test]
+fn reconstructed_drag_conserves_momentum() {
+    let cfg = config(
+        SetupName::Uniform,
+        &[
+            "eos.type=adiabatic",
+            "dust.drag=epstein_stokes",
+            "dust.reconstruct=true",
+            "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
+        ],
+    );
+    let sim = Simulation::new(cfg, clouds()).unwrap();
+    let (mut f, mut tq, mut scale) = ([0.0; 3], [0.0; 3], 0.0);
+    for p in std::iter::once(&sim.particles).chain(sim.dust.iter().map(|d| &d.particles)) {
+        assert!(p.grad_v.len() == p.len() && p.grad_v.iter().any(|g| g[0][0] != 0.0), "velocity gradients computed");
+        for i in 0..p.len() {
+            let fi = [p.m[i] * p.a[i][0], p.m[i] * p.a[i][1], p.m[i] * p.a[i][2]];
+            let ti = cross(p.x[i], fi);
+            for d in 0..3 {
+                f[d] += fi[d];
+                tq[d] += ti[d];
+            }
+            scale += norm(fi);
+        }
+    }
+    assert!(norm(f) < 1e-12 * scale && norm(tq) < 1e-12 * scale, "{f:?} {tq:?}");
+}

@@ -234,6 +234,7 @@ impl<'a> DragSide<'a> {
             a: p.a[i],
             v_ref: self.v_ref[i],
             v_mid: self.v_mid[i],
+            grad_v: p.grad_v.get(i).copied().unwrap_or_default(),
         }
     }
 }
@@ -283,5 +284,38 @@ pub(super) fn drag_pass<K: Kernel>(
             }
         },
     );
+    out
+}
+
+/// Velocity gradient of every particle over its own phase:
+/// `(∇v)_a = -(1/(Ω_a ρ_a)) Σ_b m_b (v_a - v_b) ⊗ ∇_a W_ab(h_a)` (Price 2012, eq. 79), for the
+/// drag reconstruction.
+pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> Vec<[[f64; 3]; 3]> {
+    let mut out = vec![[[0.0; 3]; 3]; p.len()];
+    let chunks = split_by_groups(&mut out, tree);
+    tree.groups.par_iter().zip(chunks).for_each_init(Candidates::default, |cand, (&group, chunk)| {
+        let node = tree.nodes[group as usize];
+        tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+            let mut g = [[0.0; 3]; 3];
+            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                if r == 0.0 || r >= K::SUPPORT * p.h[a] {
+                    continue;
+                }
+                let f = K::grad(r, p.h[a]) / r; // ∇W = f dx
+                let b = b as usize;
+                for i in 0..3 {
+                    let dv = p.v[a][i] - p.v[b][i];
+                    for c in 0..3 {
+                        g[i][c] -= p.m[b] * dv * f * dx[c];
+                    }
+                }
+            }
+            let norm = 1.0 / (p.omega[a] * p.rho[a]);
+            chunk[k] = g.map(|row| row.map(|x| x * norm));
+        }
+    });
     out
 }

@@ -520,6 +520,14 @@ impl Simulation {
                 loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh)?;
             }
         });
+        if self.cfg.dust.reconstruct && self.has_drag() {
+            crate::with_kernel!(self.cfg.sph.kernel, K => {
+                self.particles.grad_v = loops::velocity_gradient_pass::<K>(&self.particles, &self.tree, &domain);
+                for d in &mut self.dust {
+                    d.particles.grad_v = loops::velocity_gradient_pass::<K>(&d.particles, &d.tree, &domain);
+                }
+            });
+        }
         self.timings.tree += t1 - t0;
         self.timings.density += t1.elapsed();
         self.timings.evaluations += 1;
