@@ -8,7 +8,7 @@
 //! Values are TOML. A dimensional value may be a bare number (code units) or a string with
 //! units, e.g. `t_end = "1000 yr"` (see [`crate::units`]).
 
-use crate::drag::{DragLaw, DragParams, Grain, S_EFF_CGS};
+use crate::drag::{DragLaw, DragParams, DragSpeed, Grain, S_EFF_CGS};
 use crate::eos::{Eos, RadiusKind};
 use crate::hydro::{HydroParams, Viscosity};
 use crate::kernel::KernelChoice;
@@ -326,6 +326,7 @@ enum_config_value!(
     DragLaw,
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
 );
+enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
 enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
 
 /// One dust species (`[[dust.species]]`).
@@ -598,6 +599,8 @@ config_section! {
         grain_density: Option<f64> = None, "code density", Dim::DENSITY, Range::gt(0.0);
         /// Epstein v_th / c_iso: sqrt(8/pi) = 1.5957691216057308 (physical) or 1 (the original code's form).
         epstein_prefactor: f64 = (8.0 / std::f64::consts::PI).sqrt(), "", Dim::NONE, Range::above_upto(0.0, 10.0);
+        /// Relative speed in non-linear stopping times: projected |v_ab.r_ab| (Phantom) or full |v_a - v_b|.
+        drag_speed: DragSpeed = DragSpeed::Projected, "", Dim::NONE, Range::ANY;
         /// Mid-point velocity reconstruction in the drag force (Price & Laibe 2020), which reduces
         /// the over-damping where h > c_s t_s (explicit and analytic integration).
         reconstruct: bool = false, "", Dim::NONE, Range::ANY;
@@ -824,6 +827,7 @@ impl Config {
             epstein_prefactor: self.dust.epstein_prefactor,
             s_eff: S_EFF_CGS / (units.umass / (units.udist * units.udist)),
             reconstruct: self.dust.reconstruct,
+            drag_speed: self.dust.drag_speed,
         }
     }
 

@@ -82,6 +82,19 @@ pub struct DragParams {
     /// Reconstruct the pair velocities to the pair mid-point in the drag force (Price & Laibe
     /// 2020), with the monotonised-central limiter.
     pub reconstruct: bool,
+    /// Which relative speed sets a non-linear t_s (Kwok factor, Stokes Reynolds number).
+    pub drag_speed: DragSpeed,
+}
+
+/// The relative speed of a pair that enters non-linear stopping times (PHYSICS.md §11 item 6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum DragSpeed {
+    /// `|v_ab · r̂_ab|`, the pair-projected speed (Phantom's choice).
+    #[default]
+    Projected,
+    /// `|v_a - v_b|`, the full relative speed of the pair (the continuum `|v_d - v_g|`).
+    Full,
 }
 
 /// Van Leer's monotonised-central limiter `MC(x, y) = sign(x) min(|x+y|/2, 2|x|, 2|y|)` for
@@ -256,12 +269,21 @@ pub fn drag_sums<'a, K: Kernel>(
         } else {
             w_pair
         };
-        let w_ts = match scheme {
-            DragScheme::Linear | DragScheme::ImplicitHeating => proj(a.v_ref, b.v_ref),
-            _ => w,
+        let (va, vb) = match scheme {
+            DragScheme::Linear | DragScheme::ImplicitHeating => (a.v_ref, b.v_ref),
+            _ => (a.v, b.v),
+        };
+        let speed = match prm.drag_speed {
+            DragSpeed::Projected
+                if prm.reconstruct && !matches!(scheme, DragScheme::Linear | DragScheme::ImplicitHeating) =>
+            {
+                w.abs()
+            }
+            DragSpeed::Projected => proj(va, vb).abs(),
+            DragSpeed::Full => crate::vec3::norm(crate::vec3::sub(va, vb)),
         };
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, w_ts.abs());
+        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, speed);
         s.t_s_min = s.t_s_min.min(t_s);
         if !t_s.is_finite() {
             continue;

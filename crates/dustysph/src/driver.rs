@@ -77,7 +77,8 @@ pub fn report_resolution(sim: &Simulation) {
             eprintln!(
                 "warning: t = {}: dust species {k} (grain size {:.3e} code length): {:.0}% of gas particles have h > c_s t_s, \
                  so the gas-dust relative motion is over-damped at this resolution (Laibe & Price 2012a); \
-                 raise the resolution until h < c_s t_s, or treat these tightly coupled grains with a one-fluid method",
+                 set dust.reconstruct = true (Price & Laibe 2020), raise the resolution until h < c_s t_s, \
+                 or treat these tightly coupled grains with a one-fluid method",
                 sim.t,
                 sim.dust[k].grain.size,
                 100.0 * f

@@ -222,3 +222,55 @@ fn dustybox_implicit_any_step() {
         }
     }
 }
+
+/// Worst relative velocity errors of the non-linear (Epstein + Kwok) dustybox against the exact
+/// solution `Δv(t) = 1/(√a sinh(arsinh(1/(√a Δv0)) + t/τ0))`, `a = 9π/(128 c²)` (PHYSICS.md §8.1),
+/// starting at Mach 3.
+fn nonlinear_errors(speed: &str, scheme: &str) -> f64 {
+    let cfg = config(
+        SetupName::Dustybox,
+        &[
+            "dust.drag=epstein",
+            "dust.species=[{grain_size=1e-3, grain_density=320.0}]",
+            "setup.dv0=3.0",
+            &format!("dust.drag_speed={speed}"),
+            &format!("dust.integration={scheme}"),
+        ],
+    );
+    let mut sim = simulation(&cfg);
+    let (rho_g, rho_d) = (1.0, 1.0);
+    let rho = rho_g + rho_d;
+    let tau0 = 320.0 * 1e-3 / (rho * (8.0 / std::f64::consts::PI).sqrt());
+    let a = 9.0 * std::f64::consts::PI / 128.0;
+    let dv0 = 3.0;
+    let v_cm = rho_d * dv0 / rho;
+    let mut worst = 0.0f64;
+    for _ in 0..100 {
+        sim.step(1e-3).unwrap();
+        let dv = 1.0 / (a.sqrt() * ((1.0 / (a.sqrt() * dv0)).asinh() + sim.t / tau0).sinh());
+        let (vg, vd) = (v_cm - rho_d / rho * dv, v_cm + rho_g / rho * dv);
+        for v in &sim.particles.v {
+            worst = worst.max((v[0] - vg).abs() / dv0);
+        }
+        for v in &sim.dust[0].particles.v {
+            worst = worst.max((v[0] - vd).abs() / dv0);
+        }
+    }
+    eprintln!("non-linear dustybox, {speed} speed, {scheme}: worst velocity error / dv0 = {worst:.2e} (Δv fell from 3 to {:.3})",
+        sim.dust[0].particles.v[0][0] - sim.particles.v[0][0]);
+    worst
+}
+
+/// With the full pair speed in the Kwok factor the non-linear box follows its exact solution
+/// (measured 2.7e-4 explicit, the lattice-sum error as in TOL; 1.8e-3 implicit, first order in
+/// dt); with Phantom's projected speed the drag is weaker than the continuum law and the error
+/// is 60 times larger (measured 1.7e-2).
+#[test]
+fn dustybox_nonlinear_epstein_kwok() {
+    let full = nonlinear_errors("full", "explicit");
+    assert!(full < 1e-3, "full speed: {full:.2e}");
+    let projected = nonlinear_errors("projected", "explicit");
+    assert!(projected > 3.0 * full, "projected speed should differ from the continuum law");
+    let implicit = nonlinear_errors("full", "implicit");
+    assert!(implicit < 2.5e-3, "implicit, full speed: {implicit:.2e}");
+}
