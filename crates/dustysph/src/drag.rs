@@ -330,6 +330,7 @@ mod tests {
             epstein_prefactor: (8.0 / PI).sqrt(),
             s_eff: S_EFF_CGS,
             reconstruct: false,
+            drag_speed: DragSpeed::Projected,
         }
     }
 
