@@ -316,6 +316,52 @@ pub fn drag_sums<'a, K: Kernel>(
     s
 }
 
+/// One pair of the linear drag operator: the partner's index, `r̂` (from the partner to this
+/// particle) and the coefficient `c = ν m_b D_ab / ((ρ_a + ρ_b) t_s)` [1/time], so that the
+/// drag on this particle is `-c ((v_a - v_b)·r̂) r̂`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DragPair {
+    /// Partner index in its own phase.
+    pub j: u32,
+    /// Unit vector from the partner to this particle.
+    pub rhat: Vec3,
+    /// Coefficient [1/time].
+    pub c: f64,
+}
+
+/// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
+/// `v_ref`), for partners `nb` given with their indices.
+pub fn drag_pairs<'a, K: Kernel>(
+    a: &DragView,
+    nb: impl IntoIterator<Item = (u32, &'a DragView)>,
+    a_is_gas: bool,
+    grain: &Grain,
+    prm: &DragParams,
+    out: &mut Vec<DragPair>,
+) {
+    out.clear();
+    for (j, b) in nb {
+        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
+        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let h = a.h.max(b.h);
+        if r2 == 0.0 || r2 >= (K::SUPPORT * h).powi(2) {
+            continue;
+        }
+        let r = r2.sqrt();
+        let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
+        let dv = crate::vec3::sub(a.v_ref, b.v_ref);
+        let speed = match prm.drag_speed {
+            DragSpeed::Projected => crate::vec3::dot(dv, rhat).abs(),
+            DragSpeed::Full => crate::vec3::norm(dv),
+        };
+        let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
+        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, speed);
+        if t_s.is_finite() {
+            out.push(DragPair { j, rhat, c: 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s) });
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -481,6 +527,31 @@ mod tests {
 
     fn dv(x: Vec3, v: Vec3, m: f64, h: f64, rho: f64) -> DragView {
         DragView { x, v, m, h, rho, c_iso: 0.7, v_ref: v, v_mid: v, ..Default::default() }
+    }
+
+    /// The pair list reproduces the linear operator of `drag_sums`.
+    #[test]
+    fn pair_list_matches_linear_sums() {
+        let prm = DragParams { s_eff: 1e-3, ..params(DragLaw::Epstein) };
+        let grain = Grain { size: 0.01, density: 3.0 };
+        let g = dv([0.1, 0.2, 0.0], [1.0, -0.3, 0.2], 0.7, 0.5, 1.3);
+        let ds = [
+            dv([0.3, -0.1, 0.25], [-0.4, 0.1, 0.9], 0.2, 0.4, 0.6),
+            dv([-0.2, 0.3, 0.1], [0.2, 0.5, -0.1], 0.3, 0.45, 0.7),
+        ];
+        let s = drag_sums::<Cubic>(&g, &ds, true, &grain, &prm, DragScheme::Linear);
+        let mut pairs = Vec::new();
+        drag_pairs::<Cubic>(&g, ds.iter().enumerate().map(|(j, d)| (j as u32, d)), true, &grain, &prm, &mut pairs);
+        let mut a = [0.0; 3];
+        for p in &pairs {
+            let w = crate::vec3::dot(crate::vec3::sub(g.v, ds[p.j as usize].v), p.rhat);
+            for k in 0..3 {
+                a[k] -= p.c * w * p.rhat[k];
+            }
+        }
+        for k in 0..3 {
+            assert!((a[k] - s.a[k]).abs() < 1e-14 * (1.0 + s.a[k].abs()));
+        }
     }
 
     /// Pair drag: equal and opposite central forces; kinetic energy lost = heat gained.

@@ -16,9 +16,10 @@
 
 use super::loops::{self, DragSide};
 use super::{EngineError, Simulation};
-use crate::drag::{DragLaw, DragScheme, DragSums};
+use crate::drag::{DragLaw, DragPair, DragScheme, DragSums};
 use crate::eos::Eos;
 use crate::vec3::Vec3;
+use rayon::prelude::*;
 
 /// Relative tolerance of the CG solve (mass-weighted residual norm over that of the velocities).
 pub const CG_TOL: f64 = 1e-12;
@@ -31,6 +32,27 @@ pub const PICARD_MAX_ITER: usize = 50;
 
 /// Velocities of every phase: index 0 the gas, k + 1 dust species k.
 type Field = Vec<Vec<Vec3>>;
+
+/// The linear drag operator with frozen stopping times, as pair lists: for each species, every
+/// gas particle's dust partners and every dust particle's gas partners (built once per solve,
+/// so CG iterations need no tree walks).
+struct Operator {
+    gas: Vec<Vec<Vec<DragPair>>>,
+    dust: Vec<Vec<Vec<DragPair>>>,
+}
+
+/// `-Σ c ((y_a - y_j)·r̂) r̂` over a particle's pairs (zero for fixed particles).
+fn pair_accel(pairs: &[DragPair], ya: Vec3, partner: &[Vec3]) -> Vec3 {
+    let mut acc = [0.0; 3];
+    for p in pairs {
+        let yj = partner[p.j as usize];
+        let w = (ya[0] - yj[0]) * p.rhat[0] + (ya[1] - yj[1]) * p.rhat[1] + (ya[2] - yj[2]) * p.rhat[2];
+        for d in 0..3 {
+            acc[d] -= p.c * w * p.rhat[d];
+        }
+    }
+    acc
+}
 
 fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
     let mut s = 0.0;
@@ -106,24 +128,78 @@ impl Simulation {
         out
     }
 
-    /// `A p = p - Δt a_drag(p)`.
-    fn apply_a(&self, dt: f64, p: &Field, v_ref: &Field) -> Field {
-        let a = self.drag_field(p, v_ref, p, DragScheme::Linear);
-        p.iter()
-            .zip(&a)
-            .map(|(ps, as_)| {
-                ps.iter().zip(as_).map(|(x, s)| [x[0] - dt * s.a[0], x[1] - dt * s.a[1], x[2] - dt * s.a[2]]).collect()
-            })
-            .collect()
+    /// The pair lists of the linear operator with t_s frozen at `v_ref`.
+    fn operator(&self, v_ref: &Field) -> Operator {
+        let c_iso = self.gas_c_iso();
+        let gas = DragSide {
+            particles: &self.particles,
+            tree: &self.tree,
+            c_iso: &c_iso,
+            v: &v_ref[0],
+            v_ref: &v_ref[0],
+            v_mid: &v_ref[0],
+        };
+        let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
+        crate::with_kernel!(self.cfg.sph.kernel, K => {
+            for (k, d) in self.dust.iter().enumerate() {
+                let dust = DragSide {
+                    particles: &d.particles,
+                    tree: &d.tree,
+                    c_iso: &[],
+                    v: &v_ref[k + 1],
+                    v_ref: &v_ref[k + 1],
+                    v_mid: &v_ref[k + 1],
+                };
+                on_gas.push(loops::drag_pair_lists::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag));
+                on_dust.push(loops::drag_pair_lists::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag));
+            }
+        });
+        Operator { gas: on_gas, dust: on_dust }
     }
 
-    /// Solve `A v' = v0` by conjugate gradients in the mass-weighted inner product.
+    /// The drag accelerations of the velocity field `y` under the cached operator.
+    fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
+        let gas_fixed = &self.particles.fixed;
+        let gas: Vec<Vec3> = (0..y[0].len())
+            .into_par_iter()
+            .map(|a| {
+                let mut acc = [0.0; 3];
+                if !gas_fixed[a] {
+                    for (k, lists) in op.gas.iter().enumerate() {
+                        let s = pair_accel(&lists[a], y[0][a], &y[k + 1]);
+                        for d in 0..3 {
+                            acc[d] += s[d];
+                        }
+                    }
+                }
+                acc
+            })
+            .collect();
+        let mut out = vec![gas];
+        for (k, lists) in op.dust.iter().enumerate() {
+            let fixed = &self.dust[k].particles.fixed;
+            out.push(
+                (0..y[k + 1].len())
+                    .into_par_iter()
+                    .map(|j| if fixed[j] { [0.0; 3] } else { pair_accel(&lists[j], y[k + 1][j], &y[0]) })
+                    .collect(),
+            );
+        }
+        out
+    }
+
+    /// `A p = p - Δt a_drag(p)`.
+    fn apply_a(&self, dt: f64, op: &Operator, p: &Field) -> Field {
+        let a = self.apply_operator(op, p);
+        axpy(p, -dt, &a)
+    }
+
     fn solve_backward_euler(&self, dt: f64, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
+        let op = self.operator(v_ref);
         let mut x = v0.clone();
-        let a0 = self.drag_field(v0, v_ref, v0, DragScheme::Linear);
         // r = v0 - A v0 = Δt a_drag(v0)
-        let mut r: Field =
-            a0.iter().map(|s| s.iter().map(|s| [dt * s.a[0], dt * s.a[1], dt * s.a[2]]).collect()).collect();
+        let zero: Field = v0.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
+        let mut r = axpy(&zero, dt, &self.apply_operator(&op, v0));
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
         let mut rr = dot(self, &r, &r);
@@ -131,7 +207,7 @@ impl Simulation {
             if rr.sqrt() <= CG_TOL * scale {
                 return Ok(x);
             }
-            let ap = self.apply_a(dt, &p, v_ref);
+            let ap = self.apply_a(dt, &op, &p);
             let alpha = rr / dot(self, &p, &ap);
             x = axpy(&x, alpha, &p);
             r = axpy(&r, -alpha, &ap);

@@ -5,7 +5,7 @@
 use super::EngineError;
 use crate::density::{solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
-use crate::drag::{drag_sums, DragParams, DragScheme, DragSums, DragView, Grain};
+use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain};
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
 use crate::particles::Particles;
@@ -317,5 +317,52 @@ pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, doma
             chunk[k] = g.map(|row| row.map(|x| x * norm));
         }
     });
+    out
+}
+
+/// The linear drag operator's pairs of every particle of `targets` with partners in `sources`
+/// (t_s from the sides' `v_ref`): the implicit solver's cached operator.
+pub(super) fn drag_pair_lists<K: Kernel>(
+    targets: &DragSide,
+    sources: &DragSide,
+    targets_are_gas: bool,
+    domain: &Domain,
+    grain: &Grain,
+    prm: &DragParams,
+) -> Vec<Vec<DragPair>> {
+    let (tp, sp) = (targets.particles, sources.particles);
+    let mut out = vec![Vec::new(); tp.len()];
+    if sp.is_empty() {
+        return out;
+    }
+    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
+    let chunks = split_by_groups(&mut out, targets.tree);
+    let tree = targets.tree;
+    tree.groups.par_iter().zip(chunks).for_each_init(
+        || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
+        |(cand, soa, nb), (&group, chunk)| {
+            let node = tree.nodes[group as usize];
+            let reach = Reach::Symmetric { support: K::SUPPORT };
+            sources.tree.candidates_near_box(
+                node.lo,
+                node.hi,
+                K::SUPPORT * node.h_max,
+                reach,
+                &sp.x,
+                &sp.h,
+                domain,
+                cand,
+            );
+            soa.load(cand, &sp.h, &sp.m);
+            nb.clear();
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
+            let support2 = K::SUPPORT * K::SUPPORT;
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
+                let partners = soa.selected[..n].iter().map(|&j| (cand.idx[j as usize], &nb[j as usize]));
+                drag_pairs::<K>(&targets.view(a), partners, targets_are_gas, grain, prm, &mut chunk[k]);
+            }
+        },
+    );
     out
 }
