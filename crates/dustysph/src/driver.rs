@@ -72,7 +72,12 @@ pub const OVERDAMPED_WARNING: f64 = 0.1;
 /// Warn (on standard error, also with --quiet) about dust species whose drag is over-damped at
 /// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a).
 pub fn report_resolution(sim: &Simulation) {
-    for (k, f) in sim.overdamped_fraction().iter().enumerate() {
+    let fractions = sim.overdamped_fraction();
+    if !fractions.is_empty() {
+        let list: Vec<String> = fractions.iter().enumerate().map(|(k, f)| format!("species {k}: {:.1}%", 100.0 * f)).collect();
+        println!("t = {}: gas particles with h > c_s t_s (Laibe & Price 2012a criterion): {}", sim.t, list.join(", "));
+    }
+    for (k, f) in fractions.iter().enumerate() {
         if *f > OVERDAMPED_WARNING {
             eprintln!(
                 "warning: t = {}: dust species {k} (grain size {:.3e} code length): {:.0}% of gas particles have h > c_s t_s, \
