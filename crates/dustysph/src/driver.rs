@@ -74,7 +74,8 @@ pub const OVERDAMPED_WARNING: f64 = 0.1;
 pub fn report_resolution(sim: &Simulation) {
     let fractions = sim.overdamped_fraction();
     if !fractions.is_empty() {
-        let list: Vec<String> = fractions.iter().enumerate().map(|(k, f)| format!("species {k}: {:.1}%", 100.0 * f)).collect();
+        let list: Vec<String> =
+            fractions.iter().enumerate().map(|(k, f)| format!("species {k}: {:.1}%", 100.0 * f)).collect();
         println!("t = {}: gas particles with h > c_s t_s (Laibe & Price 2012a criterion): {}", sim.t, list.join(", "));
     }
     for (k, f) in fractions.iter().enumerate() {

@@ -239,23 +239,22 @@ impl<'a> DragSide<'a> {
     }
 }
 
-/// Drag on every particle of `targets` from the partners in `sources` (the other phase), for
-/// pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3).
-pub(super) fn drag_pass<K: Kernel>(
+/// For every particle of `targets`, call `f(view, partners)` with its drag partners in
+/// `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given as
+/// (index in `sources`, view with the periodic image applied). Results in particle order.
+fn over_drag_partners<K: Kernel, T: Clone + Send>(
     targets: &DragSide,
     sources: &DragSide,
-    targets_are_gas: bool,
     domain: &Domain,
-    grain: &Grain,
-    prm: &DragParams,
-    scheme: DragScheme,
-) -> Vec<DragSums> {
+    empty: T,
+    f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &DragView)>) -> T + Sync,
+) -> Vec<T> {
     let (tp, sp) = (targets.particles, sources.particles);
-    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
-    let mut out = vec![DragSums { t_s_min: f64::INFINITY, ..Default::default() }; tp.len()];
+    let mut out = vec![empty; tp.len()];
     if sp.is_empty() {
         return out;
     }
+    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
     let chunks = split_by_groups(&mut out, targets.tree);
     let tree = targets.tree;
     tree.groups.par_iter().zip(chunks).for_each_init(
@@ -279,12 +278,45 @@ pub(super) fn drag_pass<K: Kernel>(
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
-                let partners = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
-                chunk[k] = drag_sums::<K>(&targets.view(a), partners, targets_are_gas, grain, prm, scheme);
+                let mut partners = soa.selected[..n].iter().map(|&j| (cand.idx[j as usize], &nb[j as usize]));
+                chunk[k] = f(&targets.view(a), &mut partners);
             }
         },
     );
     out
+}
+
+/// Drag on every particle of `targets` from its partners in `sources`.
+pub(super) fn drag_pass<K: Kernel>(
+    targets: &DragSide,
+    sources: &DragSide,
+    targets_are_gas: bool,
+    domain: &Domain,
+    grain: &Grain,
+    prm: &DragParams,
+    scheme: DragScheme,
+) -> Vec<DragSums> {
+    let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
+    over_drag_partners::<K, _>(targets, sources, domain, empty, |a, partners| {
+        drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
+    })
+}
+
+/// The linear drag operator's pairs of every particle of `targets` with partners in `sources`
+/// (t_s from the sides' `v_ref`): the implicit solver's cached operator.
+pub(super) fn drag_pair_lists<K: Kernel>(
+    targets: &DragSide,
+    sources: &DragSide,
+    targets_are_gas: bool,
+    domain: &Domain,
+    grain: &Grain,
+    prm: &DragParams,
+) -> Vec<Vec<DragPair>> {
+    over_drag_partners::<K, _>(targets, sources, domain, Vec::new(), |a, partners| {
+        let mut pairs = Vec::new();
+        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs);
+        pairs
+    })
 }
 
 /// Velocity gradient of every particle over its own phase:
@@ -317,52 +349,5 @@ pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, doma
             chunk[k] = g.map(|row| row.map(|x| x * norm));
         }
     });
-    out
-}
-
-/// The linear drag operator's pairs of every particle of `targets` with partners in `sources`
-/// (t_s from the sides' `v_ref`): the implicit solver's cached operator.
-pub(super) fn drag_pair_lists<K: Kernel>(
-    targets: &DragSide,
-    sources: &DragSide,
-    targets_are_gas: bool,
-    domain: &Domain,
-    grain: &Grain,
-    prm: &DragParams,
-) -> Vec<Vec<DragPair>> {
-    let (tp, sp) = (targets.particles, sources.particles);
-    let mut out = vec![Vec::new(); tp.len()];
-    if sp.is_empty() {
-        return out;
-    }
-    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
-    let chunks = split_by_groups(&mut out, targets.tree);
-    let tree = targets.tree;
-    tree.groups.par_iter().zip(chunks).for_each_init(
-        || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
-        |(cand, soa, nb), (&group, chunk)| {
-            let node = tree.nodes[group as usize];
-            let reach = Reach::Symmetric { support: K::SUPPORT };
-            sources.tree.candidates_near_box(
-                node.lo,
-                node.hi,
-                K::SUPPORT * node.h_max,
-                reach,
-                &sp.x,
-                &sp.h,
-                domain,
-                cand,
-            );
-            soa.load(cand, &sp.h, &sp.m);
-            nb.clear();
-            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
-            let support2 = K::SUPPORT * K::SUPPORT;
-            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
-                let partners = soa.selected[..n].iter().map(|&j| (cand.idx[j as usize], &nb[j as usize]));
-                drag_pairs::<K>(&targets.view(a), partners, targets_are_gas, grain, prm, &mut chunk[k]);
-            }
-        },
-    );
     out
 }
