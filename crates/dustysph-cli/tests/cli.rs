@@ -192,3 +192,46 @@ fn output_is_identical_with_1_and_2_threads() {
     };
     assert_eq!(run("1"), run("2"));
 }
+
+#[test]
+fn dust_params_round_trip_and_keys() {
+    let o = dustysph(&[
+        "params",
+        "dustybox",
+        "--set",
+        "dust.species=[{grain_size=\"1 mm\"}, {grain_size=\"1 cm\", grain_density=\"2.4 g/cm^3\"}]",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    for key in [
+        "drag",
+        "integration",
+        "K",
+        "t_s",
+        "grain_density",
+        "epstein_prefactor",
+        "reconstruct",
+        "species",
+        "dust_to_gas",
+    ] {
+        assert!(text.contains(&format!("\n{key} = ")) || text.contains(&format!("\n# {key} = ")), "key {key} missing");
+    }
+    let dir = scratch("dustparams");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("box.toml");
+    std::fs::write(&file, &text).unwrap();
+    let again = dustysph(&["params", file.to_str().unwrap()]);
+    assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
+    // a bad species entry names the key
+    let o = dustysph(&[
+        "run",
+        "dustybox",
+        "--out",
+        dir.join("x").to_str().unwrap(),
+        "--set",
+        "dust.species=[{grain_sise=1.0}]",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("dust.species") && stderr(&o).contains("grain_sise"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
