@@ -602,7 +602,7 @@ config_section! {
         /// Relative speed in non-linear stopping times: projected |v_ab.r_ab| (Phantom) or full |v_a - v_b|.
         drag_speed: DragSpeed = DragSpeed::Projected, "", Dim::NONE, Range::ANY;
         /// Mid-point velocity reconstruction in the drag force (Price & Laibe 2020), which reduces
-        /// the over-damping where h > c_s t_s (explicit and analytic integration).
+        /// the over-damping where h > c_s t_s.
         reconstruct: bool = false, "", Dim::NONE, Range::ANY;
         /// Dust species, e.g. [{ grain_size = "1 mm" }, { grain_size = "1 cm", grain_density = "2.4 g/cm^3" }].
         species: Vec<SpeciesConfig> = Vec::new(), "", Dim::NONE, Range::ANY;
@@ -786,14 +786,6 @@ impl Config {
                 key: "run.name".into(),
                 value: format!("{:?}", self.run.name),
                 message: "must be a non-empty file-name prefix without slashes".into(),
-            });
-        }
-        if self.dust.reconstruct && self.dust.integration == DragIntegration::Implicit {
-            return Err(ConfigError {
-                key: "dust.reconstruct".into(),
-                value: "true".into(),
-                message: "reconstruction works with dust.integration = \"explicit\" or \"analytic\", not \"implicit\""
-                    .into(),
             });
         }
         if self.eos.r#type == EosKind::Adiabatic && (self.eos.gamma <= 1.0 || self.eos.gamma.is_nan()) {

@@ -327,6 +327,9 @@ pub struct DragPair {
     pub rhat: Vec3,
     /// Coefficient [1/time].
     pub c: f64,
+    /// The reconstruction's limited mid-point correction `MC(S_a, S_b)` of the pair's relative
+    /// velocity (0 without reconstruction) [length/time].
+    pub s: f64,
 }
 
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
@@ -357,7 +360,12 @@ pub fn drag_pairs<'a, K: Kernel>(
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
         let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, speed);
         if t_s.is_finite() {
-            out.push(DragPair { j, rhat, c: 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s) });
+            let s = if prm.reconstruct {
+                mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat))
+            } else {
+                0.0
+            };
+            out.push(DragPair { j, rhat, c: 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s), s });
         }
     }
 }

@@ -181,4 +181,22 @@ fn reconstructed_drag_conserves_momentum() {
         }
     }
     assert!(norm(f) < 1e-12 * scale && norm(tq) < 1e-12 * scale, "{f:?} {tq:?}");
+    // and the implicit step with reconstruction: the constant part c S r̂ is antisymmetric too
+    let cfg = config(
+        SetupName::Uniform,
+        &[
+            "eos.type=adiabatic",
+            "dust.drag=epstein_stokes",
+            "dust.reconstruct=true",
+            "dust.integration=implicit",
+            "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
+        ],
+    );
+    let mut sim = Simulation::new(cfg, clouds()).unwrap();
+    let (p0, l0) = (sim.totals().momentum, sim.totals().angular_momentum);
+    sim.split_drag_step(1e-3).unwrap();
+    let (p1, l1) = (sim.totals().momentum, sim.totals().angular_momentum);
+    let dp = norm([p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]]);
+    let dl = norm([l1[0] - l0[0], l1[1] - l0[1], l1[2] - l0[2]]);
+    assert!(dp < 1e-13 && dl < 1e-13, "implicit + reconstruction: dP = {dp:.2e}, dL = {dl:.2e}");
 }

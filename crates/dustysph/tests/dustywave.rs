@@ -108,18 +108,19 @@ fn gaswave_study() {
 }
 
 /// Mid-point reconstruction (Price & Laibe 2020) removes most of the over-damping where
-/// h > c_s t_s. Measured L2/A (v_g, v_d) at nx = 32, t = 1, analytic drag, quintic:
-/// K = 100: 0.265, 0.272 without, 0.0296, 0.0283 with; K = 1000: 0.296, 0.296 without,
-/// 0.0318, 0.0316 with.
+/// h > c_s t_s. Measured L2/A (v_g, v_d) at nx = 32, t = 1, quintic:
+/// analytic, K = 100: 0.265, 0.272 without, 0.0296, 0.0283 with; K = 1000: 0.296, 0.296
+/// without, 0.0318, 0.0316 with. Implicit (S frozen over the step), K = 100: 0.432, 0.439
+/// without, 0.077, 0.078 with; K = 1000: 0.539 without, 0.305 with.
 #[test]
 fn dustywave_reconstruction_removes_overdamping() {
-    let l2 = |rec: bool| {
+    let l2 = |k: f64, scheme: &str, rec: bool| {
         let cfg = config(
             SetupName::Dustywave,
             &[
-                "dust.K=1000",
+                &format!("dust.K={k}"),
                 "setup.nx=32",
-                "dust.integration=analytic",
+                &format!("dust.integration={scheme}"),
                 "sph.kernel=quintic",
                 &format!("dust.reconstruct={rec}"),
             ],
@@ -128,25 +129,29 @@ fn dustywave_reconstruction_removes_overdamping() {
         run_to(&mut sim, 1.0);
         dustywave::velocity_l2(&sim)
     };
-    let (g0, d0) = l2(false);
-    let (g1, d1) = l2(true);
-    eprintln!("K = 1000, nx = 32: L2/A without reconstruction {g0:.4}, {d0:.4}; with {g1:.4}, {d1:.4}");
+    let (g0, d0) = l2(1000.0, "analytic", false);
+    let (g1, d1) = l2(1000.0, "analytic", true);
+    eprintln!("K = 1000, analytic: L2/A without reconstruction {g0:.4}, {d0:.4}; with {g1:.4}, {d1:.4}");
     assert!(g0 > 0.2 && d0 > 0.2, "the over-damping should show without reconstruction");
     assert!(g1 < 0.042 && d1 < 0.042, "reconstructed: {g1:.4}, {d1:.4}");
     assert!(g1 < 0.2 * g0 && d1 < 0.2 * d0);
+    let (g0, d0) = l2(100.0, "implicit", false);
+    let (g1, d1) = l2(100.0, "implicit", true);
+    eprintln!("K = 100, implicit: L2/A without reconstruction {g0:.4}, {d0:.4}; with {g1:.4}, {d1:.4}");
+    assert!(g1 < 0.3 * g0 && d1 < 0.3 * d0, "implicit: reconstruction should help");
 }
 
 #[test]
 #[ignore]
 fn reconstruction_study() {
-    for k in [100.0, 1000.0] {
+    for (k, scheme) in [(1000.0, "implicit"), (100.0, "implicit"), (100.0, "analytic"), (1000.0, "analytic")] {
         for rec in ["false", "true"] {
             let cfg = config(
                 SetupName::Dustywave,
                 &[
                     &format!("dust.K={k}"),
                     "setup.nx=32",
-                    "dust.integration=analytic",
+                    &format!("dust.integration={scheme}"),
                     "sph.kernel=quintic",
                     &format!("dust.reconstruct={rec}"),
                 ],
@@ -154,7 +159,7 @@ fn reconstruction_study() {
             let mut sim = simulation(&cfg);
             run_to(&mut sim, 1.0);
             let (eg, ed) = dustywave::velocity_l2(&sim);
-            eprintln!("reconstruct={rec} K={k}: L2 gas {eg:.4} dust {ed:.4}");
+            eprintln!("reconstruct={rec} K={k} {scheme}: L2 gas {eg:.4} dust {ed:.4}");
         }
     }
 }

@@ -13,6 +13,12 @@
 //! `Δt c_aj w'_aj w̄_aj / m_a` (`w'` new, `w̄` mid-step relative velocity along r̂), so kinetic
 //! plus thermal energy is conserved too. Every sum is in a fixed order: the result does not
 //! depend on the number of threads.
+//!
+//! With `dust.reconstruct`, each pair's relative velocity in the force is reduced by its limited
+//! mid-point correction S (Price & Laibe 2020), frozen from the gradients of the step's force
+//! evaluation: `-c (w - S) r̂` adds the constant, pairwise antisymmetric `c S r̂` to the system's
+//! right-hand side (momentum still exact; the heating keeps the raw relative velocity, so energy
+//! is then approximate, as in Phantom).
 
 use super::loops::{self, DragSide};
 use super::{EngineError, Simulation};
@@ -39,6 +45,18 @@ type Field = Vec<Vec<Vec3>>;
 struct Operator {
     gas: Vec<Vec<Vec<DragPair>>>,
     dust: Vec<Vec<Vec<DragPair>>>,
+}
+
+/// `Σ c S r̂` over a particle's pairs: the constant part of the reconstructed drag
+/// `-c ((v_a - v_j)·r̂ - S) r̂` (antisymmetric pair by pair, so momentum-free).
+fn reconstruction_accel(pairs: &[DragPair]) -> Vec3 {
+    let mut acc = [0.0; 3];
+    for p in pairs {
+        for d in 0..3 {
+            acc[d] += p.c * p.s * p.rhat[d];
+        }
+    }
+    acc
 }
 
 /// `-Σ c ((y_a - y_j)·r̂) r̂` over a particle's pairs (zero for fixed particles).
@@ -188,6 +206,33 @@ impl Simulation {
         out
     }
 
+    /// The reconstruction's constant accelerations (zero for fixed particles).
+    fn reconstruction_field(&self, op: &Operator) -> Field {
+        let sum_species = |lists: &[&Vec<Vec<DragPair>>], n: usize, fixed: &[bool]| -> Vec<Vec3> {
+            (0..n)
+                .map(|a| {
+                    let mut acc = [0.0; 3];
+                    if !fixed[a] {
+                        for l in lists {
+                            let s = reconstruction_accel(&l[a]);
+                            for d in 0..3 {
+                                acc[d] += s[d];
+                            }
+                        }
+                    }
+                    acc
+                })
+                .collect()
+        };
+        let gas_lists: Vec<&Vec<Vec<DragPair>>> = op.gas.iter().collect();
+        let mut out = vec![sum_species(&gas_lists, self.particles.len(), &self.particles.fixed)];
+        for (k, l) in op.dust.iter().enumerate() {
+            let p = &self.dust[k].particles;
+            out.push(sum_species(&[l], p.len(), &p.fixed));
+        }
+        out
+    }
+
     /// `A p = p - Δt a_drag(p)`.
     fn apply_a(&self, dt: f64, op: &Operator, p: &Field) -> Field {
         let a = self.apply_operator(op, p);
@@ -197,9 +242,11 @@ impl Simulation {
     fn solve_backward_euler(&self, dt: f64, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
         let op = self.operator(v_ref);
         let mut x = v0.clone();
-        // r = v0 - A v0 = Δt a_drag(v0)
+        // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part); r = b - A v0
+        let a_drag = self.apply_operator(&op, v0);
+        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(&op)) } else { a_drag };
         let zero: Field = v0.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
-        let mut r = axpy(&zero, dt, &self.apply_operator(&op, v0));
+        let mut r = axpy(&zero, dt, &forcing);
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
         let mut rr = dot(self, &r, &r);
