@@ -21,9 +21,8 @@
 //! is then approximate, as in Phantom).
 
 use super::loops::{self, DragSide};
-use super::{EngineError, Simulation};
-use crate::drag::{DragLaw, DragPair, DragScheme, DragSums};
-use crate::eos::Eos;
+use super::{midpoint, EngineError, Field, Simulation};
+use crate::drag::{DragLaw, DragPair, DragScheme};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
@@ -35,9 +34,6 @@ pub const CG_MAX_ITER: usize = 2000;
 pub const PICARD_TOL: f64 = 1e-10;
 /// Most Picard iterations.
 pub const PICARD_MAX_ITER: usize = 50;
-
-/// Velocities of every phase: index 0 the gas, k + 1 dust species k.
-type Field = Vec<Vec<Vec3>>;
 
 /// The linear drag operator with frozen stopping times, as pair lists: for each species, every
 /// gas particle's dust partners and every dust particle's gas partners (built once per solve,
@@ -92,60 +88,6 @@ fn axpy(x: &Field, s: f64, y: &Field) -> Field {
 }
 
 impl Simulation {
-    fn velocity_field(&self) -> Field {
-        std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect()
-    }
-
-    fn gas_c_iso(&self) -> Vec<f64> {
-        match self.eos {
-            Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
-            _ => self.sound_speed.clone(),
-        }
-    }
-
-    /// The drag on every phase for the velocity field `v` (t_s from `v_ref`, heating from
-    /// `v_mid` with [`DragScheme::ImplicitHeating`]); the gas entry sums all species.
-    fn drag_field(&self, v: &Field, v_ref: &Field, v_mid: &Field, scheme: DragScheme) -> Vec<Vec<DragSums>> {
-        let c_iso = self.gas_c_iso();
-        let gas = DragSide {
-            particles: &self.particles,
-            tree: &self.tree,
-            c_iso: &c_iso,
-            v: &v[0],
-            v_ref: &v_ref[0],
-            v_mid: &v_mid[0],
-        };
-        let mut on_gas = vec![DragSums { t_s_min: f64::INFINITY, ..Default::default() }; self.particles.len()];
-        let mut out = Vec::with_capacity(self.dust.len() + 1);
-        let mut on_dust = Vec::with_capacity(self.dust.len());
-        crate::with_kernel!(self.cfg.sph.kernel, K => {
-            for (k, d) in self.dust.iter().enumerate() {
-                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[], v: &v[k + 1], v_ref: &v_ref[k + 1], v_mid: &v_mid[k + 1] };
-                let g = loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme);
-                for (t, s) in on_gas.iter_mut().zip(&g) {
-                    for c in 0..3 {
-                        t.a[c] += s.a[c];
-                    }
-                    t.du_dt += s.du_dt;
-                    t.t_s_min = t.t_s_min.min(s.t_s_min);
-                }
-                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
-            }
-        });
-        out.push(on_gas);
-        out.extend(on_dust);
-        // fixed (boundary) particles do not move
-        let fixed = std::iter::once(&self.particles.fixed).chain(self.dust.iter().map(|d| &d.particles.fixed));
-        for (sums, fixed) in out.iter_mut().zip(fixed) {
-            for (s, f) in sums.iter_mut().zip(fixed) {
-                if *f {
-                    *s = DragSums { t_s_min: s.t_s_min, ..Default::default() };
-                }
-            }
-        }
-        out
-    }
-
     /// The pair lists of the linear operator with t_s frozen at `v_ref`.
     fn operator(&self, v_ref: &Field) -> Operator {
         let c_iso = self.gas_c_iso();
@@ -286,22 +228,8 @@ impl Simulation {
             }
         }
         if self.eos.evolves_u() {
-            let v_mid: Field = v0
-                .iter()
-                .zip(&v_new)
-                .map(|(a, b)| {
-                    a.iter()
-                        .zip(b)
-                        .map(|(x, y)| [0.5 * (x[0] + y[0]), 0.5 * (x[1] + y[1]), 0.5 * (x[2] + y[2])])
-                        .collect()
-                })
-                .collect();
-            let heat = self.drag_field(&v_new, &v_ref, &v_mid, DragScheme::ImplicitHeating);
-            for (i, s) in heat[0].iter().enumerate() {
-                if !self.particles.fixed[i] {
-                    self.particles.u[i] += dt * s.du_dt;
-                }
-            }
+            let heat = self.gas_drag_heating(&v_new, &v_ref, &midpoint(&v0, &v_new), DragScheme::ImplicitHeating);
+            self.heat_gas(dt, &heat);
         }
         let mut phases = v_new.into_iter();
         self.particles.v = phases.next().expect("gas");

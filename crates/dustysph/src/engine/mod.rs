@@ -218,6 +218,19 @@ fn kick_drag(p: &mut Particles, dt: f64, drag: &[DragSums], evolve_u: bool) {
     }
 }
 
+/// Velocities of every phase: index 0 the gas, k + 1 dust species k.
+type Field = Vec<Vec<Vec3>>;
+
+/// Mid-step velocities `(a + b)/2` of every phase.
+fn midpoint(a: &Field, b: &Field) -> Field {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| {
+            a.iter().zip(b).map(|(x, y)| [0.5 * (x[0] + y[0]), 0.5 * (x[1] + y[1]), 0.5 * (x[2] + y[2])]).collect()
+        })
+        .collect()
+}
+
 /// What the corrector changed, for the tolv test.
 #[derive(Default)]
 struct Correction {
@@ -452,8 +465,7 @@ impl Simulation {
     /// kinetic energy it removed.
     fn analytic_drag(&mut self, dt: f64, evolve_u: bool) {
         let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Analytic { dt, exact_heating: false });
-        let v0: Vec<Vec<Vec3>> =
-            std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect();
+        let v0 = self.velocity_field();
         if let Some(total) = Self::sum_species(&gas_drag, self.particles.len()) {
             kick_drag(&mut self.particles, dt, &total, false);
         }
@@ -461,45 +473,63 @@ impl Simulation {
             kick_drag(&mut d.particles, dt, sums, false);
         }
         if evolve_u {
-            let heat = self.analytic_heating(dt, &v0);
-            for (i, du) in heat.iter().enumerate() {
-                if !self.particles.fixed[i] {
-                    self.particles.u[i] += dt * du;
-                }
-            }
+            let v_mid = midpoint(&v0, &self.velocity_field());
+            let heat = self.gas_drag_heating(&v0, &v0, &v_mid, DragScheme::Analytic { dt, exact_heating: true });
+            self.heat_gas(dt, &heat);
         }
     }
 
-    /// Gas heating rate of the analytic kick just applied (`v0` the velocities before it).
-    fn analytic_heating(&self, dt: f64, v0: &[Vec<Vec3>]) -> Vec<f64> {
-        let mid = |p: &Particles, v0: &[Vec3]| -> Vec<Vec3> {
-            p.v.iter().zip(v0).map(|(a, b)| [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])]).collect()
-        };
-        let c_iso: Vec<f64> = match self.eos {
+    /// Velocities of every phase.
+    fn velocity_field(&self) -> Field {
+        std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect()
+    }
+
+    /// Isothermal sound speed of every gas particle (`c_s/√γ` for adiabatic gas), for t_s.
+    fn gas_c_iso(&self) -> Vec<f64> {
+        match self.eos {
             Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
             _ => self.sound_speed.clone(),
-        };
-        let gas_mid = mid(&self.particles, &v0[0]);
+        }
+    }
+
+    /// Drag heating rate of every gas particle, summed over species, for the velocity fields
+    /// `v` (the force), `v_ref` (t_s) and `v_mid` (the heating schemes' mid-step velocities).
+    fn gas_drag_heating(&self, v: &Field, v_ref: &Field, v_mid: &Field, scheme: DragScheme) -> Vec<f64> {
+        let c_iso = self.gas_c_iso();
         let gas = DragSide {
             particles: &self.particles,
             tree: &self.tree,
             c_iso: &c_iso,
-            v: &v0[0],
-            v_ref: &v0[0],
-            v_mid: &gas_mid,
+            v: &v[0],
+            v_ref: &v_ref[0],
+            v_mid: &v_mid[0],
         };
         let mut heat = vec![0.0; self.particles.len()];
-        let scheme = DragScheme::Analytic { dt, exact_heating: true };
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (k, d) in self.dust.iter().enumerate() {
-                let dust_mid = mid(&d.particles, &v0[k + 1]);
-                let dust = DragSide { particles: &d.particles, tree: &d.tree, c_iso: &[], v: &v0[k + 1], v_ref: &v0[k + 1], v_mid: &dust_mid };
+                let dust = DragSide {
+                    particles: &d.particles,
+                    tree: &d.tree,
+                    c_iso: &[],
+                    v: &v[k + 1],
+                    v_ref: &v_ref[k + 1],
+                    v_mid: &v_mid[k + 1],
+                };
                 for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme)) {
                     *h += s.du_dt;
                 }
             }
         });
         heat
+    }
+
+    /// `u += dt du/dt` on the movable gas particles.
+    fn heat_gas(&mut self, dt: f64, du_dt: &[f64]) {
+        for (i, du) in du_dt.iter().enumerate() {
+            if !self.particles.fixed[i] {
+                self.particles.u[i] += dt * du;
+            }
+        }
     }
 
     /// Rebuild the trees and compute densities and forces. With `Some(dt)` the velocities and
@@ -571,10 +601,7 @@ impl Simulation {
         if !self.has_drag() {
             return (Vec::new(), Vec::new());
         }
-        let c_iso: Vec<f64> = match self.eos {
-            Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
-            _ => self.sound_speed.clone(),
-        };
+        let c_iso = self.gas_c_iso();
         let gas = DragSide::new(&self.particles, &self.tree, &c_iso);
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
         crate::with_kernel!(self.cfg.sph.kernel, K => {
