@@ -7,7 +7,7 @@ use dustysph::domain::Domain;
 use dustysph::particles::{NewParticle, Particles};
 use dustysph::setups::uniform::SplitMix;
 use dustysph::setups::InitialConditions;
-use dustysph::vec3::{cross, dot, norm};
+use dustysph::vec3::norm;
 use dustysph::Simulation;
 
 /// A non-periodic cloud of random particles with random velocities and energies.
@@ -28,21 +28,14 @@ fn random_cloud(n: usize, seed: u64) -> InitialConditions {
 fn check_pair_sums(visc: &str) {
     let cfg = config(SetupName::Uniform, &["eos.type=adiabatic", &format!("viscosity.form={visc}")]);
     let sim = Simulation::new(cfg, random_cloud(3000, 5)).unwrap();
-    let p = &sim.particles;
-    let (mut f, mut torque, mut f_scale, mut t_scale, mut de, mut e_scale) = ([0.0; 3], [0.0; 3], 0.0, 0.0, 0.0, 0.0);
-    for i in 0..p.len() {
-        let fi = [p.m[i] * p.a[i][0], p.m[i] * p.a[i][1], p.m[i] * p.a[i][2]];
-        let ti = cross(p.x[i], fi);
-        for d in 0..3 {
-            f[d] += fi[d];
-            torque[d] += ti[d];
-        }
-        f_scale += norm(fi);
-        t_scale += norm(ti);
-        let dei = p.m[i] * (dot(p.v[i], p.a[i]) + p.du_dt[i]);
-        de += dei;
-        e_scale += p.m[i] * (dot(p.v[i], p.a[i]).abs() + p.du_dt[i].abs());
-    }
+    let Balance {
+        force: f,
+        force_scale: f_scale,
+        torque,
+        torque_scale: t_scale,
+        energy_rate: de,
+        energy_scale: e_scale,
+    } = balance(&sim);
     eprintln!(
         "{visc}: |sum F|/sum|F| = {:.2e}, |sum torque|/sum|torque| = {:.2e}, dE/dt rel = {:.2e}",
         norm(f) / f_scale,

@@ -7,7 +7,7 @@ use dustysph::domain::Domain;
 use dustysph::particles::{NewParticle, Particles};
 use dustysph::setups::uniform::SplitMix;
 use dustysph::setups::InitialConditions;
-use dustysph::vec3::{cross, dot, norm};
+use dustysph::vec3::norm;
 use dustysph::Simulation;
 
 fn cloud(n: usize, rng: &mut SplitMix, u: f64) -> Particles {
@@ -52,25 +52,14 @@ fn check(law: &str) {
         ],
     );
     let mut sim = Simulation::new(cfg, clouds()).unwrap();
-    let phases: Vec<&Particles> =
-        std::iter::once(&sim.particles).chain(sim.dust.iter().map(|d| &d.particles)).collect();
-    let (mut f, mut tq, mut f_scale, mut t_scale, mut de, mut e_scale) = ([0.0; 3], [0.0; 3], 0.0, 0.0, 0.0, 0.0);
-    for (k, p) in phases.iter().enumerate() {
-        for i in 0..p.len() {
-            let fi = [p.m[i] * p.a[i][0], p.m[i] * p.a[i][1], p.m[i] * p.a[i][2]];
-            let ti = cross(p.x[i], fi);
-            for d in 0..3 {
-                f[d] += fi[d];
-                tq[d] += ti[d];
-            }
-            f_scale += norm(fi);
-            t_scale += norm(ti);
-            let work = p.m[i] * dot(p.v[i], p.a[i]);
-            let heat = if k == 0 { p.m[i] * p.du_dt[i] } else { 0.0 };
-            de += work + heat;
-            e_scale += work.abs() + heat.abs();
-        }
-    }
+    let Balance {
+        force: f,
+        force_scale: f_scale,
+        torque: tq,
+        torque_scale: t_scale,
+        energy_rate: de,
+        energy_scale: e_scale,
+    } = balance(&sim);
     eprintln!(
         "{law}: |sum F|/sum|F| = {:.2e}, torque {:.2e}, dE/dt {:.2e}, min t_s = {:.2e}",
         norm(f) / f_scale,
@@ -167,19 +156,10 @@ fn reconstructed_drag_conserves_momentum() {
         ],
     );
     let sim = Simulation::new(cfg, clouds()).unwrap();
-    let (mut f, mut tq, mut scale) = ([0.0; 3], [0.0; 3], 0.0);
     for p in std::iter::once(&sim.particles).chain(sim.dust.iter().map(|d| &d.particles)) {
         assert!(p.grad_v.len() == p.len() && p.grad_v.iter().any(|g| g[0][0] != 0.0), "velocity gradients computed");
-        for i in 0..p.len() {
-            let fi = [p.m[i] * p.a[i][0], p.m[i] * p.a[i][1], p.m[i] * p.a[i][2]];
-            let ti = cross(p.x[i], fi);
-            for d in 0..3 {
-                f[d] += fi[d];
-                tq[d] += ti[d];
-            }
-            scale += norm(fi);
-        }
     }
+    let Balance { force: f, force_scale: scale, torque: tq, .. } = balance(&sim);
     assert!(norm(f) < 1e-12 * scale && norm(tq) < 1e-12 * scale, "{f:?} {tq:?}");
     // and the implicit step with reconstruction: the constant part c S r̂ is antisymmetric too
     let cfg = config(

@@ -4,8 +4,8 @@ use common::*;
 use dustysph::config::SetupName;
 use dustysph::setups::dustywave;
 
-/// L2 errors of (v_g, v_d) relative to the amplitude at t = `t_end`.
-fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str) -> (f64, f64, f64) {
+/// L2 errors of (v_g, v_d) relative to the amplitude at t = `t_end`, and h/(c t_s).
+fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str, reconstruct: bool) -> (f64, f64, f64) {
     let cfg = config(
         SetupName::Dustywave,
         &[
@@ -13,6 +13,7 @@ fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str) -> (f64, f
             &format!("setup.nx={nx}"),
             &format!("dust.integration={scheme}"),
             &format!("sph.kernel={kernel}"),
+            &format!("dust.reconstruct={reconstruct}"),
         ],
     );
     let mut sim = simulation(&cfg);
@@ -22,7 +23,7 @@ fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str) -> (f64, f
     let h = sim.particles.h.iter().sum::<f64>() / sim.particles.len() as f64;
     let t_s = 0.5 / k;
     eprintln!(
-        "dustywave K = {k}, nx = {nx}, {scheme}, {kernel}: L2(v_g)/A = {eg:.4}, L2(v_d)/A = {ed:.4}, h/(c t_s) = {:.2}, {} steps, {:.2} s",
+        "dustywave K = {k}, nx = {nx}, {scheme}, {kernel}, reconstruct = {reconstruct}: L2(v_g)/A = {eg:.4}, L2(v_d)/A = {ed:.4}, h/(c t_s) = {:.2}, {} steps, {:.2} s",
         h / t_s,
         sim.step,
         start.elapsed().as_secs_f64()
@@ -40,8 +41,8 @@ fn wave_l2(k: f64, nx: usize, scheme: &str, t_end: f64, kernel: &str) -> (f64, f
 #[test]
 fn dustywave_converges_where_resolved() {
     for (k, bounds) in [(1.0, [0.032, 0.012, 0.016, 0.0058]), (10.0, [0.115, 0.136, 0.040, 0.047])] {
-        let (g32, d32, r32) = wave_l2(k, 32, "implicit", 1.0, "quintic");
-        let (g64, d64, r64) = wave_l2(k, 64, "implicit", 1.0, "quintic");
+        let (g32, d32, r32) = wave_l2(k, 32, "implicit", 1.0, "quintic", false);
+        let (g64, d64, r64) = wave_l2(k, 64, "implicit", 1.0, "quintic", false);
         assert!(r32 < 1.0 && r64 < 1.0, "K = {k} should be resolved (h < c t_s)");
         let ok = g32 < bounds[0] && d32 < bounds[1] && g64 < bounds[2] && d64 < bounds[3];
         assert!(ok, "K = {k}: nx = 32: {g32:.4}, {d32:.4}; nx = 64: {g64:.4}, {d64:.4}");
@@ -54,7 +55,7 @@ fn dustywave_converges_where_resolved() {
 /// against a few per cent where resolved), and the run says so.
 #[test]
 fn dustywave_overdamped_when_h_exceeds_cs_ts() {
-    let (g, d, ratio) = wave_l2(1000.0, 32, "implicit", 1.0, "quintic");
+    let (g, d, ratio) = wave_l2(1000.0, 32, "implicit", 1.0, "quintic", false);
     assert!(ratio > 10.0);
     assert!(g > 0.4 && d > 0.4, "expected the over-damping artefact, got {g:.3}, {d:.3}");
     let cfg = config(SetupName::Dustywave, &["dust.K=1000", "setup.nx=32"]);
@@ -70,7 +71,7 @@ fn dustywave_study() {
     for kernel in ["quintic", "cubic"] {
         for k in [1.0, 10.0, 100.0, 1000.0] {
             for nx in [32, 64] {
-                wave_l2(k, nx, "implicit", 1.0, kernel);
+                wave_l2(k, nx, "implicit", 1.0, kernel, false);
             }
         }
     }
@@ -115,19 +116,8 @@ fn gaswave_study() {
 #[test]
 fn dustywave_reconstruction_removes_overdamping() {
     let l2 = |k: f64, scheme: &str, rec: bool| {
-        let cfg = config(
-            SetupName::Dustywave,
-            &[
-                &format!("dust.K={k}"),
-                "setup.nx=32",
-                &format!("dust.integration={scheme}"),
-                "sph.kernel=quintic",
-                &format!("dust.reconstruct={rec}"),
-            ],
-        );
-        let mut sim = simulation(&cfg);
-        run_to(&mut sim, 1.0);
-        dustywave::velocity_l2(&sim)
+        let (g, d, _) = wave_l2(k, 32, scheme, 1.0, "quintic", rec);
+        (g, d)
     };
     let (g0, d0) = l2(1000.0, "analytic", false);
     let (g1, d1) = l2(1000.0, "analytic", true);
@@ -145,21 +135,8 @@ fn dustywave_reconstruction_removes_overdamping() {
 #[ignore]
 fn reconstruction_study() {
     for (k, scheme) in [(1000.0, "implicit"), (100.0, "implicit"), (100.0, "analytic"), (1000.0, "analytic")] {
-        for rec in ["false", "true"] {
-            let cfg = config(
-                SetupName::Dustywave,
-                &[
-                    &format!("dust.K={k}"),
-                    "setup.nx=32",
-                    &format!("dust.integration={scheme}"),
-                    "sph.kernel=quintic",
-                    &format!("dust.reconstruct={rec}"),
-                ],
-            );
-            let mut sim = simulation(&cfg);
-            run_to(&mut sim, 1.0);
-            let (eg, ed) = dustywave::velocity_l2(&sim);
-            eprintln!("reconstruct={rec} K={k} {scheme}: L2 gas {eg:.4} dust {ed:.4}");
+        for rec in [false, true] {
+            wave_l2(k, 32, scheme, 1.0, "quintic", rec);
         }
     }
 }
