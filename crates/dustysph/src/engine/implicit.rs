@@ -20,7 +20,7 @@
 //! right-hand side (momentum still exact; the heating keeps the raw relative velocity, so energy
 //! is then approximate, as in Phantom).
 
-use super::loops::{self, DragSide};
+use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
 use crate::drag::{DragLaw, DragPair, DragScheme};
 use crate::vec3::Vec3;
@@ -91,27 +91,12 @@ impl Simulation {
     /// The pair lists of the linear operator with t_s frozen at `v_ref`.
     fn operator(&self, v_ref: &Field) -> Operator {
         let c_iso = self.gas_c_iso();
-        let gas = DragSide {
-            particles: &self.particles,
-            tree: &self.tree,
-            c_iso: &c_iso,
-            v: &v_ref[0],
-            v_ref: &v_ref[0],
-            v_mid: &v_ref[0],
-        };
+        let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
         crate::with_kernel!(self.cfg.sph.kernel, K => {
-            for (k, d) in self.dust.iter().enumerate() {
-                let dust = DragSide {
-                    particles: &d.particles,
-                    tree: &d.tree,
-                    c_iso: &[],
-                    v: &v_ref[k + 1],
-                    v_ref: &v_ref[k + 1],
-                    v_mid: &v_ref[k + 1],
-                };
-                on_gas.push(loops::drag_pair_lists::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag));
-                on_dust.push(loops::drag_pair_lists::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag));
+            for (d, dust) in self.dust.iter().zip(&dust_sides) {
+                on_gas.push(loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag));
+                on_dust.push(loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag));
             }
         });
         Operator { gas: on_gas, dust: on_dust }

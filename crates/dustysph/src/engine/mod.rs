@@ -492,30 +492,37 @@ impl Simulation {
         }
     }
 
+    /// The gas and every dust species as drag sides acting on the velocity fields `v` (force),
+    /// `v_ref` (t_s) and `v_mid` (heating), phase by phase.
+    fn drag_sides<'a>(
+        &'a self,
+        c_iso: &'a [f64],
+        v: &'a Field,
+        v_ref: &'a Field,
+        v_mid: &'a Field,
+    ) -> (DragSide<'a>, Vec<DragSide<'a>>) {
+        let side = |particles, tree, c_iso, k: usize| DragSide {
+            particles,
+            tree,
+            c_iso,
+            v: &v[k],
+            v_ref: &v_ref[k],
+            v_mid: &v_mid[k],
+        };
+        let gas = side(&self.particles, &self.tree, c_iso, 0);
+        let dust = self.dust.iter().enumerate().map(|(k, d)| side(&d.particles, &d.tree, &[], k + 1)).collect();
+        (gas, dust)
+    }
+
     /// Drag heating rate of every gas particle, summed over species, for the velocity fields
     /// `v` (the force), `v_ref` (t_s) and `v_mid` (the heating schemes' mid-step velocities).
     fn gas_drag_heating(&self, v: &Field, v_ref: &Field, v_mid: &Field, scheme: DragScheme) -> Vec<f64> {
         let c_iso = self.gas_c_iso();
-        let gas = DragSide {
-            particles: &self.particles,
-            tree: &self.tree,
-            c_iso: &c_iso,
-            v: &v[0],
-            v_ref: &v_ref[0],
-            v_mid: &v_mid[0],
-        };
+        let (gas, dust_sides) = self.drag_sides(&c_iso, v, v_ref, v_mid);
         let mut heat = vec![0.0; self.particles.len()];
         crate::with_kernel!(self.cfg.sph.kernel, K => {
-            for (k, d) in self.dust.iter().enumerate() {
-                let dust = DragSide {
-                    particles: &d.particles,
-                    tree: &d.tree,
-                    c_iso: &[],
-                    v: &v[k + 1],
-                    v_ref: &v_ref[k + 1],
-                    v_mid: &v_mid[k + 1],
-                };
-                for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme)) {
+            for (d, dust) in self.dust.iter().zip(&dust_sides) {
+                for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag, scheme)) {
                     *h += s.du_dt;
                 }
             }
