@@ -300,6 +300,8 @@ pub enum SetupName {
     Dustywave,
     /// Dusty Sod tube in the strong-coupling limit (Laibe & Price 2012a).
     Dustyshock,
+    /// Steady isothermal dusty shock with finite drag (Lehmann & Wardle 2018).
+    DustyshockSteady,
 }
 
 enum_config_value!(
@@ -320,7 +322,15 @@ enum_config_value!(ConstantsKind, [ConstantsKind::Phantom, ConstantsKind::Codata
 enum_config_value!(Lattice, [Lattice::Cubic, Lattice::ClosePacked, Lattice::Fcc]);
 enum_config_value!(
     SetupName,
-    [SetupName::Sod, SetupName::Sedov, SetupName::Uniform, SetupName::Dustybox, SetupName::Dustywave]
+    [
+        SetupName::Sod,
+        SetupName::Sedov,
+        SetupName::Uniform,
+        SetupName::Dustybox,
+        SetupName::Dustywave,
+        SetupName::Dustyshock,
+        SetupName::DustyshockSteady
+    ]
 );
 enum_config_value!(
     DragLaw,
@@ -501,7 +511,8 @@ config_section! {
     SetupConfig "setup" {
         /// Which built-in setup builds the initial conditions.
         name: SetupName = SetupName::Sod, "", Dim::NONE, Range::ANY;
-        /// Particles across x in the densest region of a lattice setup (fcc: rounded down to even).
+        /// Particles across x in the densest region of a lattice setup (fcc: rounded down to even);
+        /// (dustyshock_steady) upstream gas particles per code length.
         nx: usize = 64, "", Dim::NONE, Range::within(4.0, 4096.0);
         /// Particle lattice.
         lattice: Lattice = Lattice::Cubic, "", Dim::NONE, Range::ANY;
@@ -513,7 +524,8 @@ config_section! {
         rho_right: f64 = 0.125, "code density", Dim::DENSITY, Range::gt(0.0);
         /// (sod) pressure right of x = 0.
         p_right: f64 = 0.1, "code pressure", Dim::PRESSURE, Range::gt(0.0);
-        /// (sod, dustywave) cross-section width in y and z, in units of the (right-hand) particle spacing.
+        /// (sod, dustywave, dustyshock_steady) cross-section width in y and z, in units of the
+        /// (right-hand, upstream) particle spacing.
         cross_section: usize = 6, "right-hand particle spacings", Dim::NONE, Range::within(4.0, 1024.0);
         /// (sedov, uniform) background density.
         rho0: f64 = 1.0, "code density", Dim::DENSITY, Range::gt(0.0);
@@ -533,6 +545,10 @@ config_section! {
         amplitude: f64 = 1e-4, "", Dim::NONE, Range::within(0.0, 0.5);
         /// (dustybox) initial dust velocity along x (the gas starts at rest).
         dv0: f64 = 1.0, "code velocity", Dim::VELOCITY, Range::ANY;
+        /// (dustyshock_steady) upstream speed of gas and dust in the shock frame (> eos.cs0).
+        v0: f64 = 2.0, "code velocity", Dim::VELOCITY, Range::gt(0.0);
+        /// (dustyshock_steady) length L of the live region behind the shock (live from -0.2 L).
+        x_downstream: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
     }
 }
 

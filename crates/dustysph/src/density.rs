@@ -104,6 +104,13 @@ pub fn solve_h<K: Kernel>(
     bisect_h::<K>(xa, ma, hfact, tolh, h_limit, pos, m)
 }
 
+/// Density and Ω at a given h (no h–ρ solve): for boundary particles whose h would exceed the
+/// search limit (the far edge of an inflow reservoir, with half a kernel of neighbours).
+pub fn density_at_h<K: Kernel>(xa: Vec3, h: f64, pos: &[Vec3], m: &[f64]) -> DensityResult {
+    let (rho, drho_dh, n) = density_sums::<K>(xa, h, pos, m);
+    DensityResult { h, rho, omega: 1.0 + h * drho_dh / (3.0 * rho), neighbours: n }
+}
+
 /// Bisection on `g(h)` in `(0, h_limit]`: g > 0 at small h (only the self term remains, and
 /// `C_norm f(0) < h_fact^3` for every kernel), so a sign change exists once `g(h_limit) < 0`.
 fn bisect_h<K: Kernel>(
@@ -131,8 +138,7 @@ fn bisect_h<K: Kernel>(
             hi = mid;
         }
     }
-    let (rho, drho_dh, n) = density_sums::<K>(xa, hi, pos, m);
-    Ok(DensityResult { h: hi, rho, omega: 1.0 + hi * drho_dh / (3.0 * rho), neighbours: n })
+    Ok(density_at_h::<K>(xa, hi, pos, m))
 }
 
 #[cfg(test)]

@@ -81,6 +81,27 @@ impl Domain {
     }
 }
 
+/// An inflow and an outflow plane normal to x: particles between them are live, the others are
+/// boundary particles that feel no force and move at constant velocity. Upstream of `x_in` a
+/// reservoir of boundary particles streams in and becomes live on crossing it; a live particle
+/// crossing `x_out` freezes its velocity and streams out (a steady-flow boundary, e.g. a standing
+/// shock in its own frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlowBoundary {
+    /// Inflow plane [length].
+    pub x_in: f64,
+    /// Outflow plane [length].
+    pub x_out: f64,
+}
+
+impl FlowBoundary {
+    /// True if a particle at `x` is live.
+    #[inline]
+    pub fn is_live(&self, x: Vec3) -> bool {
+        x[0] >= self.x_in && x[0] < self.x_out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

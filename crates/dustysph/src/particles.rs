@@ -29,7 +29,8 @@ pub struct Particles {
     pub u: Vec<f64>,
     /// du/dt from the last force evaluation [energy/mass/time].
     pub du_dt: Vec<f64>,
-    /// True for boundary particles held fixed (they act as neighbours but never move).
+    /// True for boundary particles: they act as neighbours but feel no force and move at constant
+    /// velocity (held fixed when it is zero).
     pub fixed: Vec<bool>,
     /// Velocity gradient `∂v_i/∂x_k` over the same phase [1/time]; computed only when the drag
     /// reconstruction needs it (empty otherwise).

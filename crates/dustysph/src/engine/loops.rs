@@ -3,7 +3,7 @@
 //! the physics of each pair lives in `density`, `hydro` and `drag`.
 
 use super::EngineError;
-use crate::density::{solve_h, DensityError, DensityResult};
+use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
 use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain};
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
@@ -130,6 +130,12 @@ pub(super) fn density_pass<K: Kernel>(
                             }
                             match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, pos, masses) {
                                 Ok(r) => chunk[k] = r,
+                                // a boundary particle short of neighbours even at the limit
+                                // (a reservoir's far edge) keeps h at the limit: only live
+                                // particles must resolve their h-ρ relation
+                                Err(DensityError::NeedsLargerSearch(_)) if p.fixed[a] && h_search >= h_limit => {
+                                    chunk[k] = density_at_h::<K>(p.x[a], h_limit, pos, masses);
+                                }
                                 Err(DensityError::NeedsLargerSearch(h)) => {
                                     if need.is_none_or(|(_, hn)| h > hn) {
                                         need = Some((p.id[a], h));

@@ -30,7 +30,7 @@ mod implicit;
 mod loops;
 
 use crate::config::{Config, DragIntegration};
-use crate::domain::Domain;
+use crate::domain::{Domain, FlowBoundary};
 use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
 use crate::eos::Eos;
 use crate::hydro::{HydroParams, HydroSums};
@@ -154,6 +154,8 @@ pub struct Simulation {
     pub dust: Vec<DustSpecies>,
     /// The box.
     pub domain: Domain,
+    /// Inflow and outflow planes of a steady flow.
+    pub flow: Option<FlowBoundary>,
     /// Equation of state.
     pub eos: Eos,
     /// Force-loop parameters.
@@ -183,16 +185,19 @@ pub struct Simulation {
     tree: Tree,
 }
 
-/// Drift every movable particle by `dt` with `v + ½ dt a` and predict `v* = v + dt a`.
+/// Drift every live particle by `dt` with `v + ½ dt a` and predict `v* = v + dt a`; boundary
+/// particles move at their constant velocity.
 fn drift_and_predict(p: &mut Particles, dt: f64, domain: &Domain, evolve_u: bool) {
     (&mut p.x, &mut p.v, &p.a, &p.fixed).into_par_iter().for_each(|(x, v, a, &fixed)| {
-        if !fixed {
-            for d in 0..3 {
+        for d in 0..3 {
+            if fixed {
+                x[d] += dt * v[d];
+            } else {
                 x[d] += dt * (v[d] + 0.5 * dt * a[d]);
                 v[d] += dt * a[d];
             }
-            *x = domain.wrap(*x);
         }
+        *x = domain.wrap(*x);
     });
     if evolve_u {
         (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
@@ -353,6 +358,7 @@ impl Simulation {
             particles: ic.particles,
             dust,
             domain: ic.domain,
+            flow: ic.flow,
             t: 0.0,
             step: 0,
             dt_next: 0.0,
@@ -439,7 +445,23 @@ impl Simulation {
         }
         self.t += dt;
         self.step += 1;
+        self.update_flow_boundary();
         self.check_finite()
+    }
+
+    /// Particles that crossed an inflow or outflow plane change between live and boundary (a
+    /// particle turning boundary keeps its velocity and stops feeling forces).
+    fn update_flow_boundary(&mut self) {
+        let Some(flow) = self.flow else { return };
+        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+            for i in 0..p.len() {
+                p.fixed[i] = !flow.is_live(p.x[i]);
+                if p.fixed[i] {
+                    p.a[i] = [0.0; 3];
+                    p.du_dt[i] = 0.0;
+                }
+            }
+        }
     }
 
     /// The operator-split drag of one step of length `dt` alone (implicit or analytic

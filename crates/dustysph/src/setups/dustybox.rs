@@ -84,7 +84,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             p
         })
         .collect();
-    Ok(InitialConditions { particles: gas, dust, domain: d })
+    Ok(InitialConditions { particles: gas, dust, domain: d, flow: None })
 }
 
 /// The drag coefficient K of one species.

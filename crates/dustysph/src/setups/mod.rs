@@ -10,10 +10,11 @@ pub mod dustywave;
 pub mod lattice;
 pub mod sedov;
 pub mod sod;
+pub mod steady_shock;
 pub mod uniform;
 
 use crate::config::{Config, ConfigError, SetupName};
-use crate::domain::Domain;
+use crate::domain::{Domain, FlowBoundary};
 use crate::particles::Particles;
 
 /// Particles and the box they live in.
@@ -25,6 +26,8 @@ pub struct InitialConditions {
     pub dust: Vec<Particles>,
     /// The box and its periodicity.
     pub domain: Domain,
+    /// Inflow and outflow planes, for steady flows (none: boundary particles stay boundary).
+    pub flow: Option<FlowBoundary>,
 }
 
 /// One registered setup.
@@ -42,7 +45,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 6] = [
+pub const REGISTRY: [SetupEntry; 7] = [
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",
@@ -84,6 +87,13 @@ pub const REGISTRY: [SetupEntry; 6] = [
         summary: "Sod tube of gas and dust with strong drag (exact solution of the coupled mixture)",
         defaults: dustyshock::defaults,
         build: dustyshock::build,
+    },
+    SetupEntry {
+        name: SetupName::DustyshockSteady,
+        key: "dustyshock_steady",
+        summary: "steady isothermal dusty shock with finite drag, inflow/outflow in the shock frame (exact ODE profile)",
+        defaults: steady_shock::defaults,
+        build: steady_shock::build,
     },
 ];
 
