@@ -26,7 +26,7 @@
 //! velocity on crossing `x_out` and stream out ([`FlowBoundary`]).
 
 use super::InitialConditions;
-use crate::config::{Config, ConfigError, DragIntegration, EosKind, SpeciesConfig};
+use crate::config::{Config, ConfigError, ConfigValue, DragIntegration, EosKind, SpeciesConfig};
 use crate::domain::{Domain, FlowBoundary};
 use crate::drag::DragLaw;
 use crate::particles::{NewParticle, Particles};
@@ -258,14 +258,14 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     if cfg.eos.r#type != EosKind::Isothermal {
         return err(
             "eos.type",
-            format!("{:?}", cfg.eos.r#type),
+            cfg.eos.r#type.to_toml().unwrap_or_default(),
             "the steady dustyshock needs eos.type = \"isothermal\"",
         );
     }
     if !matches!(cfg.dust.drag, DragLaw::ConstantK | DragLaw::ConstantTs) {
         return err(
             "dust.drag",
-            format!("{:?}", cfg.dust.drag),
+            cfg.dust.drag.to_toml().unwrap_or_default(),
             "the steady dustyshock needs dust.drag = \"constant_k\" or \"constant_ts\"",
         );
     }
