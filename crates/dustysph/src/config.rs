@@ -284,6 +284,20 @@ pub enum DragIntegration {
     Implicit,
 }
 
+/// How the analytic drag relaxes the step (`dust.analytic_form`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AnalyticForm {
+    /// `pair` with one dust species, `operator` with several.
+    Auto,
+    /// Each gas–dust pair relaxed as if alone (Lorén-Aguilar & Bate 2014): exact for one
+    /// species in a uniform mixture.
+    Pair,
+    /// The coupled linear drag system relaxed exactly (Krylov exponential): exact for any number
+    /// of species.
+    Operator,
+}
+
 /// The built-in setups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -337,6 +351,7 @@ enum_config_value!(
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
 );
 enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
+enum_config_value!(AnalyticForm, [AnalyticForm::Auto, AnalyticForm::Pair, AnalyticForm::Operator]);
 enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
 
 /// One dust species (`[[dust.species]]`).
@@ -607,6 +622,9 @@ config_section! {
         drag: DragLaw = DragLaw::EpsteinStokes, "", Dim::NONE, Range::ANY;
         /// Time integration of the drag: explicit (dt <= 0.9 t_s), implicit or analytic (any dt).
         integration: DragIntegration = DragIntegration::Explicit, "", Dim::NONE, Range::ANY;
+        /// Analytic drag: pair (Lorén-Aguilar & Bate, exact for one species), operator (the coupled
+        /// system's exact exponential, any number of species) or auto (pair for one species).
+        analytic_form: AnalyticForm = AnalyticForm::Auto, "", Dim::NONE, Range::ANY;
         /// Drag coefficient K (constant_k).
         K: f64 = 1.0, "code mass/length^3/time", Dim { l: -3, m: 1, t: -1 }, Range::gt(0.0);
         /// Stopping time t_s = rho_g rho_d / (K (rho_g + rho_d)) (constant_ts).

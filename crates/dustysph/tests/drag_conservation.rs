@@ -88,11 +88,21 @@ fn drag_conserves_for_every_law() {
     }
 }
 
-/// The analytic scheme's kick is pairwise too: momentum and angular momentum to round-off over a
-/// step, and energy (the heating is each pair's share of the kinetic energy the kick removed).
+/// The analytic scheme's kick is pairwise too, in both forms (pair by pair, and the coupled
+/// system's exponential, the default with these two species): momentum and angular momentum to
+/// round-off over a step, and energy (the heating is each pair's share of the kinetic energy the
+/// kick removed).
 #[test]
 fn analytic_drag_conserves_momentum() {
-    step_conservation("analytic", &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"], 1e-12);
+    for form in ["pair", "operator"] {
+        let form = format!("dust.analytic_form={form}");
+        step_conservation(
+            "analytic",
+            &[&form],
+            &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"],
+            1e-12,
+        );
+    }
 }
 
 /// The converged backward-Euler step conserves momentum and angular momentum to round-off and
@@ -100,21 +110,21 @@ fn analytic_drag_conserves_momentum() {
 /// kinetic energy lost), for every law, at dt up to 10 t_s,min.
 #[test]
 fn implicit_drag_conserves_momentum_and_energy() {
-    step_conservation("implicit", &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"], 1e-12);
+    step_conservation("implicit", &[], &["constant_k", "constant_ts", "epstein", "stokes", "epstein_stokes"], 1e-12);
 }
 
-fn step_conservation(scheme: &str, laws: &[&str], energy_tol: f64) {
+fn step_conservation(scheme: &str, extra: &[&str], laws: &[&str], energy_tol: f64) {
     for &law in laws {
-        let cfg = config(
-            SetupName::Uniform,
-            &[
-                "eos.type=adiabatic",
-                &format!("dust.drag={law}"),
-                "dust.K=3.0",
-                &format!("dust.integration={scheme}"),
-                "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
-            ],
-        );
+        let (drag, integration) = (format!("dust.drag={law}"), format!("dust.integration={scheme}"));
+        let mut sets = vec![
+            "eos.type=adiabatic",
+            &drag,
+            "dust.K=3.0",
+            &integration,
+            "dust.species=[{grain_size=1e-17, grain_density=1e16}, {grain_size=1e-15, grain_density=1e13}]",
+        ];
+        sets.extend_from_slice(extra);
+        let cfg = config(SetupName::Uniform, &sets);
         let mut sim = Simulation::new(cfg, clouds()).unwrap();
         let t_s_min = sim.dust.iter().flat_map(|d| d.t_s.iter()).cloned().fold(f64::INFINITY, f64::min);
         // ten stopping times, or half the hydro step if that is shorter

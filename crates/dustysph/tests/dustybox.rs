@@ -145,15 +145,22 @@ fn analytic_errors(ratio: f64, steps: usize, sets: &[&str]) -> (f64, f64) {
     (eg, ed)
 }
 
-/// The analytic scheme relaxes a uniform one-species mixture exactly for any dt/t_s, up to the
-/// lattice-sum error of the drag (see TOL): measured worst velocity errors 1.1e-3 (cubic),
-/// 2.2e-3 for the dust at dust-to-gas 0.01, 1.2e-4 (quintic), for dt/t_s from 0.1 to 1000.
-/// With several species the pair scheme treats each gas–dust pair as isolated and is not exact
-/// (measured 3.4e-3 at dt/t_s = 0.1 and 4.9e-2 at 1 for three species; `analytic_three_species`).
+/// The analytic scheme relaxes a uniform mixture exactly for any dt/t_s, up to the lattice-sum
+/// error of the drag (see TOL): measured worst velocity errors 1.1e-3 (cubic), 2.2e-3 for the
+/// dust at dust-to-gas 0.01, 1.2e-4 (quintic), for dt/t_s from 0.1 to 1000; with three species
+/// (the coupled system's exponential, `dust.analytic_form = "auto"`) 1.7e-4, and with one species
+/// in that operator form the same as the pair form.
 #[test]
 fn dustybox_analytic_any_step() {
+    let three = "dust.species=[{grain_size=1e-14}, {grain_size=1e-13}, {grain_size=1e-12}]";
     for ratio in [0.1, 1.0, 10.0, 100.0, 1000.0] {
-        for sets in [&[][..], &["setup.dust_to_gas=0.01"][..], &["sph.kernel=quintic"][..]] {
+        for sets in [
+            &[][..],
+            &["setup.dust_to_gas=0.01"][..],
+            &["sph.kernel=quintic"][..],
+            &[three][..],
+            &["dust.analytic_form=operator"][..],
+        ] {
             let (eg, ed) = analytic_errors(ratio, 10, sets);
             let tol = if sets.contains(&"sph.kernel=quintic") { 5e-4 } else { 4e-3 };
             assert!(eg < tol && ed < tol, "dt/t_s = {ratio} {sets:?}: errors {eg:.2e}, {ed:.2e}");
@@ -161,15 +168,16 @@ fn dustybox_analytic_any_step() {
     }
 }
 
-/// Several species with the analytic scheme: each pair relaxes as if isolated, so the gas
-/// overshoots when dt/t_s is not small. Measured, not a pass/fail bound (see the note above).
+/// Several species relaxed pair by pair (`dust.analytic_form = "pair"`): each pair relaxes as if
+/// alone, so the gas overshoots when dt/t_s is not small: measured 3.3e-3 at dt/t_s = 0.1,
+/// 4.9e-2 at 1, 0.25 at 10 to 1000 (the operator form: 1.7e-4 at most). Must fail the bound.
 #[test]
-#[ignore]
-fn analytic_three_species() {
+fn analytic_pair_form_is_inexact_for_several_species() {
     let three = "dust.species=[{grain_size=1e-14}, {grain_size=1e-13}, {grain_size=1e-12}]";
-    for ratio in [0.01, 0.1, 1.0, 10.0] {
-        analytic_errors(ratio, 10, &[three]);
-    }
+    let (eg, _) = analytic_errors(10.0, 10, &[three, "dust.analytic_form=pair"]);
+    assert!(eg > 0.1, "the pair form was expected to miss the coupled relaxation: {eg:.2e}");
+    let (eg, _) = analytic_errors(10.0, 10, &[three]);
+    assert!(eg < 1e-3, "the operator form should be exact: {eg:.2e}");
 }
 
 /// Worst velocity errors over 10 steps of the implicit scheme at dt / t_relax = `ratio`, against

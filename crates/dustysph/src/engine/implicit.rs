@@ -38,7 +38,7 @@ pub const PICARD_MAX_ITER: usize = 50;
 /// The linear drag operator with frozen stopping times, as pair lists: for each species, every
 /// gas particle's dust partners and every dust particle's gas partners (built once per solve,
 /// so CG iterations need no tree walks).
-struct Operator {
+pub(super) struct Operator {
     gas: Vec<Vec<Vec<DragPair>>>,
     dust: Vec<Vec<Vec<DragPair>>>,
 }
@@ -68,7 +68,7 @@ fn pair_accel(pairs: &[DragPair], ya: Vec3, partner: &[Vec3]) -> Vec3 {
     acc
 }
 
-fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
+pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
     let mut s = 0.0;
     for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
         let m = if k == 0 { &sim.particles.m } else { &sim.dust[k - 1].particles.m };
@@ -80,7 +80,7 @@ fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
 }
 
 /// `x + s y`.
-fn axpy(x: &Field, s: f64, y: &Field) -> Field {
+pub(super) fn axpy(x: &Field, s: f64, y: &Field) -> Field {
     x.iter()
         .zip(y)
         .map(|(xs, ys)| xs.iter().zip(ys).map(|(a, b)| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]).collect())
@@ -89,7 +89,7 @@ fn axpy(x: &Field, s: f64, y: &Field) -> Field {
 
 impl Simulation {
     /// The pair lists of the linear operator with t_s frozen at `v_ref`.
-    fn operator(&self, v_ref: &Field) -> Operator {
+    pub(super) fn operator(&self, v_ref: &Field) -> Operator {
         let c_iso = self.gas_c_iso();
         let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
@@ -103,7 +103,7 @@ impl Simulation {
     }
 
     /// The drag accelerations of the velocity field `y` under the cached operator.
-    fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
+    pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
         let gas_fixed = &self.particles.fixed;
         let gas: Vec<Vec3> = (0..y[0].len())
             .into_par_iter()
@@ -134,7 +134,7 @@ impl Simulation {
     }
 
     /// The reconstruction's constant accelerations (zero for fixed particles).
-    fn reconstruction_field(&self, op: &Operator) -> Field {
+    pub(super) fn reconstruction_field(&self, op: &Operator) -> Field {
         let sum_species = |lists: &[&Vec<Vec<DragPair>>], n: usize, fixed: &[bool]| -> Vec<Vec3> {
             (0..n)
                 .map(|a| {

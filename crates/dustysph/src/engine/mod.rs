@@ -26,10 +26,11 @@
 //! bit-for-bit independent of the number of threads. Individual block steps (a later issue)
 //! will run the same loops over the active leaves only.
 
+mod exponential;
 mod implicit;
 mod loops;
 
-use crate::config::{Config, DragIntegration};
+use crate::config::{AnalyticForm, Config, DragIntegration};
 use crate::domain::{Domain, FlowBoundary};
 use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
 use crate::eos::Eos;
@@ -477,10 +478,21 @@ impl Simulation {
         match self.cfg.dust.integration {
             DragIntegration::Explicit => {}
             DragIntegration::Implicit => self.implicit_drag(dt)?,
+            DragIntegration::Analytic if self.exponential_form() => self.exponential_drag(dt)?,
             DragIntegration::Analytic => self.analytic_drag(dt, evolve_u),
         }
         self.timings.drag += t0.elapsed();
         Ok(())
+    }
+
+    /// True if the analytic drag relaxes the coupled system exactly (`engine/exponential.rs`)
+    /// rather than pair by pair: `dust.analytic_form`, "auto" choosing it for several species.
+    fn exponential_form(&self) -> bool {
+        match self.cfg.dust.analytic_form {
+            AnalyticForm::Pair => false,
+            AnalyticForm::Operator => true,
+            AnalyticForm::Auto => self.dust.len() > 1,
+        }
     }
 
     /// The Lorén-Aguilar & Bate kick, then (adiabatic gas) the heating that balances exactly the
