@@ -12,7 +12,9 @@
 //!    for each dust species, gas ← dust and dust ← gas (explicit, `drag`);
 //!    with `dust.integration = "analytic"` the drag is instead one impulse per step, the
 //!    Lorén-Aguilar & Bate mean drag over the step times Δt, applied at the start of the step
-//!    before step 1; with `"implicit"` a converged backward-Euler drag step after step 6
+//!    before step 1 (with several species, or `dust.analytic_form = "operator"`, the exact
+//!    exponential of the coupled drag system instead, `engine/exponential.rs`);
+//!    with `"implicit"` a converged backward-Euler drag step after step 6
 //!    (operator splitting, `engine/implicit.rs`); either way step 7 has no drag limit;
 //! 6. correct `v ← v* + ½Δt (a_new - a_old)` (= `v + ½Δt (a_old + a_new)`), same for u;
 //!    while the correction exceeds `timestep.tolv` (relative to the largest |v| or sound speed, and |u|), take
