@@ -21,6 +21,7 @@ pub mod drag;
 pub mod driver;
 pub mod engine;
 pub mod eos;
+pub mod gravity;
 pub mod hydro;
 pub mod io;
 pub mod kernel;

@@ -6,8 +6,7 @@
 //! the sorted keys top-down until a node holds at most `bucket` particles. Cost O(N log N).
 //!
 //! Each node carries its tight bounding box, the largest h inside it and its mass moments
-//! (mass, centre of mass). The moments are what tree gravity (Barnes & Hut 1986) needs; the
-//! gravity issue adds the quadrupole to [`Moments`] without changing the node layout.
+//! (mass, centre of mass, traceless quadrupole), which tree gravity ([`crate::gravity`]) uses.
 //!
 //! Queries work by leaf group: the candidate neighbours of a whole leaf are found once, by one
 //! walk with the leaf's bounding box, and then shared by all its particles. Periodic images are
@@ -19,13 +18,28 @@ use crate::domain::Domain;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
-/// Mass moments of a node (monopole now; the quadrupole comes with tree gravity).
+/// Mass moments of a node, about its centre of mass.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Moments {
     /// Total mass [mass].
     pub mass: f64,
     /// Centre of mass [length].
     pub com: Vec3,
+    /// Traceless quadrupole `Q_ij = Σ m (3 δx_i δx_j - δx² δ_ij)` as (xx, yy, zz, xy, xz, yz)
+    /// [mass length²].
+    pub quad: [f64; 6],
+}
+
+/// Add the traceless quadrupole of a point mass `m` at offset `d` to `q`.
+#[inline]
+fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
+    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    q[0] += m * (3.0 * d[0] * d[0] - d2);
+    q[1] += m * (3.0 * d[1] * d[1] - d2);
+    q[2] += m * (3.0 * d[2] * d[2] - d2);
+    q[3] += m * 3.0 * d[0] * d[1];
+    q[4] += m * 3.0 * d[0] * d[2];
+    q[5] += m * 3.0 * d[1] * d[2];
 }
 
 /// What a node is: a leaf (its particles are `start..end`) or an internal node with children.
@@ -262,7 +276,17 @@ impl Tree {
                     mass += c.moments.mass;
                 }
                 let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
-                merged.moments = Moments { mass, com: [com[0] * inv, com[1] * inv, com[2] * inv] };
+                let com = [com[0] * inv, com[1] * inv, com[2] * inv];
+                // parallel-axis shift of each child's quadrupole to the parent's centre of mass
+                let mut quad = [0.0; 6];
+                for c in children {
+                    for k in 0..6 {
+                        quad[k] += c.moments.quad[k];
+                    }
+                    let d = [c.moments.com[0] - com[0], c.moments.com[1] - com[1], c.moments.com[2] - com[2]];
+                    add_point_quadrupole(&mut quad, c.moments.mass, d);
+                }
+                merged.moments = Moments { mass, com, quad };
                 self.nodes[n] = merged;
             }
         }
@@ -279,6 +303,11 @@ impl Tree {
             }
         }
         let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
+        let com = [com[0] * inv, com[1] * inv, com[2] * inv];
+        let mut quad = [0.0; 6];
+        for i in start..end {
+            add_point_quadrupole(&mut quad, m[i], [x[i][0] - com[0], x[i][1] - com[1], x[i][2] - com[2]]);
+        }
         Node {
             lo,
             hi,
@@ -286,7 +315,7 @@ impl Tree {
             end: end as u32,
             h_max,
             kind: NodeKind::Leaf,
-            moments: Moments { mass, com: [com[0] * inv, com[1] * inv, com[2] * inv] },
+            moments: Moments { mass, com, quad },
         }
     }
 

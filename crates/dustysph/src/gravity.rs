@@ -1,0 +1,321 @@
+//! Self-gravity: softened pair forces and a Barnes & Hut (1986) octree walk with quadrupoles,
+//! one walk per query group (cell–group interaction lists; PHYSICS.md §6).
+//!
+//! **Softening** (§6.1). Kernel softening (Price & Monaghan 2007): the potential of a particle is
+//! that of its SPH kernel's mass distribution, for every kernel of [`crate::kernel`] (not only
+//! the cubic spline): `m(q) = 4π C_norm ∫_0^q f(s) s² ds` is tabulated once per kernel, the
+//! acceleration from b on a is `-G m_b m(q)/(q³ h³) r_ab` and the potential `G m_b φ̃(q)/h`,
+//! `φ̃(q) = -1/R - ∫_q^R m(s)/s² ds`, both exactly Newtonian beyond the support `R h`. Pairs use
+//! the mean of the forces at `h_a` and `h_b` (Phantom), so they are antisymmetric; with a fixed
+//! softening every particle has the same h. Plummer softening `-G m/sqrt(r² + ε²)` is the option.
+//!
+//! **Tree.** Node moments about the centre of mass: mass and the traceless quadrupole
+//! `Q_ij = Σ m (3 δx_i δx_j - δx² δ_ij)`; a node's field at `d = x - x_c`:
+//! `a = -G M d/r³ + G [Q d/r⁵ - (5/2)(dᵀQd) d/r⁷]`, `Φ = -G [M/r + dᵀQd/(2r⁵)]`.
+//! For a query group with bounding box B, a node of side `s` is accepted when
+//! `s < θ d_min` (`d_min` the distance from its centre of mass to B, the group's closest point,
+//! so the criterion holds for every particle of the group), when its box does not touch B, and
+//! when every pair between them is beyond the softening support; otherwise it is opened, down to
+//! leaves whose particles interact pairwise with softening. Open boundaries only.
+
+use crate::kernel::Kernel;
+use crate::tree::{NodeKind, Tree};
+use crate::vec3::Vec3;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// Tabulated dimensionless softened force and potential of a unit-mass kernel with h = 1.
+#[derive(Clone, Debug)]
+pub struct SofteningTable {
+    /// Support radius in units of h.
+    pub support: f64,
+    dq: f64,
+    /// `m(q)/q³` at `q = i dq` (the force per unit separation; `4π C f(0)/3` at 0).
+    force: Vec<f64>,
+    /// `φ̃(q)` at `q = i dq`.
+    potential: Vec<f64>,
+}
+
+/// Table points across the support.
+const TABLE_POINTS: usize = 4096;
+
+impl SofteningTable {
+    /// Tabulate kernel `K` (Simpson integration of the enclosed mass on a grid 8× finer).
+    pub fn new<K: Kernel>() -> Self {
+        let support = K::SUPPORT;
+        let dq = support / TABLE_POINTS as f64;
+        let fine = 8;
+        let dqf = dq / fine as f64;
+        let density = |q: f64| 4.0 * PI * K::C_NORM * K::f(q) * q * q;
+        // enclosed mass at every table point
+        let mut mass = vec![0.0; TABLE_POINTS + 1];
+        for i in 0..TABLE_POINTS {
+            let q0 = i as f64 * dq;
+            let mut s = 0.0;
+            for k in 0..fine {
+                let a = q0 + k as f64 * dqf;
+                s += dqf / 6.0 * (density(a) + 4.0 * density(a + 0.5 * dqf) + density(a + dqf));
+            }
+            mass[i + 1] = mass[i] + s;
+        }
+        let total = mass[TABLE_POINTS];
+        let force: Vec<f64> = (0..=TABLE_POINTS)
+            .map(|i| {
+                if i == 0 {
+                    4.0 * PI * K::C_NORM * K::f(0.0) / 3.0
+                } else {
+                    mass[i] / total / (i as f64 * dq).powi(3)
+                }
+            })
+            .collect();
+        // φ̃ from the outside in: φ̃(R) = -1/R, dφ̃/dq = m(q)/q² (trapezoid on the table, whose
+        // integrand m/q² = force q is smooth)
+        let mut potential = vec![0.0; TABLE_POINTS + 1];
+        potential[TABLE_POINTS] = -1.0 / support;
+        for i in (0..TABLE_POINTS).rev() {
+            let g = |j: usize| force[j] * j as f64 * dq;
+            potential[i] = potential[i + 1] - 0.5 * dq * (g(i) + g(i + 1));
+        }
+        SofteningTable { support, dq, force, potential }
+    }
+
+    /// `(m(q)/q³, φ̃(q))`, Newtonian `(1/q³, -1/q)` beyond the support.
+    #[inline]
+    pub fn eval(&self, q: f64) -> (f64, f64) {
+        if q >= self.support {
+            return (1.0 / (q * q * q), -1.0 / q);
+        }
+        let f = q / self.dq;
+        let i = (f as usize).min(TABLE_POINTS - 1);
+        let w = f - i as f64;
+        (
+            self.force[i] + w * (self.force[i + 1] - self.force[i]),
+            self.potential[i] + w * (self.potential[i + 1] - self.potential[i]),
+        )
+    }
+}
+
+/// How pairs are softened.
+#[derive(Clone, Debug)]
+pub enum Softening {
+    /// Kernel softening with each particle's own h (adaptive) or a fixed h: the tree's `h` array
+    /// holds the softening length of each particle in kernel units.
+    Kernel(SofteningTable),
+    /// Plummer with a fixed ε [length].
+    Plummer(f64),
+}
+
+impl Softening {
+    /// Acceleration factor `g` (a = -G m g r_ab) and potential `φ` (Φ = G m φ) of a pair.
+    #[inline]
+    pub fn pair(&self, r2: f64, h_a: f64, h_b: f64) -> (f64, f64) {
+        match self {
+            Softening::Plummer(eps) => {
+                let s = 1.0 / (r2 + eps * eps).sqrt();
+                (s * s * s, -s)
+            }
+            Softening::Kernel(t) => {
+                let r = r2.sqrt();
+                let one = |h: f64| {
+                    let (g, p) = t.eval(r / h);
+                    (g / (h * h * h), p / h)
+                };
+                let (ga, pa) = one(h_a);
+                let (gb, pb) = if h_b == h_a { (ga, pa) } else { one(h_b) };
+                (0.5 * (ga + gb), 0.5 * (pa + pb))
+            }
+        }
+    }
+
+    /// Distance beyond which a pair with softening lengths up to `h_max` is Newtonian (Plummer:
+    /// never exactly; the multipoles are used beyond 10 ε, where the error is < 1.5%·(ε/r)²... and
+    /// the node criterion dominates).
+    fn newtonian_beyond(&self, h_max: f64) -> f64 {
+        match self {
+            Softening::Kernel(t) => t.support * h_max,
+            Softening::Plummer(eps) => 10.0 * eps,
+        }
+    }
+}
+
+/// Gravity parameters.
+#[derive(Clone, Debug)]
+pub struct GravityParams {
+    /// Gravitational constant in code units.
+    pub g: f64,
+    /// Opening angle θ.
+    pub theta: f64,
+    /// Pair softening.
+    pub softening: Softening,
+}
+
+/// A set of gravitating particles with its tree (nodes carry mass, centre of mass, quadrupole).
+#[derive(Clone, Copy)]
+pub struct Source<'a> {
+    /// Tree over `x`.
+    pub tree: &'a Tree,
+    /// Positions (tree order).
+    pub x: &'a [Vec3],
+    /// Masses.
+    pub m: &'a [f64],
+    /// Softening lengths (kernel softening).
+    pub h: &'a [f64],
+}
+
+/// Acceleration and potential of one target.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GravitySums {
+    /// Acceleration [length/time²].
+    pub a: Vec3,
+    /// Potential per unit mass [energy/mass].
+    pub phi: f64,
+}
+
+#[inline]
+fn box_point_distance2(lo: Vec3, hi: Vec3, p: Vec3) -> f64 {
+    (0..3).map(|d| (lo[d] - p[d]).max(0.0).max(p[d] - hi[d]).powi(2)).sum()
+}
+
+#[inline]
+fn box_box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
+    (0..3).map(|d| (alo[d] - bhi[d]).max(0.0).max(blo[d] - ahi[d]).powi(2)).sum()
+}
+
+/// Field of a node's monopole + quadrupole at separation `d = x - x_c`.
+#[inline]
+pub fn multipole_field(g: f64, mass: f64, quad: &[f64; 6], d: Vec3) -> GravitySums {
+    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let r_inv = 1.0 / r2.sqrt();
+    let r_inv2 = r_inv * r_inv;
+    let r_inv3 = r_inv * r_inv2;
+    let r_inv5 = r_inv3 * r_inv2;
+    let [qxx, qyy, qzz, qxy, qxz, qyz] = *quad;
+    let qd = [
+        qxx * d[0] + qxy * d[1] + qxz * d[2],
+        qxy * d[0] + qyy * d[1] + qyz * d[2],
+        qxz * d[0] + qyz * d[1] + qzz * d[2],
+    ];
+    let dqd = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+    let mut a = [0.0; 3];
+    for k in 0..3 {
+        a[k] = g * (-mass * r_inv3 * d[k] + qd[k] * r_inv5 - 2.5 * dqd * r_inv5 * r_inv2 * d[k]);
+    }
+    GravitySums { a, phi: -g * (mass * r_inv + 0.5 * dqd * r_inv5) }
+}
+
+/// Walk `src` for the target group with bounding box `[lo, hi]` and largest softening `h_max`:
+/// accepted nodes (multipoles) and the particle ranges to sum directly.
+fn interaction_list(
+    src: &Source,
+    prm: &GravityParams,
+    lo: Vec3,
+    hi: Vec3,
+    h_max: f64,
+    nodes: &mut Vec<u32>,
+    ranges: &mut Vec<(u32, u32)>,
+) {
+    nodes.clear();
+    ranges.clear();
+    if src.tree.nodes.is_empty() {
+        return;
+    }
+    let mut stack = vec![0u32];
+    while let Some(ni) = stack.pop() {
+        let n = &src.tree.nodes[ni as usize];
+        if n.moments.mass == 0.0 {
+            continue;
+        }
+        let side = (0..3).map(|d| n.hi[d] - n.lo[d]).fold(0.0, f64::max);
+        let d_com2 = box_point_distance2(lo, hi, n.moments.com);
+        let d_box2 = box_box_distance2(lo, hi, n.lo, n.hi);
+        let soft = prm.softening.newtonian_beyond(h_max.max(n.h_max));
+        let accept = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2 && d_box2 > soft * soft;
+        if accept {
+            nodes.push(ni);
+            continue;
+        }
+        match n.kind {
+            NodeKind::Internal { first_child, n_children } => {
+                stack.extend((first_child..first_child + n_children as u32).rev());
+            }
+            NodeKind::Leaf => ranges.push((n.start, n.end)),
+        }
+    }
+}
+
+/// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
+/// walked once per query group of the target tree. Potential includes no self term.
+pub fn tree_gravity(
+    tgt_tree: &Tree,
+    tgt_x: &[Vec3],
+    tgt_h: &[f64],
+    sources: &[Source],
+    prm: &GravityParams,
+) -> Vec<GravitySums> {
+    let per_group: Vec<Vec<GravitySums>> = tgt_tree
+        .groups
+        .par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(nodes, ranges), &gi| {
+                let g = &tgt_tree.nodes[gi as usize];
+                let (start, end) = (g.start as usize, g.end as usize);
+                let mut out = vec![GravitySums::default(); end - start];
+                for src in sources {
+                    interaction_list(src, prm, g.lo, g.hi, g.h_max, nodes, ranges);
+                    for (k, a) in (start..end).enumerate() {
+                        let xa = tgt_x[a];
+                        let s = &mut out[k];
+                        for &ni in nodes.iter() {
+                            let n = &src.tree.nodes[ni as usize];
+                            let d = [xa[0] - n.moments.com[0], xa[1] - n.moments.com[1], xa[2] - n.moments.com[2]];
+                            let f = multipole_field(prm.g, n.moments.mass, &n.moments.quad, d);
+                            for c in 0..3 {
+                                s.a[c] += f.a[c];
+                            }
+                            s.phi += f.phi;
+                        }
+                        for &(b0, b1) in ranges.iter() {
+                            for b in b0 as usize..b1 as usize {
+                                let d = [xa[0] - src.x[b][0], xa[1] - src.x[b][1], xa[2] - src.x[b][2]];
+                                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                                if r2 == 0.0 {
+                                    continue; // self (or coincident): no force, no self energy
+                                }
+                                let (gf, pot) = prm.softening.pair(r2, tgt_h[a], src.h[b]);
+                                for c in 0..3 {
+                                    s.a[c] -= prm.g * src.m[b] * gf * d[c];
+                                }
+                                s.phi += prm.g * src.m[b] * pot;
+                            }
+                        }
+                    }
+                }
+                out
+            },
+        )
+        .collect();
+    per_group.into_iter().flatten().collect()
+}
+
+/// Reference O(N²) sum over `x, m, h` for the targets `idx`.
+pub fn direct_gravity(idx: &[usize], x: &[Vec3], m: &[f64], h: &[f64], prm: &GravityParams) -> Vec<GravitySums> {
+    idx.iter()
+        .map(|&a| {
+            let mut s = GravitySums::default();
+            for b in 0..x.len() {
+                let d = [x[a][0] - x[b][0], x[a][1] - x[b][1], x[a][2] - x[b][2]];
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                if r2 == 0.0 {
+                    continue;
+                }
+                let (gf, pot) = prm.softening.pair(r2, h[a], h[b]);
+                for c in 0..3 {
+                    s.a[c] -= prm.g * m[b] * gf * d[c];
+                }
+                s.phi += prm.g * m[b] * pot;
+            }
+            s
+        })
+        .collect()
+}
