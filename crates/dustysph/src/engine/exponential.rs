@@ -25,8 +25,7 @@
 //! (`Δt c w_u w̄`, as in the implicit scheme), so kinetic + thermal energy is conserved.
 
 use super::implicit::{axpy, dot, Operator};
-use super::{midpoint, EngineError, Field, Simulation};
-use crate::drag::DragScheme;
+use super::{EngineError, Field, Simulation};
 
 /// Relative change of the Krylov coefficients below which the Lanczos iteration stops.
 pub const KRYLOV_TOL: f64 = 1e-12;
@@ -198,15 +197,7 @@ impl Simulation {
         if let Some(r) = &recon {
             v_new = axpy(&v_new, dt, r);
         }
-        if self.eos.evolves_u() {
-            let heat = self.gas_drag_heating(&u, &v0, &midpoint(&v0, &v_new), DragScheme::ImplicitHeating);
-            self.heat_gas(dt, &heat);
-        }
-        let mut phases = v_new.into_iter();
-        self.particles.v = phases.next().expect("gas");
-        for (d, v) in self.dust.iter_mut().zip(phases) {
-            d.particles.v = v;
-        }
+        self.finish_operator_drag(dt, &u, &v0, &v0, v_new);
         Ok(())
     }
 }

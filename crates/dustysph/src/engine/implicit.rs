@@ -212,8 +212,17 @@ impl Simulation {
                 }
             }
         }
+        let w = v_new.clone();
+        self.finish_operator_drag(dt, &w, &v_ref, &v0, v_new);
+        Ok(())
+    }
+
+    /// End of an operator drag step whose pair impulses were `-Δt c (w·r̂) r̂` (`w` the field the
+    /// operator acted on, t_s from `v_ref`): heat the gas by each pair's share of the kinetic
+    /// energy lost (mid-step velocities from `v0` and `v_new`), then store `v_new`.
+    pub(super) fn finish_operator_drag(&mut self, dt: f64, w: &Field, v_ref: &Field, v0: &Field, v_new: Field) {
         if self.eos.evolves_u() {
-            let heat = self.gas_drag_heating(&v_new, &v_ref, &midpoint(&v0, &v_new), DragScheme::ImplicitHeating);
+            let heat = self.gas_drag_heating(w, v_ref, &midpoint(v0, &v_new), DragScheme::ImplicitHeating);
             self.heat_gas(dt, &heat);
         }
         let mut phases = v_new.into_iter();
@@ -221,6 +230,5 @@ impl Simulation {
         for (d, v) in self.dust.iter_mut().zip(phases) {
             d.particles.v = v;
         }
-        Ok(())
     }
 }
