@@ -19,7 +19,7 @@
 //! leaves whose particles interact pairwise with softening. Open boundaries only.
 
 use crate::kernel::Kernel;
-use crate::tree::{NodeKind, Tree};
+use crate::tree::{box_distance2, point_box_distance2, NodeKind, Tree};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -127,9 +127,9 @@ impl Softening {
         }
     }
 
-    /// Distance beyond which a pair with softening lengths up to `h_max` is Newtonian (Plummer:
-    /// never exactly; the multipoles are used beyond 10 ε, where the error is < 1.5%·(ε/r)²... and
-    /// the node criterion dominates).
+    /// Distance beyond which pairs with softening lengths up to `h_max` may use the multipoles:
+    /// the kernel support (exactly Newtonian beyond it); Plummer is never exactly Newtonian, so
+    /// 10 ε, where its relative force error is below 1.5%·(ε/r)² ≤ 1.5e-4.
     fn newtonian_beyond(&self, h_max: f64) -> f64 {
         match self {
             Softening::Kernel(t) => t.support * h_max,
@@ -169,16 +169,6 @@ pub struct GravitySums {
     pub a: Vec3,
     /// Potential per unit mass [energy/mass].
     pub phi: f64,
-}
-
-#[inline]
-fn box_point_distance2(lo: Vec3, hi: Vec3, p: Vec3) -> f64 {
-    (0..3).map(|d| (lo[d] - p[d]).max(0.0).max(p[d] - hi[d]).powi(2)).sum()
-}
-
-#[inline]
-fn box_box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
-    (0..3).map(|d| (alo[d] - bhi[d]).max(0.0).max(blo[d] - ahi[d]).powi(2)).sum()
 }
 
 /// Field of a node's monopole + quadrupole at separation `d = x - x_c`.
@@ -226,8 +216,8 @@ fn interaction_list(
             continue;
         }
         let side = (0..3).map(|d| n.hi[d] - n.lo[d]).fold(0.0, f64::max);
-        let d_com2 = box_point_distance2(lo, hi, n.moments.com);
-        let d_box2 = box_box_distance2(lo, hi, n.lo, n.hi);
+        let d_com2 = point_box_distance2(n.moments.com, lo, hi);
+        let d_box2 = box_distance2(lo, hi, n.lo, n.hi);
         let soft = prm.softening.newtonian_beyond(h_max.max(n.h_max));
         let accept = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2 && d_box2 > soft * soft;
         if accept {

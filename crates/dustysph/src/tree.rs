@@ -143,7 +143,7 @@ pub fn morton_sort(x: &[Vec3]) -> (Vec<u32>, Vec<u64>) {
 
 /// Squared distance between two boxes (0 if they overlap).
 #[inline(always)]
-fn box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
+pub(crate) fn box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
     let mut d2 = 0.0;
     for d in 0..3 {
         let gap = (blo[d] - ahi[d]).max(alo[d] - bhi[d]).max(0.0);
@@ -154,7 +154,7 @@ fn box_distance2(alo: Vec3, ahi: Vec3, blo: Vec3, bhi: Vec3) -> f64 {
 
 /// Squared distance from a point to a box.
 #[inline(always)]
-fn point_box_distance2(p: Vec3, lo: Vec3, hi: Vec3) -> f64 {
+pub(crate) fn point_box_distance2(p: Vec3, lo: Vec3, hi: Vec3) -> f64 {
     let mut d2 = 0.0;
     for d in 0..3 {
         let gap = (lo[d] - p[d]).max(p[d] - hi[d]).max(0.0);

@@ -1,7 +1,7 @@
 //! Tree gravity against direct summation (PHYSICS.md §6.2), the softening kernels against the
 //! closed forms of §6.1, and the uniform sphere's potential energy.
 use dustysph::gravity::{direct_gravity, tree_gravity, GravityParams, GravitySums, Softening, SofteningTable, Source};
-use dustysph::kernel::{Cubic, Kernel, Quintic, WendlandC2};
+use dustysph::kernel::{Cubic, Quintic, WendlandC2};
 use dustysph::setups::uniform::SplitMix;
 use dustysph::tree::{morton_sort, Tree};
 use dustysph::vec3::Vec3;
@@ -210,5 +210,4 @@ fn softening_tables() {
         );
         assert!(t.eval(0.0).1.is_finite() && t.eval(0.0).1 < -1.0 / r, "{name}: central potential");
     }
-    let _ = Quintic::SUPPORT;
 }
