@@ -10,6 +10,7 @@
 
 use crate::drag::{DragLaw, DragParams, DragSpeed, Grain, S_EFF_CGS};
 use crate::eos::{Eos, RadiusKind};
+use crate::gravity::{GravityParams, Softening, SofteningTable};
 use crate::hydro::{HydroParams, Viscosity};
 use crate::kernel::KernelChoice;
 use crate::units::{parse_quantity, parse_unit_expr, Constants, Dim, UnitSystem};
@@ -316,6 +317,14 @@ pub enum SetupName {
     Dustyshock,
     /// Steady isothermal dusty shock with finite drag (Lehmann & Wardle 2018).
     DustyshockSteady,
+    /// Pressureless uniform sphere collapsing under its own gravity.
+    ColdCollapse,
+    /// Evrard (1988) adiabatic collapse of a cold 1/r sphere.
+    Evrard,
+    /// Test particles and a sink on circular and eccentric orbits (and an optional gas disc).
+    Kepler,
+    /// Plummer sphere in virial equilibrium, gravity only.
+    Plummer,
 }
 
 enum_config_value!(
@@ -343,7 +352,11 @@ enum_config_value!(
         SetupName::Dustybox,
         SetupName::Dustywave,
         SetupName::Dustyshock,
-        SetupName::DustyshockSteady
+        SetupName::DustyshockSteady,
+        SetupName::ColdCollapse,
+        SetupName::Evrard,
+        SetupName::Kepler,
+        SetupName::Plummer
     ]
 );
 enum_config_value!(
@@ -353,6 +366,146 @@ enum_config_value!(
 enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
 enum_config_value!(AnalyticForm, [AnalyticForm::Auto, AnalyticForm::Pair, AnalyticForm::Operator]);
 enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
+
+/// Gravitational softening of gas and dust pairs (`gravity.softening`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SofteningChoice {
+    /// Kernel softening with each particle's own h, with the ζ/Ω terms that conserve energy.
+    Adaptive,
+    /// Kernel softening with the fixed length `gravity.softening_length` (the kernel's h).
+    Fixed,
+    /// Plummer softening with ε = `gravity.softening_length`.
+    Plummer,
+    /// Kernel softening with this fixed length (a length given directly as the value).
+    Length(f64),
+}
+
+impl SofteningChoice {
+    /// The fixed softening length, if any (`softening_length` unless a length was given).
+    pub fn fixed_length(&self, softening_length: f64) -> Option<f64> {
+        match self {
+            SofteningChoice::Adaptive => None,
+            SofteningChoice::Fixed | SofteningChoice::Plummer => Some(softening_length),
+            SofteningChoice::Length(l) => Some(*l),
+        }
+    }
+}
+
+impl ConfigValue for SofteningChoice {
+    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String> {
+        let _ = dim;
+        match v.as_str() {
+            Some("adaptive") => Ok(SofteningChoice::Adaptive),
+            Some("fixed") => Ok(SofteningChoice::Fixed),
+            Some("plummer") => Ok(SofteningChoice::Plummer),
+            _ => {
+                let l = f64::from_toml(v, Dim::LENGTH, units).map_err(|e| format!("{e}; allowed: {}", Self::kind()))?;
+                if l > 0.0 && l.is_finite() {
+                    Ok(SofteningChoice::Length(l))
+                } else {
+                    Err("a softening length must be > 0".into())
+                }
+            }
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(match self {
+            SofteningChoice::Adaptive => "\"adaptive\"".into(),
+            SofteningChoice::Fixed => "\"fixed\"".into(),
+            SofteningChoice::Plummer => "\"plummer\"".into(),
+            SofteningChoice::Length(l) => float_text(*l),
+        })
+    }
+    fn kind() -> String {
+        "\"adaptive\", \"fixed\", \"plummer\", or a length (fixed kernel softening, e.g. \"1 au\")".into()
+    }
+}
+
+/// One sink particle (`[[sinks]]`), e.g. the central star.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SinkConfig {
+    /// Mass [code mass].
+    pub mass: f64,
+    /// Position [code length].
+    pub position: [f64; 3],
+    /// Velocity [code velocity].
+    pub velocity: [f64; 3],
+    /// Accretion radius h_acc [code length] (0: accretes nothing).
+    pub accretion_radius: f64,
+    /// Radius within which its gravity is kernel-softened [code length] (0: unsoftened).
+    pub softening: f64,
+    /// Spin angular momentum [code mass length²/time].
+    pub spin: [f64; 3],
+}
+
+impl SinkConfig {
+    const KEYS: [&'static str; 6] = ["mass", "position", "velocity", "accretion_radius", "softening", "spin"];
+
+    fn vector(v: &toml::Value, dim: Dim, units: &UnitSystem, key: &str) -> Result<[f64; 3], String> {
+        let arr = v.as_array().filter(|a| a.len() == 3).ok_or(format!("{key}: expected an array of 3 numbers"))?;
+        let mut out = [0.0; 3];
+        for (o, x) in out.iter_mut().zip(arr) {
+            *o = f64::from_toml(x, dim, units).map_err(|e| format!("{key}: {e}"))?;
+            if !o.is_finite() {
+                return Err(format!("{key}: components must be finite"));
+            }
+        }
+        Ok(out)
+    }
+
+    /// Parse one `[[sinks]]` table.
+    pub fn from_table(t: &toml::Table, units: &UnitSystem) -> Result<Self, (String, String, String)> {
+        let mut s = SinkConfig {
+            mass: f64::NAN,
+            position: [0.0; 3],
+            velocity: [0.0; 3],
+            accretion_radius: 0.0,
+            softening: 0.0,
+            spin: [0.0; 3],
+        };
+        for (k, val) in t {
+            let err = |m: String| (k.clone(), val.to_string(), m);
+            let scalar = |dim: Dim| -> Result<f64, (String, String, String)> {
+                let x = f64::from_toml(val, dim, units).map_err(err)?;
+                if x >= 0.0 && x.is_finite() {
+                    Ok(x)
+                } else {
+                    Err(err("out of range; allowed: >= 0".into()))
+                }
+            };
+            match k.as_str() {
+                "mass" => s.mass = scalar(Dim::MASS)?,
+                "accretion_radius" => s.accretion_radius = scalar(Dim::LENGTH)?,
+                "softening" => s.softening = scalar(Dim::LENGTH)?,
+                "position" => s.position = Self::vector(val, Dim::LENGTH, units, k).map_err(err)?,
+                "velocity" => s.velocity = Self::vector(val, Dim::VELOCITY, units, k).map_err(err)?,
+                "spin" => s.spin = Self::vector(val, Dim { l: 2, m: 1, t: -1 }, units, k).map_err(err)?,
+                other => {
+                    let hint = closest(other, Self::KEYS).map(|c| format!(" (did you mean `{c}`?)")).unwrap_or_default();
+                    return Err((k.clone(), String::new(), format!("unknown key{hint}; keys are {}", Self::KEYS.join(", "))));
+                }
+            }
+        }
+        if s.mass.is_nan() {
+            return Err(("mass".into(), String::new(), "every sink needs a mass (>= 0)".into()));
+        }
+        Ok(s)
+    }
+
+    /// The table as TOML text (one line).
+    pub fn to_toml(&self) -> String {
+        let v = |x: [f64; 3]| format!("[{}, {}, {}]", float_text(x[0]), float_text(x[1]), float_text(x[2]));
+        format!(
+            "mass = {}\nposition = {}\nvelocity = {}\naccretion_radius = {}\nsoftening = {}\nspin = {}\n",
+            float_text(self.mass),
+            v(self.position),
+            v(self.velocity),
+            float_text(self.accretion_radius),
+            float_text(self.softening),
+            v(self.spin)
+        )
+    }
+}
 
 /// One dust species (`[[dust.species]]`).
 #[derive(Clone, Debug, PartialEq)]
@@ -564,6 +717,14 @@ config_section! {
         v0: f64 = 2.0, "code velocity", Dim::VELOCITY, Range::gt(0.0);
         /// (dustyshock_steady) length L of the live region behind the shock (live from -0.2 L).
         x_downstream: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// (kepler) number of gas particles in the disc (0: test particles only).
+        n_gas: usize = 0, "", Dim::NONE, Range::ANY;
+        /// (kepler) inner radius of the gas disc.
+        R_in: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// (kepler) outer radius of the gas disc.
+        R_out: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// (kepler) mass of the gas disc.
+        disc_mass: f64 = 1e-3, "code mass", Dim::MASS, Range::gt(0.0);
     }
 }
 
@@ -657,6 +818,37 @@ config_section! {
         max_iterations: usize = 10, "", Dim::NONE, Range::within(0.0, 100.0);
         /// Fixed time step instead of the criteria (tests); unset = adaptive.
         dt_fixed: Option<f64> = None, "code time", Dim::TIME, Range::gt(0.0);
+        /// Longest step any particle may take; unset: up to the next output time.
+        dt_max: Option<f64> = None, "code time", Dim::TIME, Range::gt(0.0);
+        /// Individual block time steps: power-of-two bins below the block step, only active
+        /// particles recomputed (false: one global step).
+        individual: bool = false, "", Dim::NONE, Range::ANY;
+        /// Most bins below the block step (the shortest step is dt_block / 2^max_bins).
+        max_bins: usize = 20, "", Dim::NONE, Range::within(0.0, 40.0);
+        /// Substep number of the operator-split sink/external gravity: dt_ext = C_ext / max_s
+        /// sqrt(G M_s / r_s^3), i.e. 2 pi / C_ext substeps per local orbit.
+        C_ext: f64 = 0.02, "", Dim::NONE, Range::above_upto(0.0, 1.0);
+    }
+}
+
+config_section! {
+    /// Self-gravity of gas and dust (octree), an external point-mass potential, sink gravity.
+    GravityConfig "gravity" {
+        /// Self-gravity of gas and dust by the octree with quadrupoles (open boundaries only).
+        self_gravity: bool = false, "", Dim::NONE, Range::ANY;
+        /// Barnes-Hut opening angle: a node is used whole when side < theta x distance.
+        opening_angle: f64 = 0.5, "", Dim::NONE, Range::above_upto(0.0, 1.5);
+        /// Pair softening: "adaptive" (kernel softening with each particle's h, with the
+        /// energy-conserving correction terms), "fixed" (kernel softening with softening_length as
+        /// the kernel's h), "plummer" (epsilon = softening_length), or a length (fixed).
+        softening: SofteningChoice = SofteningChoice::Adaptive, "", Dim::NONE, Range::ANY;
+        /// Length of fixed and Plummer softening.
+        softening_length: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);
+        /// Mass of a fixed external point-mass potential at the origin (0: none); an alternative
+        /// to a live sink, integrated by the same operator-split substeps.
+        external_mass: f64 = 0.0, "code mass", Dim::MASS, Range::ge(0.0);
+        /// Particles closer than this to the external point mass are removed (0: none).
+        external_accretion_radius: f64 = 0.0, "code length", Dim::LENGTH, Range::ge(0.0);
     }
 }
 
@@ -679,6 +871,10 @@ pub struct Config {
     pub timestep: TimestepConfig,
     /// `[dust]`.
     pub dust: DustConfig,
+    /// `[gravity]`.
+    pub gravity: GravityConfig,
+    /// `[[sinks]]`.
+    pub sinks: Vec<SinkConfig>,
 }
 
 /// Apply `f` to every section as (key, doc, fields, getter) — the one list of sections.
@@ -692,11 +888,15 @@ macro_rules! for_each_section {
         $f(&$cfg.eos);
         $f(&$cfg.timestep);
         $f(&$cfg.dust);
+        $f(&$cfg.gravity);
     }};
 }
 
 /// Names of all sections.
-pub const SECTIONS: [&str; 8] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep", "dust"];
+pub const SECTIONS: [&str; 9] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep", "dust", "gravity"];
+
+/// The top-level array of tables holding the sinks.
+pub const SINKS_KEY: &str = "sinks";
 
 /// Levenshtein distance, for "did you mean" suggestions.
 fn edit_distance(a: &str, b: &str) -> usize {
@@ -743,6 +943,7 @@ impl Config {
         collect(fields_of(&cfg.eos));
         collect(fields_of(&cfg.timestep));
         collect(fields_of(&cfg.dust));
+        collect(fields_of(&cfg.gravity));
         keys
     }
 
@@ -779,12 +980,15 @@ impl Config {
     pub fn apply_table(&mut self, table: &toml::Table) -> Result<(), ConfigError> {
         let all = Config::all_keys();
         for (sec, val) in table {
+            if sec == SINKS_KEY {
+                continue;
+            }
             if !SECTIONS.contains(&sec.as_str()) {
                 let hint = closest(sec, SECTIONS).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
                 return Err(ConfigError {
                     key: sec.clone(),
                     value: String::new(),
-                    message: format!("unknown section{hint}; sections are {}", SECTIONS.join(", ")),
+                    message: format!("unknown section{hint}; sections are {} and [[{SINKS_KEY}]]", SECTIONS.join(", ")),
                 });
             }
             if !val.is_table() {
@@ -810,6 +1014,10 @@ impl Config {
         apply_section(&mut self.eos, sub("eos"), &units, &all)?;
         apply_section(&mut self.timestep, sub("timestep"), &units, &all)?;
         apply_section(&mut self.dust, sub("dust"), &units, &all)?;
+        apply_section(&mut self.gravity, sub("gravity"), &units, &all)?;
+        if let Some(v) = table.get(SINKS_KEY) {
+            self.sinks = parse_sinks(v, &units)?;
+        }
         self.validate()
     }
 
@@ -871,6 +1079,24 @@ impl Config {
             .collect()
     }
 
+    /// Self-gravity parameters (None when `gravity.self_gravity` is off); G = 1 in code units.
+    pub fn gravity_params(&self) -> Option<GravityParams> {
+        if !self.gravity.self_gravity {
+            return None;
+        }
+        let fixed_h = self.gravity.softening.fixed_length(self.gravity.softening_length);
+        let softening = match self.gravity.softening {
+            SofteningChoice::Plummer => Softening::Plummer(self.gravity.softening_length),
+            _ => Softening::Kernel(self.softening_table()),
+        };
+        Some(GravityParams { g: 1.0, theta: self.gravity.opening_angle, softening, fixed_h })
+    }
+
+    /// The softening table of the SPH kernel (self-gravity and softened sinks).
+    pub fn softening_table(&self) -> SofteningTable {
+        crate::with_kernel!(self.sph.kernel, K => SofteningTable::new::<K>())
+    }
+
     /// Parameters of the force loop.
     pub fn hydro_params(&self) -> HydroParams {
         HydroParams {
@@ -922,6 +1148,15 @@ impl Config {
         write(&self.eos, &defaults.eos);
         write(&self.timestep, &defaults.timestep);
         write(&self.dust, &defaults.dust);
+        write(&self.gravity, &defaults.gravity);
+        out.push_str(&format!(
+            "\n# Sink particles (Bate, Bonnell & Price 1995), one [[{SINKS_KEY}]] table each: mass [code mass], \
+             position [code length], velocity [code velocity], accretion_radius [code length], \
+             softening [code length, 0 = unsoftened], spin [code mass length^2/time]\n"
+        ));
+        for s in &self.sinks {
+            out.push_str(&format!("[[{SINKS_KEY}]]\n{}", s.to_toml()));
+        }
         out
     }
 
@@ -935,6 +1170,13 @@ impl Config {
             }
         };
         for_each_section!(self, add);
+        for (i, s) in self.sinks.iter().enumerate() {
+            for line in s.to_toml().lines() {
+                if let Some((k, v)) = line.split_once(" = ") {
+                    out.push((format!("Sinks:{i}:{k}"), v.to_string()));
+                }
+            }
+        }
         out
     }
 }
@@ -986,6 +1228,27 @@ fn apply_section<S: Section>(
         s.set(field, val, units).map_err(|m| ConfigError { key: path, value: val.to_string(), message: m })?;
     }
     Ok(())
+}
+
+/// Parse the `[[sinks]]` array of tables.
+fn parse_sinks(v: &toml::Value, units: &UnitSystem) -> Result<Vec<SinkConfig>, ConfigError> {
+    let not_array = || ConfigError {
+        key: SINKS_KEY.into(),
+        value: v.to_string(),
+        message: "must be an array of tables: [[sinks]] mass = 1.0 ...".into(),
+    };
+    let arr = v.as_array().ok_or_else(not_array)?;
+    arr.iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let t = t.as_table().ok_or_else(not_array)?;
+            SinkConfig::from_table(t, units).map_err(|(k, value, message)| ConfigError {
+                key: format!("{SINKS_KEY}[{i}].{k}"),
+                value,
+                message,
+            })
+        })
+        .collect()
 }
 
 /// Parse `KEY=VALUE` (VALUE in TOML syntax; a bare word is taken as a string) into `table`.

@@ -79,6 +79,17 @@ impl SofteningTable {
         SofteningTable { support, dq, force, potential }
     }
 
+    /// `h² ∂φ/∂h = -(φ̃(q) + q² m(q)/q³)` of the unit-mass potential `φ = φ̃(r/h)/h` (zero beyond
+    /// the support), for the adaptive-softening correction ζ.
+    #[inline]
+    pub fn dphi_dh(&self, q: f64) -> f64 {
+        if q >= self.support {
+            return 0.0;
+        }
+        let (g, p) = self.eval(q);
+        -(p + q * q * g)
+    }
+
     /// `(m(q)/q³, φ̃(q))`, Newtonian `(1/q³, -1/q)` beyond the support.
     #[inline]
     pub fn eval(&self, q: f64) -> (f64, f64) {
@@ -147,6 +158,9 @@ pub struct GravityParams {
     pub theta: f64,
     /// Pair softening.
     pub softening: Softening,
+    /// The softening length of every particle when it is fixed (None: each particle's own h,
+    /// bounded per node by the tree's `h_max`).
+    pub fixed_h: Option<f64>,
 }
 
 /// A set of gravitating particles with its tree (nodes carry mass, centre of mass, quadrupole).
@@ -218,7 +232,7 @@ fn interaction_list(
         let side = (0..3).map(|d| n.hi[d] - n.lo[d]).fold(0.0, f64::max);
         let d_com2 = point_box_distance2(n.moments.com, lo, hi);
         let d_box2 = box_distance2(lo, hi, n.lo, n.hi);
-        let soft = prm.softening.newtonian_beyond(h_max.max(n.h_max));
+        let soft = prm.softening.newtonian_beyond(prm.fixed_h.unwrap_or(h_max.max(n.h_max)));
         let accept = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2 && d_box2 > soft * soft;
         if accept {
             nodes.push(ni);

@@ -21,6 +21,11 @@
 //! `du_a/dt += Σ_b m_b α_u v_sig,u (u_a - u_b) ½ [F_ab(h_a)/(Ω_a ρ_a) + F_ab(h_b)/(Ω_b ρ_b)]`,
 //! `v_sig,u = sqrt(|P_a - P_b| / ρ̄_ab)`.
 //!
+//! With adaptive gravitational softening the self-gravity correction of Price & Monaghan (2007,
+//! MNRAS 374, 1347; PHYSICS.md §6.1), `-(G/2) Σ_b m_b [ζ_a/Ω_a F_ab(h_a) + ζ_b/Ω_b F_ab(h_b)] r̂_ab`,
+//! has the pressure term's form and is added to it (`HydroView::soft_term` = `G ζ/(2Ω)`); it
+//! does no work on u.
+//!
 //! Every term is antisymmetric in a ↔ b once multiplied by the masses, so linear and angular
 //! momentum and (for evolved u) total energy are conserved to round-off by the pair sums.
 
@@ -84,6 +89,9 @@ pub struct HydroView {
     pub p_term: f64,
     /// `1/(Ω ρ)`.
     pub omega_rho_inv: f64,
+    /// `G ζ/(2Ω)`: the adaptive-softening correction of self-gravity (PHYSICS.md §6.1), which
+    /// enters the pair force exactly as the pressure term does (0 without it).
+    pub soft_term: f64,
 }
 
 impl HydroView {
@@ -103,6 +111,7 @@ impl HydroView {
             h_inv: 1.0 / h,
             p_term: p / (omega * rho * rho),
             omega_rho_inv: 1.0 / (omega * rho),
+            soft_term: 0.0,
         }
     }
 }
@@ -149,7 +158,7 @@ pub fn force_sums<'a, K: Kernel>(
         let proj_in = proj.min(0.0);
         s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj_in);
         // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
-        let (mut term_a, mut term_b) = (a.p_term * f_a, b.p_term * f_b);
+        let (mut term_a, mut term_b) = ((a.p_term + a.soft_term) * f_a, (b.p_term + b.soft_term) * f_b);
         let mut du = a.p_term * f_a * proj;
         match prm.viscosity {
             Viscosity::SignalVelocity => {

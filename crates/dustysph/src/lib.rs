@@ -28,6 +28,7 @@ pub mod kernel;
 pub mod particles;
 pub mod riemann;
 pub mod setups;
+pub mod sinks;
 pub mod timestep;
 pub mod tree;
 pub mod units;

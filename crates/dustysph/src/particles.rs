@@ -15,8 +15,14 @@ pub struct Particles {
     pub x: Vec<Vec3>,
     /// Velocity [length/time].
     pub v: Vec<Vec3>,
-    /// Acceleration from the last force evaluation [length/time^2].
+    /// Acceleration from the last force evaluation [length/time^2]: the "slow" forces (SPH,
+    /// drag, self-gravity).
     pub a: Vec<Vec3>,
+    /// Acceleration from the sinks and the external potential [length/time^2]: the "fast"
+    /// forces, integrated by operator-split substeps.
+    pub a_ext: Vec<Vec3>,
+    /// Self-gravity potential per unit mass at the last force evaluation [energy/mass].
+    pub phi: Vec<f64>,
     /// Mass [mass].
     pub m: Vec<f64>,
     /// Smoothing length h (Phantom convention: cubic support 2h) [length].
@@ -71,6 +77,8 @@ impl Particles {
         self.x.push(p.x);
         self.v.push(p.v);
         self.a.push([0.0; 3]);
+        self.a_ext.push([0.0; 3]);
+        self.phi.push(0.0);
         self.m.push(p.m);
         self.h.push(p.h);
         self.rho.push(0.0);
@@ -91,6 +99,8 @@ impl Particles {
         apply(&mut self.x, perm);
         apply(&mut self.v, perm);
         apply(&mut self.a, perm);
+        apply(&mut self.a_ext, perm);
+        apply(&mut self.phi, perm);
         apply(&mut self.m, perm);
         apply(&mut self.h, perm);
         apply(&mut self.rho, perm);
@@ -101,6 +111,14 @@ impl Particles {
         if self.grad_v.len() == perm.len() {
             apply(&mut self.grad_v, perm);
         }
+    }
+
+    /// Keep only the particles with `keep[i]` (order preserved); `grad_v` is dropped (it is
+    /// recomputed with the next densities).
+    pub fn retain(&mut self, keep: &[bool]) {
+        let perm: Vec<u32> = (0..self.len() as u32).filter(|&i| keep[i as usize]).collect();
+        self.grad_v.clear();
+        self.permute(&perm);
     }
 
     /// Indices sorted by particle id (for output in a stable order).

@@ -65,7 +65,7 @@ fn thin_disc(n: usize, rng: &mut SplitMix) -> Vec<Vec3> {
 }
 
 fn params(theta: f64) -> GravityParams {
-    GravityParams { g: 1.0, theta, softening: Softening::Kernel(SofteningTable::new::<Cubic>()) }
+    GravityParams { g: 1.0, theta, softening: Softening::Kernel(SofteningTable::new::<Cubic>()), fixed_h: None }
 }
 
 /// Median, 99th percentile and maximum relative force error of the tree over every 10th particle.

@@ -7,6 +7,7 @@ use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
 use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain};
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
+use crate::gravity::SofteningTable;
 use crate::kernel::Kernel;
 use crate::particles::Particles;
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
@@ -170,6 +171,7 @@ pub(super) fn density_pass<K: Kernel>(
 }
 
 /// Hydro force loop over the gas: acceleration, du/dt and signal speed of every particle.
+/// `soft_term` is the adaptive-softening correction `G ζ/(2Ω)` of each particle (empty: none).
 pub(super) fn hydro_pass<K: Kernel>(
     p: &Particles,
     tree: &Tree,
@@ -177,11 +179,15 @@ pub(super) fn hydro_pass<K: Kernel>(
     prm: &HydroParams,
     pressure: &[f64],
     sound_speed: &[f64],
+    soft_term: &[f64],
 ) -> Vec<HydroSums> {
     let views: Vec<HydroView> = (0..p.len())
         .into_par_iter()
         .map(|i| {
-            HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i])
+            let mut v =
+                HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i]);
+            v.soft_term = soft_term.get(i).copied().unwrap_or(0.0);
+            v
         })
         .collect();
     let mut out = vec![HydroSums::default(); p.len()];
@@ -323,6 +329,39 @@ pub(super) fn drag_pair_lists<K: Kernel>(
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs);
         pairs
     })
+}
+
+/// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
+/// PHYSICS.md §6.1): `ζ_a = (∂h_a/∂ρ_a) Σ_b m_b ∂φ(r_ab, h_a)/∂h_a`, `∂h/∂ρ = -h/(3ρ)`, over the
+/// same phase's neighbours within the kernel support (∂φ/∂h vanishes beyond it).
+pub(super) fn softening_term_pass<K: Kernel>(
+    p: &Particles,
+    tree: &Tree,
+    domain: &Domain,
+    table: &SofteningTable,
+    g: f64,
+) -> Vec<f64> {
+    let mut out = vec![0.0; p.len()];
+    let chunks = split_by_groups(&mut out, tree);
+    tree.groups.par_iter().zip(chunks).for_each_init(Candidates::default, |cand, (&group, chunk)| {
+        let node = tree.nodes[group as usize];
+        tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+            let h_inv = 1.0 / p.h[a];
+            let mut sum = 0.0;
+            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                if r == 0.0 {
+                    continue; // no self energy (as in the potential)
+                }
+                sum += p.m[b as usize] * table.dphi_dh(r * h_inv);
+            }
+            let zeta = -p.h[a] / (3.0 * p.rho[a]) * sum * h_inv * h_inv;
+            chunk[k] = 0.5 * g * zeta / p.omega[a];
+        }
+    });
+    out
 }
 
 /// Velocity gradient of every particle over its own phase:

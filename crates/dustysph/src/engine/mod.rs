@@ -29,13 +29,17 @@
 //! will run the same loops over the active leaves only.
 
 mod exponential;
+mod gravity;
 mod implicit;
 mod loops;
+mod splitting;
 
 use crate::config::{AnalyticForm, Config, DragIntegration};
 use crate::domain::{Domain, FlowBoundary};
 use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
 use crate::eos::Eos;
+use crate::gravity::{GravityParams, SofteningTable};
+use crate::sinks::Sinks;
 use crate::hydro::{HydroParams, HydroSums};
 use crate::particles::Particles;
 use crate::setups::InitialConditions;
@@ -105,6 +109,8 @@ pub struct LoopTimings {
     pub force: Duration,
     /// Drag loops.
     pub drag: Duration,
+    /// Self-gravity tree walks.
+    pub gravity: Duration,
     /// Number of density evaluations timed.
     pub evaluations: u64,
 }
@@ -116,9 +122,12 @@ pub struct Totals {
     pub ekin: f64,
     /// Thermal energy of the gas [energy].
     pub etherm: f64,
+    /// Gravitational potential energy: self-gravity (½ Σ m φ), particles in the sinks' and the
+    /// external mass's field, and the sinks' mutual energy [energy].
+    pub epot: f64,
     /// Linear momentum [mass length/time].
     pub momentum: Vec3,
-    /// Angular momentum about the origin [mass length²/time].
+    /// Angular momentum about the origin, sinks' spins included [mass length²/time].
     pub angular_momentum: Vec3,
     /// Maximum gas density.
     pub rho_max: f64,
@@ -128,8 +137,10 @@ pub struct Totals {
     pub v_rms: f64,
     /// Centre of mass.
     pub com: Vec3,
-    /// Total mass.
+    /// Total mass (particles and sinks).
     pub mass: f64,
+    /// Mass in sinks [mass].
+    pub sink_mass: f64,
     /// Mass of each dust species.
     pub dust_mass: Vec<f64>,
     /// Momentum of each dust species.
@@ -185,22 +196,33 @@ pub struct Simulation {
     pub dt_drag: f64,
     /// Smallest pair stopping time of each gas particle with each dust species [time].
     pub gas_t_s: Vec<Vec<f64>>,
+    /// Sink particles.
+    pub sinks: Sinks,
+    /// Self-gravity parameters (None: off).
+    pub gravity: Option<GravityParams>,
+    /// Mass removed by the external point mass's accretion radius [mass].
+    pub external_accreted: f64,
+    /// Operator-split substeps of the point-mass gravity taken so far.
+    pub substeps: u64,
+    softening_table: SofteningTable,
+    /// Largest orbital frequency about a point mass at the last fast-force evaluation [1/time].
+    omega_max: f64,
+    /// Self-gravity acceleration of every phase (gas first) at the last density evaluation.
+    a_grav: Vec<Vec<Vec3>>,
+    /// Adaptive-softening correction `G ζ/(2Ω)` of every gas particle (empty: none).
+    soft_term: Vec<f64>,
     tree: Tree,
 }
 
-/// Drift every live particle by `dt` with `v + ½ dt a` and predict `v* = v + dt a`; boundary
-/// particles move at their constant velocity.
-fn drift_and_predict(p: &mut Particles, dt: f64, domain: &Domain, evolve_u: bool) {
-    (&mut p.x, &mut p.v, &p.a, &p.fixed).into_par_iter().for_each(|(x, v, a, &fixed)| {
-        for d in 0..3 {
-            if fixed {
-                x[d] += dt * v[d];
-            } else {
-                x[d] += dt * (v[d] + 0.5 * dt * a[d]);
+/// `v += dt a` with the slow accelerations on every live particle (and `u += dt du/dt` when
+/// `evolve_u`).
+fn kick_slow(p: &mut Particles, dt: f64, evolve_u: bool) {
+    (&mut p.v, &p.a, &p.fixed).into_par_iter().for_each(|(v, a, &fixed)| {
+        if !fixed {
+            for d in 0..3 {
                 v[d] += dt * a[d];
             }
         }
-        *x = domain.wrap(*x);
     });
     if evolve_u {
         (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
@@ -372,15 +394,54 @@ impl Simulation {
             reevaluations: 0,
             gas_t_s: Vec::new(),
             dt_drag: f64::INFINITY,
+            sinks: Sinks::default(),
+            gravity: None,
+            external_accreted: 0.0,
+            substeps: 0,
+            softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
+            omega_max: 0.0,
+            a_grav: Vec::new(),
+            soft_term: Vec::new(),
             tree: Tree::default(),
         };
+        sim.gravity = sim.cfg.gravity_params();
+        sim.softening_table = sim.cfg.softening_table();
+        for sc in &sim.cfg.sinks {
+            next_id += 1;
+            sim.sinks.push(next_id, sc.mass, sc.position, sc.velocity, sc.accretion_radius, sc.softening, sc.spin);
+        }
+        sim.check_gravity_domain()?;
         let domain = sim.domain;
-        for p in std::iter::once(&mut sim.particles).chain(sim.dust.iter_mut().map(|d| &mut d.particles)) {
+        for p in sim.phases_mut() {
             p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
         }
+        sim.fast_forces();
         sim.derivatives(None)?;
         sim.check_fixed_step()?;
         Ok(sim)
+    }
+
+    /// Every phase's particles, gas first.
+    pub fn phases(&self) -> impl Iterator<Item = &Particles> {
+        std::iter::once(&self.particles).chain(self.dust.iter().map(|d| &d.particles))
+    }
+
+    /// Every phase's particles, gas first, mutable.
+    pub fn phases_mut(&mut self) -> impl Iterator<Item = &mut Particles> {
+        std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles))
+    }
+
+    /// The tree gravity and point masses assume open boundaries: refuse periodic boxes.
+    fn check_gravity_domain(&self) -> Result<(), EngineError> {
+        let periodic = self.domain.min_periodic_size().is_finite();
+        if periodic && (self.gravity.is_some() || self.has_point_masses()) {
+            return Err(EngineError::Setup(format!(
+                "gravity.self_gravity, [[sinks]] and gravity.external_mass need open boundaries, but setup `{}` \
+                 has a periodic box (Ewald summation is not implemented)",
+                crate::setups::entry(self.cfg.setup.name).key
+            )));
+        }
+        Ok(())
     }
 
     /// A fixed step above the explicit drag limit would be unstable: refuse it.
@@ -419,15 +480,27 @@ impl Simulation {
     pub fn step(&mut self, dt: f64) -> Result<(), EngineError> {
         self.check_finite()?;
         let evolve_u = self.eos.evolves_u();
-        let domain = self.domain;
         // analytic drag: the whole step's drag impulse from the state at its start, applied
         // before the leapfrog of the other forces (operator splitting)
         if self.cfg.dust.integration == DragIntegration::Analytic {
             self.split_drag_step(dt)?;
         }
-        drift_and_predict(&mut self.particles, dt, &domain, evolve_u);
+        // kick, drift (with the point masses' substeps), predict v* = v + ½dt a (PHYSICS.md §1.7)
+        for p in self.phases_mut() {
+            kick_slow(p, 0.5 * dt, false);
+        }
+        self.drift_with_substeps(dt);
+        kick_slow(&mut self.particles, 0.5 * dt, false);
+        if evolve_u {
+            let p = &mut self.particles;
+            (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
+                if !fixed {
+                    *u += dt * du;
+                }
+            });
+        }
         for d in &mut self.dust {
-            drift_and_predict(&mut d.particles, dt, &domain, false);
+            kick_slow(&mut d.particles, 0.5 * dt, false);
         }
         self.check_finite()?;
         self.derivatives(Some(dt))?;
@@ -449,6 +522,11 @@ impl Simulation {
         self.t += dt;
         self.step += 1;
         self.update_flow_boundary();
+        if self.accrete() {
+            // the forces of the remaining particles, without the accreted ones
+            self.fast_forces();
+            self.derivatives(None)?;
+        }
         self.check_finite()
     }
 
@@ -604,6 +682,10 @@ impl Simulation {
         self.timings.tree += t1 - t0;
         self.timings.density += t1.elapsed();
         self.timings.evaluations += 1;
+        let t2 = Instant::now();
+        self.a_grav = self.self_gravity_pass();
+        self.soft_term = self.softening_terms();
+        self.timings.gravity += t2.elapsed();
         self.forces(correct);
         Ok(())
     }
@@ -613,7 +695,7 @@ impl Simulation {
         let t0 = Instant::now();
         self.prepare_forces();
         let hydro = crate::with_kernel!(self.cfg.sph.kernel, K => loops::hydro_pass::<K>(
-            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed));
+            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed, &self.soft_term));
         let t1 = Instant::now();
         // explicit drag enters the accelerations; the analytic scheme applies its own kick in
         // `step` and needs only the stopping times here
@@ -686,6 +768,13 @@ impl Simulation {
         // gas: hydro plus drag from every species
         let n = self.particles.len();
         let mut a_gas: Vec<Vec3> = hydro.iter().map(|s| s.a).collect();
+        if let Some(g) = self.a_grav.first() {
+            for (a, g) in a_gas.iter_mut().zip(g) {
+                for d in 0..3 {
+                    a[d] += g[d];
+                }
+            }
+        }
         let mut du_gas: Vec<f64> = hydro.iter().map(|s| s.du_dt).collect();
         let mut ts_gas = vec![f64::INFINITY; n];
         self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
@@ -713,13 +802,20 @@ impl Simulation {
             }
         }
         apply_accelerations(&mut self.particles, &a_gas, evolve_u.then_some(&du_gas[..]), correct, &mut c);
-        // dust: drag only (gravity comes with the gravity issue)
+        // dust: drag and self-gravity
         for (k, d) in self.dust.iter_mut().enumerate() {
             let m = d.particles.len();
-            let (a, t_s): (Vec<Vec3>, Vec<f64>) = match dust_drag.get(k) {
+            let (mut a, t_s): (Vec<Vec3>, Vec<f64>) = match dust_drag.get(k) {
                 Some(s) => s.iter().map(|s| (if explicit_drag { s.a } else { [0.0; 3] }, s.t_s_min)).unzip(),
                 None => (vec![[0.0; 3]; m], vec![f64::INFINITY; m]),
             };
+            if let Some(g) = self.a_grav.get(k + 1) {
+                for (a, g) in a.iter_mut().zip(g) {
+                    for c in 0..3 {
+                        a[c] += g[c];
+                    }
+                }
+            }
             for i in 0..m {
                 dt_min = dt_min.min(force_dt(d.particles.h[i], a[i], tcfg.C_force));
                 dt_drag = dt_drag.min(DRAG_DT_FACTOR * t_s[i]);
@@ -805,6 +901,27 @@ impl Simulation {
             let (m, mom) = add(&d.particles, &mut t, false);
             t.dust_mass.push(m);
             t.dust_momentum.push(mom);
+        }
+        let sk = &self.sinks;
+        for s in 0..sk.len() {
+            let m = sk.m[s];
+            t.mass += m;
+            t.sink_mass += m;
+            t.ekin += 0.5 * m * dot(sk.v[s], sk.v[s]);
+            let l = cross(sk.x[s], sk.v[s]);
+            for d in 0..3 {
+                t.momentum[d] += m * sk.v[s][d];
+                t.angular_momentum[d] += m * l[d] + sk.spin[s][d];
+                t.com[d] += m * sk.x[s][d];
+            }
+        }
+        if self.gravity.is_some() {
+            for p in self.phases() {
+                t.epot += 0.5 * p.m.iter().zip(&p.phi).map(|(m, phi)| m * phi).sum::<f64>();
+            }
+        }
+        if self.has_point_masses() {
+            t.epot += self.point_mass_energy();
         }
         let p = &self.particles;
         let mut v2 = 0.0;

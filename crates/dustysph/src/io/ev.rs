@@ -100,14 +100,14 @@ impl EvFile {
     /// Append one row and flush it.
     pub fn write_row(&mut self, t: f64, dt: f64, tot: &Totals, npart: usize, mean_c_s: f64) -> io::Result<()> {
         let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        let etot = tot.ekin + tot.etherm;
+        let etot = tot.ekin + tot.etherm + tot.epot;
         let mach = if mean_c_s > 0.0 { tot.v_rms / mean_c_s } else { 0.0 };
         let mut values = vec![
             t,
             tot.ekin,
             tot.etherm,
             0.0,
-            0.0,
+            tot.epot,
             etot,
             0.0,
             norm(tot.momentum),

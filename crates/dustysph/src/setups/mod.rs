@@ -4,10 +4,13 @@
 //! [`InitialConditions`] from a resolved config. Setups are pure: no threads, no files.
 //! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
 
+pub mod collapse;
 pub mod dustybox;
 pub mod dustyshock;
 pub mod dustywave;
+pub mod kepler;
 pub mod lattice;
+pub mod plummer;
 pub mod sedov;
 pub mod sod;
 pub mod steady_shock;
@@ -45,7 +48,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 7] = [
+pub const REGISTRY: [SetupEntry; 11] = [
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",
@@ -94,6 +97,34 @@ pub const REGISTRY: [SetupEntry; 7] = [
         summary: "steady isothermal dusty shock with finite drag, inflow/outflow in the shock frame (exact ODE profile)",
         defaults: steady_shock::defaults,
         build: steady_shock::build,
+    },
+    SetupEntry {
+        name: SetupName::ColdCollapse,
+        key: "cold_collapse",
+        summary: "pressureless uniform sphere (M = R = G = 1) collapsing under self-gravity (exact Lagrangian radii)",
+        defaults: collapse::cold_collapse_defaults,
+        build: collapse::build_cold_collapse,
+    },
+    SetupEntry {
+        name: SetupName::Evrard,
+        key: "evrard",
+        summary: "Evrard (1988) adiabatic collapse of a cold 1/r gas sphere (energy curves, 1D reference)",
+        defaults: collapse::evrard_defaults,
+        build: collapse::build_evrard,
+    },
+    SetupEntry {
+        name: SetupName::Kepler,
+        key: "kepler",
+        summary: "test particles on circular and eccentric orbits about a sink, optional gas disc (Kepler invariants)",
+        defaults: kepler::defaults,
+        build: kepler::build,
+    },
+    SetupEntry {
+        name: SetupName::Plummer,
+        key: "plummer",
+        summary: "Plummer sphere in virial equilibrium, gravity only (constant Lagrangian radii)",
+        defaults: plummer::defaults,
+        build: plummer::build,
     },
 ];
 

@@ -28,10 +28,10 @@ pub fn run_to(sim: &mut Simulation, t_end: f64) {
     }
 }
 
-/// Total energy (kinetic + thermal).
+/// Total energy (kinetic + thermal + gravitational).
 pub fn energy(sim: &Simulation) -> f64 {
     let t = sim.totals();
-    t.ekin + t.etherm
+    t.ekin + t.etherm + t.epot
 }
 
 /// Net force, torque and energy rate of the last force evaluation over every phase, each with a

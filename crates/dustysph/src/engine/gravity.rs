@@ -1,0 +1,57 @@
+//! Self-gravity of every phase on every phase by the octree (`crate::gravity`), on the same
+//! trees as the neighbour search; the result joins the slow accelerations of the leapfrog.
+
+use super::Simulation;
+use super::loops;
+use crate::gravity::{tree_gravity, GravitySums, Softening, Source};
+use crate::vec3::Vec3;
+
+impl Simulation {
+    /// The softening length of every particle of every phase (gas first).
+    fn softening_lengths(&self) -> Vec<Vec<f64>> {
+        let fixed = self.gravity.as_ref().and_then(|g| g.fixed_h);
+        self.phases()
+            .map(|p| match fixed {
+                Some(eps) => vec![eps; p.len()],
+                None => p.h.clone(),
+            })
+            .collect()
+    }
+
+    /// The adaptive-softening correction `G ζ/(2Ω)` of every gas particle (empty unless the
+    /// softening is adaptive kernel softening).
+    pub(super) fn softening_terms(&self) -> Vec<f64> {
+        match &self.gravity {
+            Some(prm) if prm.fixed_h.is_none() => match &prm.softening {
+                Softening::Kernel(table) => crate::with_kernel!(self.cfg.sph.kernel, K => loops::softening_term_pass::<K>(
+                    &self.particles, &self.tree, &self.domain, table, prm.g)),
+                Softening::Plummer(_) => Vec::new(),
+            },
+            _ => Vec::new(),
+        }
+    }
+
+    /// Gravitational acceleration of every particle of every phase from all phases (gas first),
+    /// storing the potential in each phase's `phi`. Empty without self-gravity.
+    pub(super) fn self_gravity_pass(&mut self) -> Vec<Vec<Vec3>> {
+        let Some(prm) = self.gravity.clone() else { return Vec::new() };
+        let eps = self.softening_lengths();
+        let trees: Vec<_> = std::iter::once(&self.tree).chain(self.dust.iter().map(|d| &d.tree)).collect();
+        let sums: Vec<Vec<GravitySums>> = {
+            let phases: Vec<_> = self.phases().collect();
+            let sources: Vec<Source> = phases
+                .iter()
+                .zip(&trees)
+                .zip(&eps)
+                .map(|((p, tree), h)| Source { tree, x: &p.x, m: &p.m, h })
+                .collect();
+            phases.iter().zip(&trees).zip(&eps).map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &sources, &prm)).collect()
+        };
+        let mut out = Vec::with_capacity(sums.len());
+        for (p, s) in self.phases_mut().zip(sums) {
+            p.phi = s.iter().map(|g| g.phi).collect();
+            out.push(s.iter().map(|g| g.a).collect());
+        }
+        out
+    }
+}

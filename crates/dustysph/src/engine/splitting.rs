@@ -1,0 +1,267 @@
+//! Operator splitting of the sinks' and the external point mass's gravity (PHYSICS.md §1.7,
+//! §7.1; Tuckerman, Berne & Martyna 1992; Phantom `substepping.F90`).
+//!
+//! The "fast" forces (sink–particle, sink–sink, external point mass) are integrated by their
+//! own kick–drift–kick substeps inside each step of the "slow" forces (SPH, drag,
+//! self-gravity): `v += ½δ a_ext; x += δ v; a_ext(x); v += ½δ a_ext`, with
+//! `δ = C_ext / max ω`, `ω = sqrt(G M/r³)` the largest orbital frequency about any point mass
+//! (≈ 2π/C_ext substeps per local orbit). Every sink–particle pair acts equally and oppositely,
+//! so sinks and particles together conserve linear and angular momentum to round-off; the
+//! fixed external potential does not (it is an infinitely heavy star).
+//!
+//! Accretion (`crate::sinks::capture`) is checked at the end of each step; accreted particles
+//! leave their phase and their mass, momentum and angular momentum go to the sink.
+
+use super::Simulation;
+use crate::sinks::{accrete, capture, orbital_frequency, point_mass_pair, Capture};
+use crate::vec3::{dot, Vec3};
+use rayon::prelude::*;
+
+/// Particles per chunk of the parallel sink-reaction sums (fixed, so that the sequential sum of
+/// chunk totals does not depend on the thread count).
+const CHUNK: usize = 1024;
+
+/// A point mass acting on particles: position, mass, softening radius.
+#[derive(Clone, Copy)]
+struct PointMass {
+    x: Vec3,
+    m: f64,
+    softening: f64,
+}
+
+impl Simulation {
+    /// True if there are fast forces to substep.
+    pub fn has_point_masses(&self) -> bool {
+        !self.sinks.is_empty() || self.cfg.gravity.external_mass > 0.0
+    }
+
+    /// Sinks and the external mass (last) as point masses.
+    fn point_masses(&self) -> Vec<PointMass> {
+        let mut pm: Vec<PointMass> = (0..self.sinks.len())
+            .map(|s| PointMass { x: self.sinks.x[s], m: self.sinks.m[s], softening: self.sinks.softening[s] })
+            .collect();
+        if self.cfg.gravity.external_mass > 0.0 {
+            pm.push(PointMass { x: [0.0; 3], m: self.cfg.gravity.external_mass, softening: 0.0 });
+        }
+        pm
+    }
+
+    /// Recompute the fast accelerations: every live particle's `a_ext`, every sink's `a`, and
+    /// the largest orbital frequency (for the substep).
+    pub(super) fn fast_forces(&mut self) {
+        let pm = self.point_masses();
+        let n_sinks = self.sinks.len();
+        let table = &self.softening_table;
+        let mut reaction = vec![[0.0; 3]; n_sinks];
+        let mut omega_max: f64 = 0.0;
+        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+            let (x, m, fixed) = (&p.x, &p.m, &p.fixed);
+            let partial: Vec<(Vec<Vec3>, f64)> = p
+                .a_ext
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .map(|(c, chunk)| {
+                    let mut back = vec![[0.0; 3]; n_sinks];
+                    let mut w_max: f64 = 0.0;
+                    for (k, a) in chunk.iter_mut().enumerate() {
+                        let i = c * CHUNK + k;
+                        *a = [0.0; 3];
+                        if fixed[i] {
+                            continue;
+                        }
+                        for (s, q) in pm.iter().enumerate() {
+                            let d = [x[i][0] - q.x[0], x[i][1] - q.x[1], x[i][2] - q.x[2]];
+                            let r2 = dot(d, d);
+                            let (g, _) = point_mass_pair(table, r2, q.softening);
+                            for c in 0..3 {
+                                a[c] -= q.m * g * d[c];
+                                if s < n_sinks {
+                                    back[s][c] += m[i] * g * d[c];
+                                }
+                            }
+                            w_max = w_max.max(orbital_frequency(1.0, q.m, r2, q.softening));
+                        }
+                    }
+                    (back, w_max)
+                })
+                .collect();
+            for (back, w) in partial {
+                omega_max = omega_max.max(w);
+                for s in 0..n_sinks {
+                    for c in 0..3 {
+                        reaction[s][c] += back[s][c];
+                    }
+                }
+            }
+        }
+        // sinks: reaction of the particles, pull of the other sinks and the external mass
+        for s in 0..n_sinks {
+            let mut a = reaction[s];
+            for (t, q) in pm.iter().enumerate() {
+                if t == s {
+                    continue;
+                }
+                let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
+                let r2 = dot(d, d);
+                let soft = q.softening.max(self.sinks.softening[s]);
+                let (g, _) = point_mass_pair(table, r2, soft);
+                for c in 0..3 {
+                    a[c] -= q.m * g * d[c];
+                }
+                omega_max = omega_max.max(orbital_frequency(1.0, q.m + self.sinks.m[s], r2, soft));
+            }
+            self.sinks.a[s] = a;
+        }
+        self.omega_max = omega_max;
+    }
+
+    /// Potential energy of the particles in the point masses' field plus the sinks' mutual
+    /// potential energy [energy].
+    pub(super) fn point_mass_energy(&self) -> f64 {
+        let pm = self.point_masses();
+        let table = &self.softening_table;
+        let mut e = 0.0;
+        for p in self.phases() {
+            for i in 0..p.len() {
+                for q in &pm {
+                    let d = [p.x[i][0] - q.x[0], p.x[i][1] - q.x[1], p.x[i][2] - q.x[2]];
+                    e += p.m[i] * q.m * point_mass_pair(table, dot(d, d), q.softening).1;
+                }
+            }
+        }
+        for s in 0..self.sinks.len() {
+            for (t, q) in pm.iter().enumerate().skip(s + 1) {
+                let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
+                let soft = q.softening.max(self.sinks.softening[s]);
+                let _ = t;
+                e += self.sinks.m[s] * q.m * point_mass_pair(table, dot(d, d), soft).1;
+            }
+        }
+        e
+    }
+
+    /// `v += dt a_ext` for live particles and `v += dt a` for sinks.
+    fn kick_fast(&mut self, dt: f64) {
+        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+            (&mut p.v, &p.a_ext, &p.fixed).into_par_iter().for_each(|(v, a, &fixed)| {
+                if !fixed {
+                    for d in 0..3 {
+                        v[d] += dt * a[d];
+                    }
+                }
+            });
+        }
+        for s in 0..self.sinks.len() {
+            for d in 0..3 {
+                self.sinks.v[s][d] += dt * self.sinks.a[s][d];
+            }
+        }
+    }
+
+    /// `x += dt v` for every particle (boundary particles too: they move at constant velocity)
+    /// and every sink.
+    fn drift_all(&mut self, dt: f64) {
+        let domain = self.domain;
+        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+            (&mut p.x, &p.v).into_par_iter().for_each(|(x, v)| {
+                for d in 0..3 {
+                    x[d] += dt * v[d];
+                }
+                *x = domain.wrap(*x);
+            });
+        }
+        for s in 0..self.sinks.len() {
+            for d in 0..3 {
+                self.sinks.x[s][d] += dt * self.sinks.v[s][d];
+            }
+        }
+    }
+
+    /// Drift everything by `dt`, with the fast forces integrated by substeps (one plain drift
+    /// without point masses). Returns the number of substeps.
+    pub(super) fn drift_with_substeps(&mut self, dt: f64) -> u64 {
+        if !self.has_point_masses() {
+            self.drift_all(dt);
+            return 1;
+        }
+        let c_ext = self.cfg.timestep.C_ext;
+        let (mut done, mut n) = (0.0, 0u64);
+        while done < dt {
+            let left = dt - done;
+            let mut h = if self.omega_max > 0.0 { (c_ext / self.omega_max).min(left) } else { left };
+            if left - h < 1e-3 * h {
+                h = left; // land on the end of the step rather than leave a sliver
+            }
+            self.kick_fast(0.5 * h);
+            self.drift_all(h);
+            self.fast_forces();
+            self.kick_fast(0.5 * h);
+            done = if h == left { dt } else { done + h };
+            n += 1;
+        }
+        self.substeps += n;
+        n
+    }
+
+    /// Accrete every live particle that a sink captures (the most bound sink wins) or that
+    /// entered the external accretion radius. Returns whether anything was accreted.
+    pub(super) fn accrete(&mut self) -> bool {
+        let r_ext = self.cfg.gravity.external_accretion_radius;
+        let ext = self.cfg.gravity.external_mass > 0.0 && r_ext > 0.0;
+        if self.sinks.is_empty() && !ext {
+            return false;
+        }
+        let mut any = false;
+        let n_phases = 1 + self.dust.len();
+        for k in 0..n_phases {
+            let p = if k == 0 { &self.particles } else { &self.dust[k - 1].particles };
+            let mut keep = vec![true; p.len()];
+            let mut taken: Vec<(usize, usize)> = Vec::new();
+            for i in 0..p.len() {
+                if p.fixed[i] {
+                    continue;
+                }
+                if ext && dot(p.x[i], p.x[i]) < r_ext * r_ext {
+                    keep[i] = false;
+                    taken.push((i, usize::MAX));
+                    continue;
+                }
+                let mut best: Option<(usize, f64)> = None;
+                for s in 0..self.sinks.len() {
+                    let d = [p.x[i][0] - self.sinks.x[s][0], p.x[i][1] - self.sinks.x[s][1], p.x[i][2] - self.sinks.x[s][2]];
+                    let dv = [p.v[i][0] - self.sinks.v[s][0], p.v[i][1] - self.sinks.v[s][1], p.v[i][2] - self.sinks.v[s][2]];
+                    if let Capture::Yes(e) = capture(1.0, self.sinks.m[s], self.sinks.r_acc[s], d, dv) {
+                        if best.is_none_or(|(_, b)| e < b) {
+                            best = Some((s, e));
+                        }
+                    }
+                }
+                if let Some((s, _)) = best {
+                    keep[i] = false;
+                    taken.push((i, s));
+                }
+            }
+            if taken.is_empty() {
+                continue;
+            }
+            any = true;
+            let (m, x, v): (Vec<f64>, Vec<Vec3>, Vec<Vec3>) =
+                (taken.iter().map(|&(i, _)| p.m[i]).collect(), taken.iter().map(|&(i, _)| p.x[i]).collect(), taken.iter().map(|&(i, _)| p.v[i]).collect());
+            for (j, &(_, s)) in taken.iter().enumerate() {
+                if s == usize::MAX {
+                    self.external_accreted += m[j];
+                } else {
+                    accrete(&mut self.sinks, s, m[j], x[j], v[j]);
+                }
+            }
+            if k == 0 {
+                self.particles.retain(&keep);
+            } else {
+                let d = &mut self.dust[k - 1];
+                d.particles.retain(&keep);
+                d.t_s = d.t_s.iter().zip(&keep).filter(|(_, &k)| k).map(|(t, _)| *t).collect();
+            }
+        }
+        any
+    }
+}
