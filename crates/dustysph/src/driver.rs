@@ -123,9 +123,17 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
     let start = Instant::now();
     let mut summary = RunSummary::default();
     let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &sim.cfg.run.name, 1), sim.dust.len()).map_err(output_err)?;
-    let write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
+    let mut sink_ev = (0..sim.sinks.len())
+        .map(|k| io::ev::SinkEvFile::create(&io::sink_ev_path(dir, &sim.cfg.run.name, k + 1)))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(output_err)?;
+    let mut write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
         let mean_c = sim.sound_speed.iter().sum::<f64>() / sim.sound_speed.len().max(1) as f64;
-        ev.write_row(sim.t, dt, &sim.totals(), sim.active(), mean_c).map_err(output_err)
+        ev.write_row(sim.t, dt, &sim.totals(), sim.active(), mean_c).map_err(output_err)?;
+        for (k, f) in sink_ev.iter_mut().enumerate() {
+            f.write_row(sim.t, &sim.sinks, k).map_err(output_err)?;
+        }
+        Ok::<(), RunError>(())
     };
     summary.snapshots.push(write_snapshot(sim, dir, 0)?);
     report_resolution(sim);

@@ -152,3 +152,49 @@ mod tests {
         assert!(header(2).ends_with("[33   pzdust002]  "));
     }
 }
+
+/// Columns of a per-sink `.ev` file (Phantom's `<name>Sink<NNNN>N01.ev` layout, first 12
+/// columns, then the number of particles accreted), code units.
+pub const SINK_COLUMNS: [&str; 13] =
+    ["time", "x", "y", "z", "mass", "vx", "vy", "vz", "spinx", "spiny", "spinz", "macc", "nacc"];
+
+/// An open per-sink `.ev` file.
+pub struct SinkEvFile {
+    out: BufWriter<File>,
+}
+
+impl SinkEvFile {
+    /// Create (truncating) and write the header.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let mut out = BufWriter::new(File::create(path)?);
+        let mut h = String::from("#");
+        for (i, c) in SINK_COLUMNS.iter().enumerate() {
+            h.push_str(&format!(" [{:02} {:>11}]  ", i + 1, c));
+        }
+        writeln!(out, "{h}")?;
+        Ok(SinkEvFile { out })
+    }
+
+    /// Append the state of sink `s` at time `t` and flush.
+    pub fn write_row(&mut self, t: f64, sinks: &crate::sinks::Sinks, s: usize) -> io::Result<()> {
+        let (x, v, sp) = (sinks.x[s], sinks.v[s], sinks.spin[s]);
+        let values = [
+            t,
+            x[0],
+            x[1],
+            x[2],
+            sinks.m[s],
+            v[0],
+            v[1],
+            v[2],
+            sp[0],
+            sp[1],
+            sp[2],
+            sinks.accreted_mass[s],
+            sinks.accreted_count[s] as f64,
+        ];
+        let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
+        writeln!(self.out, "{}", row.trim_end())?;
+        self.out.flush()
+    }
+}

@@ -60,3 +60,8 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// The `.ev` file of sink `k` (1-based) of run `name`: `DIR/<name>Sink<kkkk>N01.ev`, Phantom's name.
+pub fn sink_ev_path(dir: &Path, name: &str, k: usize) -> PathBuf {
+    dir.join(format!("{name}Sink{k:04}N01.ev"))
+}

@@ -31,7 +31,7 @@ pub fn defaults(cfg: &mut Config) {
     cfg.viscosity.beta = 2.0;
     cfg.setup.R_in = 1.0;
     cfg.setup.R_out = 5.0;
-    cfg.timestep.C_ext = 0.005;
+    cfg.timestep.C_ext = 0.002;
     let e: f64 = 0.5;
     let v_apo = ((1.0 - e) / (1.0 + e)).sqrt();
     let sink = |m: f64, x: [f64; 3], v: [f64; 3], r_acc: f64| SinkConfig {
