@@ -221,11 +221,23 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
     }
     let summary = result.map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     println!(
-        "done: {} steps in {:.2} s, {} snapshots, last {}",
+        "done: {} steps ({} particle updates) in {:.2} s, {} snapshots, last {}",
         summary.steps,
+        summary.updates,
         summary.wall_seconds,
         summary.snapshots.len(),
         summary.snapshots.last().map(|p| p.display().to_string()).unwrap_or_default()
+    );
+    let t = sim.timings;
+    println!(
+        "time in: tree builds {:.2} s, density {:.2} s, self-gravity {:.2} s, hydro forces {:.2} s, drag {:.2} s; {} point-mass substeps, {} step ends",
+        t.tree.as_secs_f64(),
+        t.density.as_secs_f64(),
+        t.gravity.as_secs_f64(),
+        t.force.as_secs_f64(),
+        t.drag.as_secs_f64(),
+        sim.substeps,
+        sim.block_substeps
     );
     Ok(())
 }

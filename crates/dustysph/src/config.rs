@@ -1030,6 +1030,15 @@ impl Config {
                 message: "must be a non-empty file-name prefix without slashes".into(),
             });
         }
+        if self.timestep.individual && self.dust.integration == DragIntegration::Analytic {
+            return Err(ConfigError {
+                key: "dust.integration".into(),
+                value: "\"analytic\"".into(),
+                message: "the analytic drag relaxes every pair over one common step; with timestep.individual = true \
+                          use \"explicit\" or \"implicit\""
+                    .into(),
+            });
+        }
         if self.eos.r#type == EosKind::Adiabatic && (self.eos.gamma <= 1.0 || self.eos.gamma.is_nan()) {
             return Err(ConfigError {
                 key: "eos.gamma".into(),
@@ -1265,11 +1274,15 @@ pub fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), C
         Err(_) => toml::Value::String(text.to_owned()),
     };
     let parts: Vec<&str> = key.split('.').collect();
+    if key == SINKS_KEY {
+        table.insert(key.to_string(), value);
+        return Ok(());
+    }
     if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
         return Err(ConfigError {
             key: key.into(),
             value: text.into(),
-            message: "key must be a dotted path such as run.t_end".into(),
+            message: "key must be a dotted path such as run.t_end (or `sinks`, an array of tables)".into(),
         });
     }
     let mut t = table;

@@ -60,6 +60,8 @@ pub struct RunSummary {
     pub steps: u64,
     /// Wall-clock seconds.
     pub wall_seconds: f64,
+    /// Particle updates (force evaluations of live particles).
+    pub updates: u64,
 }
 
 fn output_err(e: impl std::fmt::Display) -> RunError {
@@ -139,11 +141,12 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
     report_resolution(sim);
     write_ev(&mut ev, sim, 0.0)?;
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
-    let mut updates = 0.0;
+    let updates_start = sim.updates;
     for t_out in output_times(sim.cfg.run.dt_output, t_end) {
         while sim.t < t_out {
             if max_steps > 0 && summary.steps >= max_steps as u64 {
                 summary.wall_seconds = start.elapsed().as_secs_f64();
+                summary.updates = sim.updates - updates_start;
                 return Ok(summary);
             }
             let mut dt = sim.dt_next.min(t_out - sim.t);
@@ -161,7 +164,7 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
                 sim.t = t_out;
             }
             summary.steps += 1;
-            updates += sim.active() as f64;
+            let updates = (sim.updates - updates_start) as f64;
             write_ev(&mut ev, sim, dt)?;
             let wall = start.elapsed().as_secs_f64().max(1e-9);
             report(&Progress {
@@ -177,5 +180,6 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
         report_resolution(sim);
     }
     summary.wall_seconds = start.elapsed().as_secs_f64();
+    summary.updates = sim.updates - updates_start;
     Ok(summary)
 }

@@ -248,11 +248,14 @@ fn interaction_list(
 }
 
 /// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
-/// walked once per query group of the target tree. Potential includes no self term.
+/// walked once per query group of the target tree. Potential includes no self term. With a
+/// non-empty `tgt_active`, only active targets are computed (the others get zeros) and groups
+/// without an active target are skipped.
 pub fn tree_gravity(
     tgt_tree: &Tree,
     tgt_x: &[Vec3],
     tgt_h: &[f64],
+    tgt_active: &[bool],
     sources: &[Source],
     prm: &GravityParams,
 ) -> Vec<GravitySums> {
@@ -265,9 +268,16 @@ pub fn tree_gravity(
                 let g = &tgt_tree.nodes[gi as usize];
                 let (start, end) = (g.start as usize, g.end as usize);
                 let mut out = vec![GravitySums::default(); end - start];
+                let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
+                if !(start..end).any(is_active) {
+                    return out;
+                }
                 for src in sources {
                     interaction_list(src, prm, g.lo, g.hi, g.h_max, nodes, ranges);
                     for (k, a) in (start..end).enumerate() {
+                        if !is_active(a) {
+                            continue;
+                        }
                         let xa = tgt_x[a];
                         let s = &mut out[k];
                         for &ni in nodes.iter() {

@@ -38,6 +38,18 @@ pub struct Particles {
     /// True for boundary particles: they act as neighbours but feel no force and move at constant
     /// velocity (held fixed when it is zero).
     pub fixed: Vec<bool>,
+    /// Recomputed at this force evaluation (individual block steps: the particles whose step
+    /// ends now; always true with a global step).
+    pub active: Vec<bool>,
+    /// Time-step bin: the step is `Δt_block / 2^bin` (individual block steps).
+    pub bin: Vec<u8>,
+    /// Start and end of the current step, in ticks of `Δt_block / 2^max_bins` from the start
+    /// of the block (individual block steps).
+    pub step_ticks: Vec<[u64; 2]>,
+    /// The time step the criteria allow this particle at its last force evaluation [time].
+    pub dt_want: Vec<f64>,
+    /// Adaptive-softening correction `G ζ/(2Ω)` at the last density evaluation (0 without it).
+    pub soft: Vec<f64>,
     /// Velocity gradient `∂v_i/∂x_k` over the same phase [1/time]; computed only when the drag
     /// reconstruction needs it (empty otherwise).
     pub grad_v: Vec<[[f64; 3]; 3]>,
@@ -86,6 +98,11 @@ impl Particles {
         self.u.push(p.u);
         self.du_dt.push(0.0);
         self.fixed.push(p.fixed);
+        self.active.push(true);
+        self.bin.push(0);
+        self.step_ticks.push([0, 0]);
+        self.dt_want.push(f64::INFINITY);
+        self.soft.push(0.0);
     }
 
     /// Reorder every array so that new index `i` holds old index `perm[i]`.
@@ -108,6 +125,11 @@ impl Particles {
         apply(&mut self.u, perm);
         apply(&mut self.du_dt, perm);
         apply(&mut self.fixed, perm);
+        apply(&mut self.active, perm);
+        apply(&mut self.bin, perm);
+        apply(&mut self.step_ticks, perm);
+        apply(&mut self.dt_want, perm);
+        apply(&mut self.soft, perm);
         if self.grad_v.len() == perm.len() {
             apply(&mut self.grad_v, perm);
         }

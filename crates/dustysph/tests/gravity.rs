@@ -72,7 +72,7 @@ fn params(theta: f64) -> GravityParams {
 fn force_errors(c: &Cloud, theta: f64) -> (f64, f64, f64) {
     let prm = params(theta);
     let src = Source { tree: &c.tree, x: &c.x, m: &c.m, h: &c.h };
-    let tree = tree_gravity(&c.tree, &c.x, &c.h, &[src], &prm);
+    let tree = tree_gravity(&c.tree, &c.x, &c.h, &[], &[src], &prm);
     let idx: Vec<usize> = (0..c.x.len()).step_by(10).collect();
     let direct = direct_gravity(&idx, &c.x, &c.m, &c.h, &prm);
     let norm = |a: Vec3| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
@@ -132,7 +132,7 @@ fn tree_net_force_is_small() {
     let mut rng = SplitMix::new(5);
     let c = cloud(plummer(4000, &mut rng), 1e-3);
     let src = Source { tree: &c.tree, x: &c.x, m: &c.m, h: &c.h };
-    let g = tree_gravity(&c.tree, &c.x, &c.h, &[src], &params(0.5));
+    let g = tree_gravity(&c.tree, &c.x, &c.h, &[], &[src], &params(0.5));
     let mut net = [0.0; 3];
     let mut total = 0.0;
     for (i, s) in g.iter().enumerate() {
@@ -165,7 +165,7 @@ fn uniform_sphere_potential_energy() {
     }
     let c = cloud(x, 0.5 * dx);
     let src = Source { tree: &c.tree, x: &c.x, m: &c.m, h: &c.h };
-    let g: Vec<GravitySums> = tree_gravity(&c.tree, &c.x, &c.h, &[src], &params(0.5));
+    let g: Vec<GravitySums> = tree_gravity(&c.tree, &c.x, &c.h, &[], &[src], &params(0.5));
     let epot: f64 = 0.5 * g.iter().zip(&c.m).map(|(s, m)| m * s.phi).sum::<f64>();
     // the lattice sphere's volume differs from 4π/3 by its surface steps: use its own radius
     let r_eff = (c.x.len() as f64 * dx.powi(3) * 3.0 / (4.0 * PI)).cbrt();

@@ -45,11 +45,15 @@ impl Simulation {
                 .zip(&eps)
                 .map(|((p, tree), h)| Source { tree, x: &p.x, m: &p.m, h })
                 .collect();
-            phases.iter().zip(&trees).zip(&eps).map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &sources, &prm)).collect()
+            phases.iter().zip(&trees).zip(&eps).map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &p.active, &sources, &prm)).collect()
         };
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {
-            p.phi = s.iter().map(|g| g.phi).collect();
+            for (i, g) in s.iter().enumerate() {
+                if p.active[i] {
+                    p.phi[i] = g.phi;
+                }
+            }
             out.push(s.iter().map(|g| g.a).collect());
         }
         out

@@ -14,6 +14,12 @@
 //! plus thermal energy is conserved too. Every sum is in a fixed order: the result does not
 //! depend on the number of threads.
 //!
+//! With individual time steps each particle `a` has its own `Δt_a` (0 for the particles not
+//! ending a step, whose velocities then stay fixed at their predicted values, like boundary
+//! particles): `A = I + D M⁻¹ L` with `D = diag(Δt_a)` is self-adjoint in `<x, y> = Σ (m/Δt) x·y`
+//! over the moving rows, so the same CG solves it. Momentum is then exact only between
+//! particles that share a step.
+//!
 //! With `dust.reconstruct`, each pair's relative velocity in the force is reduced by its limited
 //! mid-point correction S (Price & Laibe 2020), frozen from the gradients of the step's force
 //! evaluation: `-c (w - S) r̂` adds the constant, pairwise antisymmetric `c S r̂` to the system's
@@ -77,6 +83,42 @@ pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
         }
     }
     s
+}
+
+/// Step length of every particle of every phase (gas first); 0 for rows that do not move.
+pub(super) type Steps = Vec<Vec<f64>>;
+
+/// `Σ w m x·y` with the CG weights `w = Δt_max/Δt` of the moving rows (0 for the others; 1
+/// everywhere with one global step, so that the iterates do not depend on the weighting).
+fn weighted_dot(sim: &Simulation, steps: &Steps, x: &Field, y: &Field) -> f64 {
+    let dt_max = steps.iter().flatten().fold(0.0f64, |m, &d| m.max(d));
+    let mut s = 0.0;
+    for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
+        let m = if k == 0 { &sim.particles.m } else { &sim.dust[k - 1].particles.m };
+        for i in 0..xs.len() {
+            let dt = steps[k][i];
+            if dt > 0.0 {
+                let w = if dt == dt_max { 1.0 } else { dt_max / dt };
+                s += w * m[i] * (xs[i][0] * ys[i][0] + xs[i][1] * ys[i][1] + xs[i][2] * ys[i][2]);
+            }
+        }
+    }
+    s
+}
+
+/// `x + s D y` with per-row step lengths `D`.
+fn axpy_steps(x: &Field, s: f64, steps: &Steps, y: &Field) -> Field {
+    x.iter()
+        .zip(y)
+        .zip(steps)
+        .map(|((xs, ys), ds)| {
+            xs.iter()
+                .zip(ys)
+                .zip(ds)
+                .map(|((a, b), &d)| [a[0] + s * d * b[0], a[1] + s * d * b[1], a[2] + s * d * b[2]])
+                .collect()
+        })
+        .collect()
 }
 
 /// `x + s y`.
@@ -160,32 +202,32 @@ impl Simulation {
         out
     }
 
-    /// `A p = p - Δt a_drag(p)`.
-    fn apply_a(&self, dt: f64, op: &Operator, p: &Field) -> Field {
+    /// `A p = p - D a_drag(p)`.
+    fn apply_a(&self, steps: &Steps, op: &Operator, p: &Field) -> Field {
         let a = self.apply_operator(op, p);
-        axpy(p, -dt, &a)
+        axpy_steps(p, -1.0, steps, &a)
     }
 
-    fn solve_backward_euler(&self, dt: f64, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
+    fn solve_backward_euler(&self, steps: &Steps, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
         let op = self.operator(v_ref);
         let mut x = v0.clone();
-        // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part); r = b - A v0
+        // A v' = b with b = v0 (+ D a_S, the reconstruction's constant part); r = b - A v0
         let a_drag = self.apply_operator(&op, v0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(&op)) } else { a_drag };
         let zero: Field = v0.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
-        let mut r = axpy(&zero, dt, &forcing);
-        let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        let mut r = axpy_steps(&zero, 1.0, steps, &forcing);
+        let scale = weighted_dot(self, steps, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
-        let mut rr = dot(self, &r, &r);
+        let mut rr = weighted_dot(self, steps, &r, &r);
         for _ in 0..CG_MAX_ITER {
             if rr.sqrt() <= CG_TOL * scale {
                 return Ok(x);
             }
-            let ap = self.apply_a(dt, &op, &p);
-            let alpha = rr / dot(self, &p, &ap);
+            let ap = self.apply_a(steps, &op, &p);
+            let alpha = rr / weighted_dot(self, steps, &p, &ap);
             x = axpy(&x, alpha, &p);
             r = axpy(&r, -alpha, &ap);
-            let rr_new = dot(self, &r, &r);
+            let rr_new = weighted_dot(self, steps, &r, &r);
             p = axpy(&r, rr_new / rr, &p);
             rr = rr_new;
         }
@@ -197,24 +239,47 @@ impl Simulation {
 
     /// One backward-Euler drag step of length `dt`, applied to every phase (with heating).
     pub(super) fn implicit_drag(&mut self, dt: f64) -> Result<(), EngineError> {
+        let steps: Steps = self.phases().map(|p| p.fixed.iter().map(|&f| if f { 0.0 } else { dt }).collect()).collect();
+        self.implicit_drag_steps(&steps)
+    }
+
+    /// One backward-Euler drag step with step length `steps[k][i]` for particle i of phase k
+    /// (0: held at its current velocity), with heating.
+    pub(super) fn implicit_drag_steps(&mut self, steps: &Steps) -> Result<(), EngineError> {
         let v0 = self.velocity_field();
         let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
         let mut v_ref = v0.clone();
-        let mut v_new = self.solve_backward_euler(dt, &v0, &v_ref)?;
+        let mut v_new = self.solve_backward_euler(steps, &v0, &v_ref)?;
         if nonlinear {
             for _ in 0..PICARD_MAX_ITER {
                 let change = axpy(&v_new, -1.0, &v_ref);
                 let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
                 v_ref = v_new;
-                v_new = self.solve_backward_euler(dt, &v0, &v_ref)?;
+                v_new = self.solve_backward_euler(steps, &v0, &v_ref)?;
                 if converged {
                     break;
                 }
             }
         }
-        let w = v_new.clone();
-        self.finish_operator_drag(dt, &w, &v_ref, &v0, v_new);
+        if self.eos.evolves_u() {
+            let heat = self.gas_drag_heating(&v_new, &v_ref, &midpoint(&v0, &v_new), DragScheme::ImplicitHeating);
+            for (i, h) in heat.iter().enumerate() {
+                if !self.particles.fixed[i] {
+                    self.particles.u[i] += steps[0][i] * h;
+                }
+            }
+        }
+        self.store_velocity_field(v_new);
         Ok(())
+    }
+
+    /// Set every phase's velocities from `v`.
+    pub(super) fn store_velocity_field(&mut self, v: Field) {
+        let mut phases = v.into_iter();
+        self.particles.v = phases.next().expect("gas");
+        for (d, v) in self.dust.iter_mut().zip(phases) {
+            d.particles.v = v;
+        }
     }
 
     /// End of an operator drag step whose pair impulses were `-Δt c (w·r̂) r̂` (`w` the field the
@@ -225,10 +290,6 @@ impl Simulation {
             let heat = self.gas_drag_heating(w, v_ref, &midpoint(v0, &v_new), DragScheme::ImplicitHeating);
             self.heat_gas(dt, &heat);
         }
-        let mut phases = v_new.into_iter();
-        self.particles.v = phases.next().expect("gas");
-        for (d, v) in self.dust.iter_mut().zip(phases) {
-            d.particles.v = v;
-        }
+        self.store_velocity_field(v_new);
     }
 }

@@ -83,6 +83,12 @@ fn split_by_groups<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
     out
 }
 
+/// True if any particle of the node `[start, end)` is active.
+#[inline]
+fn any_active(active: &[bool], start: u32, end: u32) -> bool {
+    active[start as usize..end as usize].iter().any(|&a| a)
+}
+
 /// Morton-sort `p` and build its tree.
 pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tree {
     let (order, keys) = morton_sort(&p.x);
@@ -112,6 +118,9 @@ pub(super) fn density_pass<K: Kernel>(
                 || (Candidates::default(), CandidateSoa::default(), Vec::<Vec3>::new(), Vec::<f64>::new()),
                 |(cand, soa, pos, masses), (&group, chunk)| {
                     let node = tree.nodes[group as usize];
+                    if !any_active(&p.active, node.start, node.end) {
+                        return None;
+                    }
                     // headroom: h changes little per step, so one walk usually suffices
                     let mut h_search = (H_SEARCH_MARGIN * node.h_max).min(h_limit);
                     loop {
@@ -120,6 +129,9 @@ pub(super) fn density_pass<K: Kernel>(
                         soa.load(cand, &p.h, &p.m);
                         let mut need: Option<(u64, f64)> = None;
                         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                            if !p.active[a] {
+                                continue;
+                            }
                             // this particle's neighbours within the search radius, gathered once
                             // for all Newton-Raphson iterations
                             let n = soa.select(p.x[a], r_search * r_search, 0.0);
@@ -161,9 +173,11 @@ pub(super) fn density_pass<K: Kernel>(
         }
     }
     for (i, r) in out.iter().enumerate() {
-        p.h[i] = r.h;
-        p.rho[i] = r.rho;
-        p.omega[i] = r.omega;
+        if p.active[i] {
+            p.h[i] = r.h;
+            p.rho[i] = r.rho;
+            p.omega[i] = r.omega;
+        }
     }
     // the tree's h_max must bound the new h for the force searches
     tree.refresh_h_max(&p.h);
@@ -171,7 +185,8 @@ pub(super) fn density_pass<K: Kernel>(
 }
 
 /// Hydro force loop over the gas: acceleration, du/dt and signal speed of every particle.
-/// `soft_term` is the adaptive-softening correction `G ζ/(2Ω)` of each particle (empty: none).
+/// Only active particles (`p.active`) are computed; the others get zeros. `p.soft` carries the
+/// adaptive-softening correction of self-gravity.
 pub(super) fn hydro_pass<K: Kernel>(
     p: &Particles,
     tree: &Tree,
@@ -179,14 +194,13 @@ pub(super) fn hydro_pass<K: Kernel>(
     prm: &HydroParams,
     pressure: &[f64],
     sound_speed: &[f64],
-    soft_term: &[f64],
 ) -> Vec<HydroSums> {
     let views: Vec<HydroView> = (0..p.len())
         .into_par_iter()
         .map(|i| {
             let mut v =
                 HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i]);
-            v.soft_term = soft_term.get(i).copied().unwrap_or(0.0);
+            v.soft_term = p.soft[i];
             v
         })
         .collect();
@@ -196,6 +210,9 @@ pub(super) fn hydro_pass<K: Kernel>(
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
         |(cand, soa, nb), (&group, chunk)| {
             let node = tree.nodes[group as usize];
+            if !any_active(&p.active, node.start, node.end) {
+                return;
+            }
             let reach = Reach::Symmetric { support: K::SUPPORT };
             tree.candidates(group as usize, K::SUPPORT * node.h_max, reach, &p.x, &p.h, domain, cand);
             soa.load(cand, &p.h, &p.m);
@@ -204,6 +221,9 @@ pub(super) fn hydro_pass<K: Kernel>(
             nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| HydroView { x, ..views[b as usize] }));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                if !p.active[a] {
+                    continue;
+                }
                 // this particle's interacting neighbours: r < R max(h_a, h_b)
                 let n = soa.select(p.x[a], support2 * p.h[a] * p.h[a], support2);
                 let neighbours = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
@@ -273,6 +293,9 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
         |(cand, soa, nb), (&group, chunk)| {
             let node = tree.nodes[group as usize];
+            if !any_active(&tp.active, node.start, node.end) {
+                return;
+            }
             let reach = Reach::Symmetric { support: K::SUPPORT };
             sources.tree.candidates_near_box(
                 node.lo,
@@ -289,6 +312,9 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
             nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                if !tp.active[a] {
+                    continue;
+                }
                 let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
                 let mut partners = soa.selected[..n].iter().map(|&j| (cand.idx[j as usize], &nb[j as usize]));
                 chunk[k] = f(&targets.view(a), &mut partners);
@@ -329,6 +355,48 @@ pub(super) fn drag_pair_lists<K: Kernel>(
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs);
         pairs
     })
+}
+
+/// The time-step limiter's neighbour pass (Saitoh & Makino 2009): for every active particle
+/// the largest bin among its neighbours within `R h_a` (same phase), and every inactive
+/// neighbour more than one bin longer than it, with the bin it must move to (`bin_a - 1`).
+pub(super) fn neighbour_bins<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> (Vec<u8>, Vec<(u32, u8)>) {
+    let mut max_bin = vec![0u8; p.len()];
+    let chunks = split_by_groups(&mut max_bin, tree);
+    let wakes: Vec<Vec<(u32, u8)>> = tree
+        .groups
+        .par_iter()
+        .zip(chunks)
+        .map_init(Candidates::default, |cand, (&group, chunk)| {
+            let node = tree.nodes[group as usize];
+            let mut wake = Vec::new();
+            if !any_active(&p.active, node.start, node.end) {
+                return wake;
+            }
+            tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                if !p.active[a] || p.fixed[a] {
+                    continue;
+                }
+                let r2_max = K::SUPPORT * K::SUPPORT * p.h[a] * p.h[a];
+                let mut mx = 0u8;
+                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                    if dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2] >= r2_max {
+                        continue;
+                    }
+                    let bb = p.bin[b as usize];
+                    mx = mx.max(bb);
+                    if !p.active[b as usize] && !p.fixed[b as usize] && bb + 1 < p.bin[a] {
+                        wake.push((b, p.bin[a] - 1));
+                    }
+                }
+                chunk[k] = mx;
+            }
+            wake
+        })
+        .collect();
+    (max_bin, wakes.into_iter().flatten().collect())
 }
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;

@@ -28,6 +28,7 @@
 //! bit-for-bit independent of the number of threads. Individual block steps (a later issue)
 //! will run the same loops over the active leaves only.
 
+mod blocks;
 mod exponential;
 mod gravity;
 mod implicit;
@@ -204,13 +205,15 @@ pub struct Simulation {
     pub external_accreted: f64,
     /// Operator-split substeps of the point-mass gravity taken so far.
     pub substeps: u64,
+    /// Particle updates (force evaluations of live particles, tolv repeats not counted) so far.
+    pub updates: u64,
+    /// Step ends (force evaluations of some particles) of individual block steps so far.
+    pub block_substeps: u64,
     softening_table: SofteningTable,
     /// Largest orbital frequency about a point mass at the last fast-force evaluation [1/time].
     omega_max: f64,
     /// Self-gravity acceleration of every phase (gas first) at the last density evaluation.
     a_grav: Vec<Vec<Vec3>>,
-    /// Adaptive-softening correction `G ζ/(2Ω)` of every gas particle (empty: none).
-    soft_term: Vec<f64>,
     tree: Tree,
 }
 
@@ -277,7 +280,8 @@ impl Correction {
     }
 }
 
-/// Store new accelerations (and du/dt) of one phase, correcting predicted v and u (step 6).
+/// Store new accelerations (and du/dt) of the active particles of one phase, correcting
+/// predicted v and u (step 6) when `correct` gives the step.
 fn apply_accelerations(
     p: &mut Particles,
     a_new: &[Vec3],
@@ -289,6 +293,9 @@ fn apply_accelerations(
         if p.fixed[i] {
             p.a[i] = [0.0; 3];
             p.du_dt[i] = 0.0;
+            continue;
+        }
+        if !p.active[i] {
             continue;
         }
         if let Some(dt) = correct {
@@ -398,10 +405,11 @@ impl Simulation {
             gravity: None,
             external_accreted: 0.0,
             substeps: 0,
+            updates: 0,
+            block_substeps: 0,
             softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
             omega_max: 0.0,
             a_grav: Vec::new(),
-            soft_term: Vec::new(),
             tree: Tree::default(),
         };
         sim.gravity = sim.cfg.gravity_params();
@@ -418,6 +426,9 @@ impl Simulation {
         sim.fast_forces();
         sim.derivatives(None)?;
         sim.check_fixed_step()?;
+        if sim.cfg.timestep.individual {
+            sim.dt_next = sim.next_block_length();
+        }
         Ok(sim)
     }
 
@@ -476,9 +487,17 @@ impl Simulation {
         !self.dust.is_empty() && self.drag.law != DragLaw::Off
     }
 
-    /// Advance by one step of length `dt` (step 1–7 of the module doc).
+    /// Advance by one step of length `dt`: a global step (steps 1–7 of the module doc) or, with
+    /// `timestep.individual`, one block of individual steps (`engine/blocks.rs`).
     pub fn step(&mut self, dt: f64) -> Result<(), EngineError> {
         self.check_finite()?;
+        if self.cfg.timestep.individual {
+            self.block_step(dt)?;
+            self.step += 1;
+            self.update_flow_boundary();
+            return self.check_finite();
+        }
+        self.updates += self.live_count();
         let evolve_u = self.eos.evolves_u();
         // analytic drag: the whole step's drag impulse from the state at its start, applied
         // before the leapfrog of the other forces (operator splitting)
@@ -656,12 +675,23 @@ impl Simulation {
     /// Rebuild the trees and compute densities and forces. With `Some(dt)` the velocities and
     /// energies are corrected from the predicted values (step 6).
     fn derivatives(&mut self, correct: Option<f64>) -> Result<(), EngineError> {
+        self.rebuild_trees();
+        self.evaluate(correct)
+    }
+
+    /// Morton-sort every phase and rebuild its tree.
+    fn rebuild_trees(&mut self) {
         let t0 = Instant::now();
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         self.tree = loops::rebuild_tree(&mut self.particles, bucket, group);
         for d in &mut self.dust {
             d.tree = loops::rebuild_tree(&mut d.particles, bucket, group);
         }
+        self.timings.tree += t0.elapsed();
+    }
+
+    /// Densities, self-gravity and forces of the active particles on the current trees.
+    fn evaluate(&mut self, correct: Option<f64>) -> Result<(), EngineError> {
         let t1 = Instant::now();
         let h_limit = self.h_limit();
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
@@ -679,12 +709,14 @@ impl Simulation {
                 }
             });
         }
-        self.timings.tree += t1 - t0;
         self.timings.density += t1.elapsed();
         self.timings.evaluations += 1;
         let t2 = Instant::now();
         self.a_grav = self.self_gravity_pass();
-        self.soft_term = self.softening_terms();
+        let soft = self.softening_terms();
+        if !soft.is_empty() {
+            self.particles.soft = soft;
+        }
         self.timings.gravity += t2.elapsed();
         self.forces(correct);
         Ok(())
@@ -695,7 +727,7 @@ impl Simulation {
         let t0 = Instant::now();
         self.prepare_forces();
         let hydro = crate::with_kernel!(self.cfg.sph.kernel, K => loops::hydro_pass::<K>(
-            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed, &self.soft_term));
+            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed));
         let t1 = Instant::now();
         // explicit drag enters the accelerations; the analytic scheme applies its own kick in
         // `step` and needs only the stopping times here
@@ -790,15 +822,16 @@ impl Simulation {
             }
         }
         {
-            let p = &self.particles;
+            let p = &mut self.particles;
             for i in 0..n {
-                if p.fixed[i] {
+                if p.fixed[i] || !p.active[i] {
                     continue;
                 }
                 let dt_c = courant_dt(p.h[i], self.sound_speed[i], hydro[i].v_sig_max, alpha, tcfg.C_cour);
                 let dt_f = force_dt(p.h[i], a_gas[i], tcfg.C_force);
-                dt_min = dt_min.min(dt_c).min(dt_f);
-                dt_drag = dt_drag.min(DRAG_DT_FACTOR * ts_gas[i]);
+                let dt_d = DRAG_DT_FACTOR * ts_gas[i];
+                p.dt_want[i] = dt_c.min(dt_f).min(if explicit_drag { dt_d } else { f64::INFINITY });
+                dt_drag = dt_drag.min(dt_d);
             }
         }
         apply_accelerations(&mut self.particles, &a_gas, evolve_u.then_some(&du_gas[..]), correct, &mut c);
@@ -816,18 +849,33 @@ impl Simulation {
                     }
                 }
             }
+            let p = &mut d.particles;
             for i in 0..m {
-                dt_min = dt_min.min(force_dt(d.particles.h[i], a[i], tcfg.C_force));
-                dt_drag = dt_drag.min(DRAG_DT_FACTOR * t_s[i]);
+                if p.fixed[i] || !p.active[i] {
+                    continue;
+                }
+                let dt_d = DRAG_DT_FACTOR * t_s[i];
+                p.dt_want[i] = force_dt(p.h[i], a[i], tcfg.C_force).min(if explicit_drag { dt_d } else { f64::INFINITY });
+                dt_drag = dt_drag.min(dt_d);
             }
             apply_accelerations(&mut d.particles, &a, None, correct, &mut c);
+            // (inactive particles of a block step get ∞ until their next evaluation)
             d.t_s = t_s;
         }
-        if explicit_drag {
-            dt_min = dt_min.min(dt_drag);
+        if let Some(dt) = tcfg.dt_fixed {
+            for p in self.phases_mut() {
+                p.dt_want.iter_mut().for_each(|w| *w = dt);
+            }
+        }
+        for p in self.phases() {
+            for i in 0..p.len() {
+                if !p.fixed[i] {
+                    dt_min = dt_min.min(p.dt_want[i]);
+                }
+            }
         }
         self.dt_drag = dt_drag;
-        self.dt_next = tcfg.dt_fixed.unwrap_or(dt_min);
+        self.dt_next = dt_min;
         // velocity scale of the tolv test: the fastest particle or the sound speed, so that a
         // fluid at rest (round-off velocities) does not look unconverged
         c.v_max = self.sound_speed.iter().fold(c.v_max, |m, &cs| m.max(cs));
@@ -939,9 +987,14 @@ impl Simulation {
         t
     }
 
-    /// Number of particle updates per force evaluation (all particles are active for now).
+    /// Number of particles of all phases.
     pub fn active(&self) -> usize {
         self.particles.len() + self.dust.iter().map(|d| d.particles.len()).sum::<usize>()
+    }
+
+    /// Number of live (non-boundary) particles of all phases.
+    pub fn live_count(&self) -> u64 {
+        self.phases().map(|p| p.fixed.iter().filter(|&&f| !f).count() as u64).sum()
     }
 
     /// Recompute density and forces without moving anything (used by benchmarks).

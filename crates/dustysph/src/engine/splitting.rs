@@ -29,6 +29,34 @@ struct PointMass {
     softening: f64,
 }
 
+/// The point masses' acceleration of a particle of mass `m` at `x`; adds the particle's pull
+/// on each sink (`m g d`, per unit sink mass) to `back` and its orbital frequencies to `w_max`.
+#[inline]
+fn particle_field(
+    pm: &[PointMass],
+    table: &crate::gravity::SofteningTable,
+    x: Vec3,
+    m: f64,
+    n_sinks: usize,
+    back: &mut [Vec3],
+    w_max: &mut f64,
+) -> Vec3 {
+    let mut a = [0.0; 3];
+    for (s, q) in pm.iter().enumerate() {
+        let d = [x[0] - q.x[0], x[1] - q.x[1], x[2] - q.x[2]];
+        let r2 = dot(d, d);
+        let (g, _) = point_mass_pair(table, r2, q.softening);
+        for c in 0..3 {
+            a[c] -= q.m * g * d[c];
+            if s < n_sinks {
+                back[s][c] += m * g * d[c];
+            }
+        }
+        *w_max = w_max.max(orbital_frequency(1.0, q.m, r2, q.softening));
+    }
+    a
+}
+
 impl Simulation {
     /// True if there are fast forces to substep.
     pub fn has_point_masses(&self) -> bool {
@@ -44,6 +72,100 @@ impl Simulation {
             pm.push(PointMass { x: [0.0; 3], m: self.cfg.gravity.external_mass, softening: 0.0 });
         }
         pm
+    }
+
+    /// One substep of length `h` of the fast forces in a single pass over the particles: the
+    /// sinks kick and drift first, then each particle kicks, drifts, gets its new `a_ext`
+    /// from the sinks' new positions (its reaction summed for the sinks) and kicks again; last
+    /// the sinks take their new accelerations and kick. The same arithmetic as kick, drift,
+    /// [`Simulation::fast_forces`], kick in turn.
+    fn fast_substep(&mut self, h: f64) {
+        let hh = 0.5 * h;
+        for s in 0..self.sinks.len() {
+            for d in 0..3 {
+                self.sinks.v[s][d] += hh * self.sinks.a[s][d];
+                self.sinks.x[s][d] += h * self.sinks.v[s][d];
+            }
+        }
+        let pm = self.point_masses();
+        let n_sinks = self.sinks.len();
+        let table = &self.softening_table;
+        let domain = self.domain;
+        let mut reaction = vec![[0.0; 3]; n_sinks];
+        let mut omega_max: f64 = 0.0;
+        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+            let (m, fixed) = (&p.m, &p.fixed);
+            let partial: Vec<(Vec<Vec3>, f64)> = p
+                .x
+                .par_chunks_mut(CHUNK)
+                .zip(p.v.par_chunks_mut(CHUNK))
+                .zip(p.a_ext.par_chunks_mut(CHUNK))
+                .enumerate()
+                .map(|(c, ((xs, vs), as_))| {
+                    let mut back = vec![[0.0; 3]; n_sinks];
+                    let mut w_max: f64 = 0.0;
+                    for k in 0..xs.len() {
+                        let i = c * CHUNK + k;
+                        let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
+                        if fixed[i] {
+                            for d in 0..3 {
+                                x[d] += h * v[d];
+                            }
+                            *x = domain.wrap(*x);
+                            continue;
+                        }
+                        for d in 0..3 {
+                            v[d] += hh * a[d];
+                            x[d] += h * v[d];
+                        }
+                        *x = domain.wrap(*x);
+                        *a = particle_field(&pm, table, *x, m[i], n_sinks, &mut back, &mut w_max);
+                        for d in 0..3 {
+                            v[d] += hh * a[d];
+                        }
+                    }
+                    (back, w_max)
+                })
+                .collect();
+            for (back, w) in partial {
+                omega_max = omega_max.max(w);
+                for s in 0..n_sinks {
+                    for c in 0..3 {
+                        reaction[s][c] += back[s][c];
+                    }
+                }
+            }
+        }
+        self.finish_sink_forces(&pm, reaction, omega_max);
+        for s in 0..self.sinks.len() {
+            for d in 0..3 {
+                self.sinks.v[s][d] += hh * self.sinks.a[s][d];
+            }
+        }
+    }
+
+    /// The sinks' accelerations from the particles' summed `reaction` and from each other and
+    /// the external mass; stores the largest orbital frequency.
+    fn finish_sink_forces(&mut self, pm: &[PointMass], reaction: Vec<Vec3>, mut omega_max: f64) {
+        let table = &self.softening_table;
+        for s in 0..self.sinks.len() {
+            let mut a = reaction[s];
+            for (t, q) in pm.iter().enumerate() {
+                if t == s {
+                    continue;
+                }
+                let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
+                let r2 = dot(d, d);
+                let soft = q.softening.max(self.sinks.softening[s]);
+                let (g, _) = point_mass_pair(table, r2, soft);
+                for c in 0..3 {
+                    a[c] -= q.m * g * d[c];
+                }
+                omega_max = omega_max.max(orbital_frequency(1.0, q.m + self.sinks.m[s], r2, soft));
+            }
+            self.sinks.a[s] = a;
+        }
+        self.omega_max = omega_max;
     }
 
     /// Recompute the fast accelerations: every live particle's `a_ext`, every sink's `a`, and
@@ -65,22 +187,7 @@ impl Simulation {
                     let mut w_max: f64 = 0.0;
                     for (k, a) in chunk.iter_mut().enumerate() {
                         let i = c * CHUNK + k;
-                        *a = [0.0; 3];
-                        if fixed[i] {
-                            continue;
-                        }
-                        for (s, q) in pm.iter().enumerate() {
-                            let d = [x[i][0] - q.x[0], x[i][1] - q.x[1], x[i][2] - q.x[2]];
-                            let r2 = dot(d, d);
-                            let (g, _) = point_mass_pair(table, r2, q.softening);
-                            for c in 0..3 {
-                                a[c] -= q.m * g * d[c];
-                                if s < n_sinks {
-                                    back[s][c] += m[i] * g * d[c];
-                                }
-                            }
-                            w_max = w_max.max(orbital_frequency(1.0, q.m, r2, q.softening));
-                        }
+                        *a = if fixed[i] { [0.0; 3] } else { particle_field(&pm, table, x[i], m[i], n_sinks, &mut back, &mut w_max) };
                     }
                     (back, w_max)
                 })
@@ -94,25 +201,7 @@ impl Simulation {
                 }
             }
         }
-        // sinks: reaction of the particles, pull of the other sinks and the external mass
-        for s in 0..n_sinks {
-            let mut a = reaction[s];
-            for (t, q) in pm.iter().enumerate() {
-                if t == s {
-                    continue;
-                }
-                let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
-                let r2 = dot(d, d);
-                let soft = q.softening.max(self.sinks.softening[s]);
-                let (g, _) = point_mass_pair(table, r2, soft);
-                for c in 0..3 {
-                    a[c] -= q.m * g * d[c];
-                }
-                omega_max = omega_max.max(orbital_frequency(1.0, q.m + self.sinks.m[s], r2, soft));
-            }
-            self.sinks.a[s] = a;
-        }
-        self.omega_max = omega_max;
+        self.finish_sink_forces(&pm, reaction, omega_max);
     }
 
     /// Potential energy of the particles in the point masses' field plus the sinks' mutual
@@ -138,24 +227,6 @@ impl Simulation {
             }
         }
         e
-    }
-
-    /// `v += dt a_ext` for live particles and `v += dt a` for sinks.
-    fn kick_fast(&mut self, dt: f64) {
-        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
-            (&mut p.v, &p.a_ext, &p.fixed).into_par_iter().for_each(|(v, a, &fixed)| {
-                if !fixed {
-                    for d in 0..3 {
-                        v[d] += dt * a[d];
-                    }
-                }
-            });
-        }
-        for s in 0..self.sinks.len() {
-            for d in 0..3 {
-                self.sinks.v[s][d] += dt * self.sinks.a[s][d];
-            }
-        }
     }
 
     /// `x += dt v` for every particle (boundary particles too: they move at constant velocity)
@@ -192,10 +263,7 @@ impl Simulation {
             if left - h < 1e-3 * h {
                 h = left; // land on the end of the step rather than leave a sliver
             }
-            self.kick_fast(0.5 * h);
-            self.drift_all(h);
-            self.fast_forces();
-            self.kick_fast(0.5 * h);
+            self.fast_substep(h);
             done = if h == left { dt } else { done + h };
             n += 1;
         }

@@ -1,0 +1,405 @@
+//! Individual block time steps (PHYSICS.md §1.7; Aarseth 1985; Saitoh & Makino 2009; Phantom
+//! `step_leapfrog.f90` with `IND_TIMESTEPS`).
+//!
+//! A block of length Δ (all particles synchronised at both ends: outputs land on block ends)
+//! is divided into `2^max_bins` ticks. Particle `i` sits in bin `b_i`, step `Δ/2^b_i`, the
+//! largest power-of-two fraction of Δ below its criteria. Its step `[t0, t1]` is kick–drift–kick:
+//! `v += ½Δt_i a` at t0; every particle drifts (with the point masses' substeps) from one step
+//! end to the next; at t1 the particles ending a step ("active") get new densities and forces,
+//! computed with every neighbour's velocity predicted to the present,
+//! `v* = v + (t - (t0 + t1)/2) a` (for the active ones this is `v + ½Δt_i a`), then the closing
+//! kick `v += ½Δt_i a_new` (Phantom's `tolv` iteration included) and, with implicit drag, a
+//! backward-Euler drag step over their own Δt_i with the other particles' velocities held at
+//! their predicted values. A particle may move to a shorter bin at the end of any step and to
+//! a longer one (one bin at a time) only where that bin is synchronised.
+//!
+//! Limiter (Saitoh & Makino 2009): an active particle takes at least the largest bin of its
+//! neighbours minus one, and wakes every inactive neighbour more than one bin longer than
+//! itself: the neighbour's step is cut to end at the next tick of the bin `b_a - 1`, and its
+//! opening kick is reduced to the shortened step, so that its kick–drift–kick stays
+//! consistent. Only active particles are recomputed (densities, hydro, drag, self-gravity
+//! targets); the tree is rebuilt at every step end, since every particle has moved.
+
+use super::{EngineError, Simulation};
+use crate::config::DragIntegration;
+use crate::vec3::Vec3;
+
+/// Velocities and internal energies at the last kick of every phase (gas first).
+struct KickState {
+    v: Vec<Vec<Vec3>>,
+    u: Vec<f64>,
+}
+
+/// The bin whose step `block / 2^bin` is the longest not above `dt`, within `0..=max_bins`.
+fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
+    if !(dt < block) {
+        return 0;
+    }
+    let mut b = (block / dt).log2().ceil().max(0.0) as u32;
+    // guard against rounding of the logarithm
+    while b > 0 && block / 2f64.powi(b as i32 - 1) <= dt {
+        b -= 1;
+    }
+    while block / 2f64.powi(b as i32) > dt && b < max_bins {
+        b += 1;
+    }
+    b.min(max_bins) as u8
+}
+
+impl Simulation {
+    /// Step length in ticks of bin `b`.
+    fn ticks_of(&self, b: u8) -> u64 {
+        1u64 << (self.cfg.timestep.max_bins as u32 - b as u32)
+    }
+
+    /// The block length the particles' criteria allow next: the longest particle step, but at
+    /// most `2^max_bins` times the shortest and at most `timestep.dt_max`.
+    pub(super) fn next_block_length(&self) -> f64 {
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for p in self.phases() {
+            for i in 0..p.len() {
+                if !p.fixed[i] {
+                    lo = lo.min(p.dt_want[i]);
+                    hi = hi.max(p.dt_want[i]);
+                }
+            }
+        }
+        let span = 2f64.powi(self.cfg.timestep.max_bins as i32);
+        let block = if hi > 0.0 { hi.min(lo * span) } else { lo };
+        block.min(self.cfg.timestep.dt_max.unwrap_or(f64::INFINITY))
+    }
+
+    /// Bins of every live particle for a block of length `dt`, with the limiter applied until
+    /// no neighbour pair differs by more than one bin; every step starts at tick 0.
+    fn assign_bins(&mut self, dt: f64) {
+        let nb = self.cfg.timestep.max_bins as u32;
+        for p in self.phases_mut() {
+            for i in 0..p.len() {
+                p.bin[i] = bin_for(p.dt_want[i], dt, nb);
+                p.active[i] = !p.fixed[i];
+            }
+        }
+        for _ in 0..=nb {
+            if !self.apply_limiter() {
+                break;
+            }
+        }
+        let steps: Vec<Vec<[u64; 2]>> =
+            self.phases().map(|p| p.bin.iter().map(|&b| [0, self.ticks_of(b)]).collect()).collect();
+        for (p, s) in self.phases_mut().zip(steps) {
+            p.step_ticks = s;
+        }
+    }
+
+    /// Raise every active particle's bin to its neighbours' largest minus one. Returns whether
+    /// any bin changed.
+    fn apply_limiter(&mut self) -> bool {
+        let domain = self.domain;
+        let kernel = self.cfg.sph.kernel;
+        let mut changed = false;
+        let n_phases = 1 + self.dust.len();
+        for k in 0..n_phases {
+            let (p, tree) = if k == 0 {
+                (&self.particles, &self.tree)
+            } else {
+                (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
+            };
+            let (max_bin, _) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(p, tree, &domain));
+            let p = if k == 0 { &mut self.particles } else { &mut self.dust[k - 1].particles };
+            for i in 0..p.len() {
+                if p.active[i] && !p.fixed[i] && max_bin[i] > p.bin[i] + 1 {
+                    p.bin[i] = max_bin[i] - 1;
+                    changed = true;
+                }
+            }
+        }
+        changed
+    }
+
+    /// Wake the inactive neighbours of the active particles that are more than one bin longer
+    /// (Saitoh & Makino 2009): cut their step to end at the next tick of the required bin and
+    /// reduce their opening kick to match.
+    fn wake_neighbours(&mut self, tick: u64, tau: f64) {
+        let domain = self.domain;
+        let kernel = self.cfg.sph.kernel;
+        let evolve_u = self.eos.evolves_u();
+        let n_phases = 1 + self.dust.len();
+        for k in 0..n_phases {
+            let (p, tree) = if k == 0 {
+                (&self.particles, &self.tree)
+            } else {
+                (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
+            };
+            let (_, wakes) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(p, tree, &domain));
+            let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
+            required.sort_unstable();
+            let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
+            let p = if k == 0 { &mut self.particles } else { &mut self.dust[k - 1].particles };
+            for (j, b) in required {
+                if b <= p.bin[j] {
+                    continue;
+                }
+                let [t0, t1] = p.step_ticks[j];
+                let len = ticks_of[b as usize];
+                let t_new = (tick / len + 1) * len;
+                if t_new >= t1 {
+                    p.bin[j] = b;
+                    continue;
+                }
+                // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
+                let cut = 0.5 * (t1 - t_new) as f64 * tau;
+                for d in 0..3 {
+                    p.v[j][d] -= cut * p.a[j][d];
+                }
+                if evolve_u {
+                    p.u[j] -= cut * p.du_dt[j];
+                }
+                p.bin[j] = b;
+                p.step_ticks[j] = [t0, t_new];
+            }
+        }
+    }
+
+    /// The earliest step end of any live particle.
+    fn next_step_end(&self, ticks: u64) -> u64 {
+        let mut next = ticks;
+        for p in self.phases() {
+            for i in 0..p.len() {
+                if !p.fixed[i] {
+                    next = next.min(p.step_ticks[i][1]);
+                }
+            }
+        }
+        next
+    }
+
+    /// Opening kick `v += ½Δt_i a` (and u) of the active live particles.
+    fn open_steps(&mut self, tau: f64) {
+        let evolve_u = self.eos.evolves_u();
+        for (k, p) in self.phases_mut().enumerate() {
+            for i in 0..p.len() {
+                if p.active[i] && !p.fixed[i] {
+                    let [t0, t1] = p.step_ticks[i];
+                    let half = 0.5 * (t1 - t0) as f64 * tau;
+                    for d in 0..3 {
+                        p.v[i][d] += half * p.a[i][d];
+                    }
+                    if evolve_u && k == 0 {
+                        p.u[i] += half * p.du_dt[i];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Save the kicked state and replace it by the prediction at `tick`:
+    /// `v* = v + (tick - (t0 + t1)/2) τ a`.
+    fn predict(&mut self, tick: u64, tau: f64) -> KickState {
+        let evolve_u = self.eos.evolves_u();
+        let saved = KickState { v: self.velocity_field(), u: self.particles.u.clone() };
+        for (k, p) in self.phases_mut().enumerate() {
+            for i in 0..p.len() {
+                if p.fixed[i] {
+                    continue;
+                }
+                let [t0, t1] = p.step_ticks[i];
+                let lead = (tick as f64 - 0.5 * (t0 + t1) as f64) * tau;
+                for d in 0..3 {
+                    p.v[i][d] += lead * p.a[i][d];
+                }
+                if evolve_u && k == 0 {
+                    p.u[i] += lead * p.du_dt[i];
+                }
+            }
+        }
+        saved
+    }
+
+    /// Closing kick of the active particles from the saved state with their new derivatives,
+    /// `v = v_kick + ½Δt_i a_new`; returns the largest relative change from the prediction
+    /// (for tolv). Inactive particles are not touched.
+    fn close_steps(&mut self, saved: &KickState, tau: f64) -> f64 {
+        let evolve_u = self.eos.evolves_u();
+        let (mut dv_max, mut v_max, mut du_max, mut u_max) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for (k, p) in self.phases_mut().enumerate() {
+            for i in 0..p.len() {
+                if !p.active[i] || p.fixed[i] {
+                    continue;
+                }
+                let [t0, t1] = p.step_ticks[i];
+                let half = 0.5 * (t1 - t0) as f64 * tau;
+                let mut dv2 = 0.0;
+                for d in 0..3 {
+                    let v = saved.v[k][i][d] + half * p.a[i][d];
+                    dv2 += (v - p.v[i][d]).powi(2);
+                    p.v[i][d] = v;
+                }
+                dv_max = dv_max.max(dv2.sqrt());
+                v_max = v_max.max(crate::vec3::norm(p.v[i]));
+                if evolve_u && k == 0 {
+                    let u = saved.u[i] + half * p.du_dt[i];
+                    du_max = du_max.max((u - p.u[i]).abs());
+                    u_max = u_max.max(u.abs());
+                    p.u[i] = u;
+                }
+            }
+        }
+        v_max = self.sound_speed.iter().fold(v_max, |m, &c| m.max(c));
+        let rel = |d: f64, s: f64| if s > 0.0 { d / s } else { 0.0 };
+        rel(dv_max, v_max).max(rel(du_max, u_max))
+    }
+
+    /// Put the saved kicked state back on the inactive particles.
+    fn restore_inactive(&mut self, saved: &KickState) {
+        for (k, p) in self.phases_mut().enumerate() {
+            for i in 0..p.len() {
+                if !p.active[i] && !p.fixed[i] {
+                    p.v[i] = saved.v[k][i];
+                    if k == 0 {
+                        p.u[i] = saved.u[i];
+                    }
+                }
+            }
+        }
+    }
+
+    /// New bins and steps of the active particles at `tick` (shorter at once, longer by one
+    /// bin where synchronised), the limiter, and the wake-up of their neighbours.
+    fn rebin_active(&mut self, tick: u64, block: f64, tau: f64) {
+        let nb = self.cfg.timestep.max_bins as u32;
+        let ticks_of: Vec<u64> = (0..=nb as u8).map(|b| self.ticks_of(b)).collect();
+        for p in self.phases_mut() {
+            for i in 0..p.len() {
+                if !p.active[i] || p.fixed[i] {
+                    continue;
+                }
+                let want = bin_for(p.dt_want[i], block, nb);
+                let b = p.bin[i];
+                if want > b {
+                    p.bin[i] = want;
+                } else if want < b && tick % ticks_of[b as usize - 1] == 0 {
+                    p.bin[i] = b - 1;
+                }
+            }
+        }
+        self.apply_limiter();
+        self.wake_neighbours(tick, tau);
+        for p in self.phases_mut() {
+            for i in 0..p.len() {
+                if p.active[i] && !p.fixed[i] {
+                    p.step_ticks[i] = [tick, tick + ticks_of[p.bin[i] as usize]];
+                }
+            }
+        }
+    }
+
+    /// Implicit drag over the active particles' own steps, the others held at their
+    /// predicted velocities.
+    fn block_implicit_drag(&mut self, tau: f64) -> Result<(), EngineError> {
+        let steps: Vec<Vec<f64>> = self
+            .phases()
+            .map(|p| {
+                (0..p.len())
+                    .map(|i| {
+                        if p.active[i] && !p.fixed[i] {
+                            (p.step_ticks[i][1] - p.step_ticks[i][0]) as f64 * tau
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        self.implicit_drag_steps(&steps)
+    }
+
+    /// Advance every particle by one block of length `dt` with individual steps.
+    pub(super) fn block_step(&mut self, dt: f64) -> Result<(), EngineError> {
+        let ticks = 1u64 << self.cfg.timestep.max_bins;
+        let tau = dt / ticks as f64;
+        let t_start = self.t;
+        self.assign_bins(dt);
+        for p in self.phases_mut() {
+            p.active.iter_mut().zip(&p.fixed).for_each(|(a, &f)| *a = !f);
+        }
+        self.open_steps(tau);
+        let implicit = self.cfg.dust.integration == DragIntegration::Implicit && self.has_drag();
+        let mut tick = 0;
+        while tick < ticks {
+            let next = self.next_step_end(ticks);
+            self.drift_with_substeps((next - tick) as f64 * tau);
+            tick = next;
+            self.t = if tick == ticks { t_start + dt } else { t_start + tick as f64 * tau };
+            self.rebuild_trees();
+            for p in self.phases_mut() {
+                for i in 0..p.len() {
+                    // boundary particles keep their densities current for their neighbours
+                    p.active[i] = p.fixed[i] || p.step_ticks[i][1] == tick;
+                }
+            }
+            self.check_finite()?;
+            let saved = self.predict(tick, tau);
+            self.evaluate(None)?;
+            let mut err = self.close_steps(&saved, tau);
+            for _ in 0..self.cfg.timestep.max_iterations {
+                if err <= self.cfg.timestep.tolv {
+                    break;
+                }
+                self.forces(None);
+                self.reevaluations += 1;
+                err = self.close_steps(&saved, tau);
+            }
+            self.correction_error = err;
+            if implicit {
+                let predicted = self.velocity_field();
+                self.restore_inactive(&saved);
+                let kicked = self.velocity_field();
+                self.store_velocity_field(predicted);
+                self.block_implicit_drag(tau)?;
+                // inactive particles go back to their kicked velocities
+                let mut v = self.velocity_field();
+                for (k, p) in self.phases().enumerate() {
+                    for i in 0..p.len() {
+                        if !p.active[i] && !p.fixed[i] {
+                            v[k][i] = kicked[k][i];
+                        }
+                    }
+                }
+                self.store_velocity_field(v);
+            } else {
+                self.restore_inactive(&saved);
+            }
+            self.updates += self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
+            self.block_substeps += 1;
+            if tick < ticks {
+                self.rebin_active(tick, dt, tau);
+                self.open_steps(tau);
+            }
+            if self.accrete() {
+                self.fast_forces();
+            }
+        }
+        for p in self.phases_mut() {
+            p.active.iter_mut().for_each(|a| *a = true);
+        }
+        self.dt_next = self.next_block_length();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bin_for;
+
+    #[test]
+    fn bins_are_the_longest_power_of_two_fraction_below_the_criterion() {
+        assert_eq!(bin_for(1.0, 1.0, 20), 0);
+        assert_eq!(bin_for(2.0, 1.0, 20), 0);
+        assert_eq!(bin_for(0.5, 1.0, 20), 1);
+        assert_eq!(bin_for(0.49, 1.0, 20), 2);
+        assert_eq!(bin_for(0.26, 1.0, 20), 2);
+        assert_eq!(bin_for(0.25, 1.0, 20), 2);
+        assert_eq!(bin_for(1e-9, 1.0, 20), 20);
+        assert_eq!(bin_for(f64::INFINITY, 1.0, 20), 0);
+    }
+}
