@@ -80,7 +80,7 @@ impl Simulation {
             }
         }
         for _ in 0..=nb {
-            if !self.apply_limiter() {
+            if !self.apply_limiter(None) {
                 break;
             }
         }
@@ -91,50 +91,58 @@ impl Simulation {
         }
     }
 
-    /// Raise every active particle's bin to its neighbours' largest minus one. Returns whether
-    /// any bin changed.
-    fn apply_limiter(&mut self) -> bool {
-        let domain = self.domain;
-        let kernel = self.cfg.sph.kernel;
-        let mut changed = false;
-        let n_phases = 1 + self.dust.len();
-        for k in 0..n_phases {
-            let (p, tree) = if k == 0 {
-                (&self.particles, &self.tree)
-            } else {
-                (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
-            };
-            let (max_bin, _) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(p, tree, &domain));
-            let p = if k == 0 { &mut self.particles } else { &mut self.dust[k - 1].particles };
-            for i in 0..p.len() {
-                if p.active[i] && !p.fixed[i] && max_bin[i] > p.bin[i] + 1 {
-                    p.bin[i] = max_bin[i] - 1;
-                    changed = true;
-                }
-            }
+    /// Phase `k` (0 the gas, k + 1 dust species k) and its tree.
+    fn phase_and_tree(&self, k: usize) -> (&crate::particles::Particles, &crate::tree::Tree) {
+        if k == 0 {
+            (&self.particles, &self.tree)
+        } else {
+            (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
         }
-        changed
     }
 
-    /// Wake the inactive neighbours of the active particles that are more than one bin longer
-    /// (Saitoh & Makino 2009): cut their step to end at the next tick of the required bin and
-    /// reduce their opening kick to match.
-    fn wake_neighbours(&mut self, tick: u64, tau: f64) {
+    /// Phase `k`, mutable.
+    fn phase_mut(&mut self, k: usize) -> &mut crate::particles::Particles {
+        if k == 0 {
+            &mut self.particles
+        } else {
+            &mut self.dust[k - 1].particles
+        }
+    }
+
+    /// Raise every active particle's bin to its neighbours' largest minus one, over its own
+    /// phase and, with drag, over its drag partners (a dust particle takes at least the bin of
+    /// its shortest gas partner: it has no pressure to set a step of its own, and its density
+    /// and drag must follow the gas); with `wake = Some((tick, τ))` also wake
+    /// the inactive neighbours more than one bin longer than it (Saitoh & Makino 2009): cut
+    /// their step to end at the next tick of the required bin and reduce their opening kick to
+    /// match. Returns whether an active particle's bin changed.
+    fn apply_limiter(&mut self, wake: Option<(u64, f64)>) -> bool {
         let domain = self.domain;
         let kernel = self.cfg.sph.kernel;
         let evolve_u = self.eos.evolves_u();
+        let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
         let n_phases = 1 + self.dust.len();
-        for k in 0..n_phases {
-            let (p, tree) = if k == 0 {
-                (&self.particles, &self.tree)
-            } else {
-                (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
-            };
-            let (_, wakes) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(p, tree, &domain));
+        // (targets, sources, offset)
+        let mut couplings: Vec<(usize, usize, u8)> = (0..n_phases).map(|k| (k, k, 1)).collect();
+        if self.has_drag() {
+            for k in 1..n_phases {
+                couplings.push((0, k, 1));
+                couplings.push((k, 0, 0));
+            }
+        }
+        let mut changed = false;
+        for (t, s, offset) in couplings {
+            let (tp, tt) = self.phase_and_tree(t);
+            let (sp, st) = self.phase_and_tree(s);
+            let (limited, wakes) =
+                crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, offset));
+            let tp = self.phase_mut(t);
+            changed |= limited != tp.bin;
+            tp.bin = limited;
+            let Some((tick, tau)) = wake else { continue };
             let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
             required.sort_unstable();
-            let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
-            let p = if k == 0 { &mut self.particles } else { &mut self.dust[k - 1].particles };
+            let p = self.phase_mut(s);
             for (j, b) in required {
                 if b <= p.bin[j] {
                     continue;
@@ -142,8 +150,8 @@ impl Simulation {
                 let [t0, t1] = p.step_ticks[j];
                 let len = ticks_of[b as usize];
                 let t_new = (tick / len + 1) * len;
+                p.bin[j] = b;
                 if t_new >= t1 {
-                    p.bin[j] = b;
                     continue;
                 }
                 // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
@@ -151,13 +159,13 @@ impl Simulation {
                 for d in 0..3 {
                     p.v[j][d] -= cut * p.a[j][d];
                 }
-                if evolve_u {
+                if evolve_u && s == 0 {
                     p.u[j] -= cut * p.du_dt[j];
                 }
-                p.bin[j] = b;
                 p.step_ticks[j] = [t0, t_new];
             }
         }
+        changed
     }
 
     /// The earliest step end of any live particle.
@@ -282,8 +290,7 @@ impl Simulation {
                 }
             }
         }
-        self.apply_limiter();
-        self.wake_neighbours(tick, tau);
+        self.apply_limiter(Some((tick, tau)));
         for p in self.phases_mut() {
             for i in 0..p.len() {
                 if p.active[i] && !p.fixed[i] {
@@ -291,26 +298,6 @@ impl Simulation {
                 }
             }
         }
-    }
-
-    /// Implicit drag over the active particles' own steps, the others held at their
-    /// predicted velocities.
-    fn block_implicit_drag(&mut self, tau: f64) -> Result<(), EngineError> {
-        let steps: Vec<Vec<f64>> = self
-            .phases()
-            .map(|p| {
-                (0..p.len())
-                    .map(|i| {
-                        if p.active[i] && !p.fixed[i] {
-                            (p.step_ticks[i][1] - p.step_ticks[i][0]) as f64 * tau
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
-        self.implicit_drag_steps(&steps)
     }
 
     /// Advance every particle by one block of length `dt` with individual steps.
@@ -351,17 +338,19 @@ impl Simulation {
             }
             self.correction_error = err;
             if implicit {
+                // the drag acts on the present velocities (the inactive particles' predicted
+                // ones); inactive particles keep their kicked velocities plus the drag impulse
                 let predicted = self.velocity_field();
                 self.restore_inactive(&saved);
                 let kicked = self.velocity_field();
-                self.store_velocity_field(predicted);
-                self.block_implicit_drag(tau)?;
-                // inactive particles go back to their kicked velocities
-                let mut v = self.velocity_field();
+                self.store_velocity_field(predicted.clone());
+                let mut v = self.implicit_drag_pairs(tick, tau)?;
                 for (k, p) in self.phases().enumerate() {
                     for i in 0..p.len() {
                         if !p.active[i] && !p.fixed[i] {
-                            v[k][i] = kicked[k][i];
+                            for d in 0..3 {
+                                v[k][i][d] = kicked[k][i][d] + (v[k][i][d] - predicted[k][i][d]);
+                            }
                         }
                     }
                 }

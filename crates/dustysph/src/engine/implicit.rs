@@ -14,11 +14,13 @@
 //! plus thermal energy is conserved too. Every sum is in a fixed order: the result does not
 //! depend on the number of threads.
 //!
-//! With individual time steps each particle `a` has its own `Δt_a` (0 for the particles not
-//! ending a step, whose velocities then stay fixed at their predicted values, like boundary
-//! particles): `A = I + D M⁻¹ L` with `D = diag(Δt_a)` is self-adjoint in `<x, y> = Σ (m/Δt) x·y`
-//! over the moving rows, so the same CG solves it. Momentum is then exact only between
-//! particles that share a step.
+//! With individual time steps each pair acts whenever one of its members ends a step, over the
+//! time since the pair last acted, `Δt_aj = t - max(t0_a, t0_j)` (`t0` the start of each
+//! member's current step; 0 when neither member is active): `L` takes `Δt_aj c_aj` for `Δt c_aj`,
+//! stays symmetric, and the same CG solves `v' = v - M⁻¹ L_Δt v'` from the predicted velocities
+//! of the inactive partners. Each pair's impulse is equal and opposite, so momentum stays exact
+//! and strongly coupled pairs relax to their barycentre even when their members sit in
+//! different bins; over a block every pair acts for exactly the block's length.
 //!
 //! With `dust.reconstruct`, each pair's relative velocity in the force is reduced by its limited
 //! mid-point correction S (Price & Laibe 2020), frozen from the gradients of the step's force
@@ -144,6 +146,91 @@ impl Simulation {
         Operator { gas: on_gas, dust: on_dust }
     }
 
+    /// Multiply every pair's coefficient by its individual-step length `Δt_aj` (see the module
+    /// doc) at `tick` (ticks of `tau`).
+    fn scale_by_pair_steps(&self, op: &mut Operator, tick: u64, tau: f64) {
+        let live_active = |p: &crate::particles::Particles, i: usize| p.active[i] && !p.fixed[i];
+        let pair_dt = |g: usize, d: &crate::particles::Particles, j: usize| {
+            let gas = &self.particles;
+            if live_active(gas, g) || live_active(d, j) {
+                (tick - gas.step_ticks[g][0].max(d.step_ticks[j][0])) as f64 * tau
+            } else {
+                0.0
+            }
+        };
+        for (k, lists) in op.gas.iter_mut().enumerate() {
+            let d = &self.dust[k].particles;
+            for (a, pairs) in lists.iter_mut().enumerate() {
+                for p in pairs.iter_mut() {
+                    p.c *= pair_dt(a, d, p.j as usize);
+                }
+            }
+        }
+        for (k, lists) in op.dust.iter_mut().enumerate() {
+            let d = &self.dust[k].particles;
+            for (j, pairs) in lists.iter_mut().enumerate() {
+                for p in pairs.iter_mut() {
+                    p.c *= pair_dt(p.j as usize, d, j);
+                }
+            }
+        }
+    }
+
+    /// `Δu` of every gas particle from the operator's pairs (coefficients already multiplied by
+    /// their step lengths): `Σ c w' w̄`, `w'` from `v_new`, `w̄` from `v_mid`.
+    fn pair_heating(&self, op: &Operator, v_new: &Field, v_mid: &Field) -> Vec<f64> {
+        let proj = |x: Vec3, y: Vec3, r: Vec3| (x[0] - y[0]) * r[0] + (x[1] - y[1]) * r[1] + (x[2] - y[2]) * r[2];
+        (0..self.particles.len())
+            .map(|a| {
+                let mut du = 0.0;
+                for (k, lists) in op.gas.iter().enumerate() {
+                    for p in &lists[a] {
+                        let j = p.j as usize;
+                        du += p.c * proj(v_new[0][a], v_new[k + 1][j], p.rhat) * proj(v_mid[0][a], v_mid[k + 1][j], p.rhat);
+                    }
+                }
+                du
+            })
+            .collect()
+    }
+
+    /// The individual-step implicit drag at `tick`: every pair with an active member acts over
+    /// its own `Δt_aj`, from the current velocities (the inactive particles' predicted ones);
+    /// returns the new velocities and heats the gas.
+    pub(super) fn implicit_drag_pairs(&mut self, tick: u64, tau: f64) -> Result<Field, EngineError> {
+        let v0 = self.velocity_field();
+        let steps: Steps = self.phases().map(|p| p.fixed.iter().map(|&f| if f { 0.0 } else { 1.0 }).collect()).collect();
+        let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
+        let mut v_ref = v0.clone();
+        let mut op;
+        let mut v_new;
+        let mut iteration = 0;
+        loop {
+            op = self.operator(&v_ref);
+            self.scale_by_pair_steps(&mut op, tick, tau);
+            v_new = self.solve_with_operator(&op, &steps, &v0)?;
+            iteration += 1;
+            if !nonlinear || iteration > PICARD_MAX_ITER {
+                break;
+            }
+            let change = axpy(&v_new, -1.0, &v_ref);
+            let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
+            v_ref = v_new.clone();
+            if converged {
+                break;
+            }
+        }
+        if self.eos.evolves_u() {
+            let du = self.pair_heating(&op, &v_new, &midpoint(&v0, &v_new));
+            for (i, d) in du.iter().enumerate() {
+                if !self.particles.fixed[i] {
+                    self.particles.u[i] += d;
+                }
+            }
+        }
+        Ok(v_new)
+    }
+
     /// The drag accelerations of the velocity field `y` under the cached operator.
     pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
         let gas_fixed = &self.particles.fixed;
@@ -210,10 +297,16 @@ impl Simulation {
 
     fn solve_backward_euler(&self, steps: &Steps, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
         let op = self.operator(v_ref);
+        self.solve_with_operator(&op, steps, v0)
+    }
+
+    /// CG for `(I + D M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
+    fn solve_with_operator(&self, op: &Operator, steps: &Steps, v0: &Field) -> Result<Field, EngineError> {
+        let op = op;
         let mut x = v0.clone();
         // A v' = b with b = v0 (+ D a_S, the reconstruction's constant part); r = b - A v0
-        let a_drag = self.apply_operator(&op, v0);
-        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(&op)) } else { a_drag };
+        let a_drag = self.apply_operator(op, v0);
+        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
         let zero: Field = v0.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
         let mut r = axpy_steps(&zero, 1.0, steps, &forcing);
         let scale = weighted_dot(self, steps, v0, v0).sqrt().max(1e-300);
@@ -223,7 +316,7 @@ impl Simulation {
             if rr.sqrt() <= CG_TOL * scale {
                 return Ok(x);
             }
-            let ap = self.apply_a(steps, &op, &p);
+            let ap = self.apply_a(steps, op, &p);
             let alpha = rr / weighted_dot(self, steps, &p, &ap);
             x = axpy(&x, alpha, &p);
             r = axpy(&r, -alpha, &ap);

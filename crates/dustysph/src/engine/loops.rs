@@ -357,46 +357,68 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     })
 }
 
-/// The time-step limiter's neighbour pass (Saitoh & Makino 2009): for every active particle
-/// the largest bin among its neighbours within `R h_a` (same phase), and every inactive
-/// neighbour more than one bin longer than it, with the bin it must move to (`bin_a - 1`).
-pub(super) fn neighbour_bins<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> (Vec<u8>, Vec<(u32, u8)>) {
-    let mut max_bin = vec![0u8; p.len()];
-    let chunks = split_by_groups(&mut max_bin, tree);
-    let wakes: Vec<Vec<(u32, u8)>> = tree
+/// The time-step limiter's neighbour pass (Saitoh & Makino 2009) from the particles `t` (tree
+/// `t_tree`) to their neighbours in `s` (tree `s_tree`; the same phase for hydro, the other
+/// phase for drag partners), pairs closer than `R max(h_a, h_b)`: for every active particle of
+/// `t` the bin it must at least take, its neighbours' largest minus `offset` (1: at most twice
+/// their step; 0: no longer than theirs), and every inactive neighbour in `s` more than one
+/// bin longer than the active particle's bin so limited, with the bin it must move to.
+pub(super) fn neighbour_bins<K: Kernel>(
+    t: &Particles,
+    t_tree: &Tree,
+    s: &Particles,
+    s_tree: &Tree,
+    domain: &Domain,
+    offset: u8,
+) -> (Vec<u8>, Vec<(u32, u8)>) {
+    let mut limited = t.bin.clone();
+    if s.is_empty() {
+        return (limited, Vec::new());
+    }
+    let chunks = split_by_groups(&mut limited, t_tree);
+    let wakes: Vec<Vec<(u32, u8)>> = t_tree
         .groups
         .par_iter()
         .zip(chunks)
-        .map_init(Candidates::default, |cand, (&group, chunk)| {
-            let node = tree.nodes[group as usize];
-            let mut wake = Vec::new();
-            if !any_active(&p.active, node.start, node.end) {
-                return wake;
-            }
-            tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
-            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                if !p.active[a] || p.fixed[a] {
-                    continue;
+        .map_init(
+            || (Candidates::default(), Vec::<u32>::new()),
+            |(cand, nb), (&group, chunk)| {
+                let node = t_tree.nodes[group as usize];
+                let mut wake = Vec::new();
+                if !any_active(&t.active, node.start, node.end) {
+                    return wake;
                 }
-                let r2_max = K::SUPPORT * K::SUPPORT * p.h[a] * p.h[a];
-                let mut mx = 0u8;
-                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
-                    if dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2] >= r2_max {
+                let reach = Reach::Symmetric { support: K::SUPPORT };
+                s_tree.candidates_near_box(node.lo, node.hi, K::SUPPORT * node.h_max, reach, &s.x, &s.h, domain, cand);
+                let support2 = K::SUPPORT * K::SUPPORT;
+                for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                    if !t.active[a] || t.fixed[a] {
                         continue;
                     }
-                    let bb = p.bin[b as usize];
-                    mx = mx.max(bb);
-                    if !p.active[b as usize] && !p.fixed[b as usize] && bb + 1 < p.bin[a] {
-                        wake.push((b, p.bin[a] - 1));
+                    nb.clear();
+                    let mut mx = 0u8;
+                    for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                        let dx = [t.x[a][0] - xb[0], t.x[a][1] - xb[1], t.x[a][2] - xb[2]];
+                        let h = t.h[a].max(s.h[b as usize]);
+                        if dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2] < support2 * h * h {
+                            mx = mx.max(s.bin[b as usize]);
+                            nb.push(b);
+                        }
+                    }
+                    let bin_a = t.bin[a].max(mx.saturating_sub(offset));
+                    chunk[k] = bin_a;
+                    for &b in nb.iter() {
+                        let b = b as usize;
+                        if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < bin_a {
+                            wake.push((b as u32, bin_a - 1));
+                        }
                     }
                 }
-                chunk[k] = mx;
-            }
-            wake
-        })
+                wake
+            },
+        )
         .collect();
-    (max_bin, wakes.into_iter().flatten().collect())
+    (limited, wakes.into_iter().flatten().collect())
 }
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
