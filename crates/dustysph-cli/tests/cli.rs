@@ -235,3 +235,75 @@ fn dust_params_round_trip_and_keys() {
     assert!(stderr(&o).contains("dust.species") && stderr(&o).contains("grain_sise"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn sinks_gravity_and_individual_steps_through_the_cli() {
+    let dir = scratch("sinks");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("disc.toml");
+    std::fs::write(
+        &file,
+        "[setup]\nname = \"kepler\"\nn_gas = 400\n[run]\nname = \"orbit\"\nt_end = 0.5\ndt_output = 0.25\n\
+         [timestep]\nindividual = true\n[gravity]\nself_gravity = true\nopening_angle = 0.7\nsoftening = \"0.05 au\"\n\
+         [[sinks]]\nmass = \"1 Msun\"\nposition = [0.0, 0.0, 0.0]\nvelocity = [0.0, 0.0, 0.0]\naccretion_radius = 0.5\n\
+         [[sinks]]\nmass = 1e-3\nposition = [8.0, 0.0, 0.0]\nvelocity = [0.0, 0.3536, 0.0]\naccretion_radius = 0.1\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let o = dustysph(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for k in 1..=2 {
+        let ev = std::fs::read_to_string(out.join(format!("orbitSink{k:04}N01.ev"))).unwrap();
+        assert!(ev.starts_with("# [01        time]   [02           x]"), "{ev}");
+        // header, t = 0, then one row per block
+        assert!(ev.lines().count() >= 3, "{ev}");
+        let last: f64 = ev.lines().last().unwrap().split_whitespace().next().unwrap().parse().unwrap();
+        assert_eq!(last, 0.5);
+    }
+    let f = hdf5::File::open(out.join("orbit_00002.h5")).unwrap();
+    let sinks = f.group("PartType3").unwrap();
+    assert_eq!(sinks.dataset("Masses").unwrap().shape(), vec![2]);
+    let m: Vec<f64> = sinks.dataset("Masses").unwrap().read_raw().unwrap();
+    assert!(m[0] >= 1.0 && m[1] >= 1e-3);
+    let n: Vec<u64> = f.group("Header").unwrap().attr("NumPart_ThisFile").unwrap().read_raw().unwrap();
+    assert_eq!(n[3], 2);
+    assert!(f.group("PartType0").unwrap().dataset("Potentials").is_ok());
+    // the resolved configuration lists the sinks, and params round-trips them
+    let p = dustysph(&["params", file.to_str().unwrap()]);
+    assert!(p.status.success(), "{}", stderr(&p));
+    let text = String::from_utf8(p.stdout).unwrap();
+    assert_eq!(text.lines().filter(|l| *l == "[[sinks]]").count(), 2, "{text}");
+    let again_file = dir.join("again.toml");
+    std::fs::write(&again_file, &text).unwrap();
+    let again = dustysph(&["params", again_file.to_str().unwrap()]);
+    assert_eq!(String::from_utf8(again.stdout).unwrap(), text);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_sinks_and_periodic_gravity_fail_with_clear_errors() {
+    let dir = scratch("badsinks");
+    let o = dustysph(&["run", "kepler", "--out", dir.to_str().unwrap(), "--set", "sinks=[{mas=1.0}]"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("sinks[0].mas") && e.contains("mass"), "{e}");
+    let o = dustysph(&["run", "kepler", "--out", dir.to_str().unwrap(), "--set", "sinks=[{mass=-1.0}]"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("sinks[0].mass"), "{}", stderr(&o));
+    let o = dustysph(&["run", "kepler", "--out", dir.to_str().unwrap(), "--set", "sinks=[{mass=1.0, position=[1.0, 2.0]}]"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("array of 3"), "{}", stderr(&o));
+    let o = dustysph(&["run", "uniform", "--out", dir.to_str().unwrap(), "--set", "gravity.self_gravity=true"]);
+    assert_ne!(o.status.code(), Some(0));
+    let e = stderr(&o);
+    assert!(e.contains("gravity.self_gravity") && e.contains("periodic"), "{e}");
+    let o = dustysph(&["run", "sod", "--out", dir.to_str().unwrap(), "--set", "gravity.softening=\"3 yr\""]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("gravity.softening"), "{}", stderr(&o));
+    let o = dustysph(&[
+        "run", "dustybox", "--out", dir.to_str().unwrap(), "--set", "timestep.individual=true", "--set", "dust.integration=analytic",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("dust.integration"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -717,7 +717,8 @@ config_section! {
         v0: f64 = 2.0, "code velocity", Dim::VELOCITY, Range::gt(0.0);
         /// (dustyshock_steady) length L of the live region behind the shock (live from -0.2 L).
         x_downstream: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
-        /// (kepler) number of gas particles in the disc (0: test particles only).
+        /// (kepler) number of gas particles in the disc (0: test particles only); (plummer) number
+        /// of particles.
         n_gas: usize = 0, "", Dim::NONE, Range::ANY;
         /// (kepler) inner radius of the gas disc.
         R_in: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);

@@ -130,3 +130,85 @@ fn cold_collapse_force_profile() {
         eprintln!("r in [{:.1},{:.1}): a_r r^2 / M(<r) = {:.4} ({n})", k as f64 / 10.0, (k + 1) as f64 / 10.0, s / *n as f64);
     }
 }
+
+/// A Plummer sphere (N = 2000, a = M = G = 1, adaptive softening) stays in equilibrium for
+/// 10 time units (about 6 crossing times at the half-mass radius): measured worst drifts of
+/// r10/r50/r90 3.8%/1.3%/2.6% (sampling noise of 2000 particles: the same radii differ by
+/// 4–6% between seeds), virial ratio 0.99–1.003, energy conserved to 1.3e-4. The sampled
+/// energy is within 5% of -3π/64 (1% at N = 20000, `plummer_sampling_study`).
+#[test]
+fn plummer_sphere_stays_in_equilibrium() {
+    use dustysph::setups::plummer;
+    let cfg = config(SetupName::Plummer, &["setup.n_gas=2000"]);
+    let mut sim = simulation(&cfg);
+    let r0 = radii(&sim);
+    let e0 = energy(&sim);
+    let t0 = sim.totals();
+    eprintln!("Plummer t = 0: E = {e0:.4} (analytic {:.4}), 2T/|W| = {:.3}", plummer::total_energy(1.0, 1.0), 2.0 * t0.ekin / t0.epot.abs());
+    let mut worst = [0.0f64; 3];
+    for t in [2.5, 5.0, 7.5, 10.0] {
+        run_to(&mut sim, t);
+        let r = radii(&sim);
+        let tot = sim.totals();
+        for k in 0..3 {
+            worst[k] = worst[k].max((r[k] / r0[k] - 1.0).abs());
+        }
+        eprintln!(
+            "t = {t}: r10/r50/r90 = {:.3}/{:.3}/{:.3} (t = 0: {:.3}/{:.3}/{:.3}), 2T/|W| = {:.3}, dE/E = {:.2e}",
+            r[0], r[1], r[2], r0[0], r0[1], r0[2], 2.0 * tot.ekin / tot.epot.abs(), energy(&sim) / e0 - 1.0
+        );
+    }
+    assert!((e0 / plummer::total_energy(1.0, 1.0) - 1.0).abs() < 0.05);
+    assert!((energy(&sim) / e0 - 1.0).abs() < 5e-3);
+    for k in 0..3 {
+        assert!(worst[k] < [0.12, 0.05, 0.05][k], "Lagrangian radius {} drifted by {:.3}", FRACTIONS[k], worst[k]);
+    }
+}
+
+#[test]
+#[ignore]
+fn plummer_sampling_study() {
+    for (n, seed) in [(2000, 1), (2000, 2), (2000, 3), (20000, 1)] {
+        let cfg = config(SetupName::Plummer, &[&format!("setup.n_gas={n}"), &format!("setup.seed={seed}")]);
+        let ic = dustysph::setups::build(&cfg).unwrap();
+        let p = &ic.particles;
+        let r = lagrangian_radii(&p.x, &p.m, [0.0; 3], &[0.1, 0.5, 0.9]);
+        let t: f64 = p.v.iter().zip(&p.m).map(|(v, m)| 0.5 * m * dustysph::vec3::dot(*v, *v)).sum();
+        eprintln!("N = {n} seed {seed}: r10/r50/r90 = {:.3}/{:.3}/{:.3} (untruncated 0.524/1.305/3.706), T = {t:.4} (0.1473)", r[0], r[1], r[2]);
+    }
+}
+
+/// Gas and dust (drag off) share a cold uniform sphere half and half: both collapse together on
+/// the exact solution, so dust feels and sources gravity like gas (were dust not a source, the
+/// gas would fall with half the mass, √2 slower; were it not feeling gravity, it would stay).
+#[test]
+fn gas_and_dust_collapse_together() {
+    use dustysph::particles::{NewParticle, Particles};
+    use dustysph::setups::InitialConditions;
+    let mut cfg = config(SetupName::ColdCollapse, &["gravity.softening=0.02", "dust.drag=off", "timestep.C_force=0.05"]);
+    let mut t = toml::Table::new();
+    dustysph::config::apply_override(&mut t, "dust.species=[{grain_size=\"1 mm\"}]").unwrap();
+    cfg.apply_table(&t).unwrap();
+    let (pts, vol) = dustysph::setups::lattice::fill_box([-1.0; 3], [1.0; 3], 16, dustysph::config::Lattice::ClosePacked);
+    let inside: Vec<_> = pts.into_iter().filter(|x| dustysph::vec3::norm(*x) < 1.0).collect();
+    let m = 0.5 / inside.len() as f64;
+    let (mut gas, mut dust) = (Particles::default(), Particles::default());
+    let shift = 0.5 * vol.cbrt();
+    for x in &inside {
+        gas.push(NewParticle { x: *x, v: [0.0; 3], m, h: 1.2 * vol.cbrt(), u: 0.0, fixed: false });
+        let xd = [x[0] + shift * 0.3, x[1] + shift * 0.2, x[2] + shift * 0.1];
+        dust.push(NewParticle { x: xd, v: [0.0; 3], m, h: 1.2 * vol.cbrt(), u: 0.0, fixed: false });
+    }
+    let domain = dustysph::domain::Domain::open([-1.0; 3], [1.0; 3]);
+    let ic = InitialConditions { particles: gas, dust: vec![dust], domain, flow: None };
+    let mut sim = Simulation::new(cfg, ic).unwrap();
+    let centre = sim.totals().com;
+    let r_of = |p: &Particles| lagrangian_radii(&p.x, &p.m, centre, &[0.5])[0];
+    let (g0, d0) = (r_of(&sim.particles), r_of(&sim.dust[0].particles));
+    let t_ff = free_fall_time(1.0, 1.0);
+    run_to(&mut sim, 0.6 * t_ff);
+    let s = cold_collapse_radius_factor(0.6);
+    let (g1, d1) = (r_of(&sim.particles) / (g0 * s) - 1.0, r_of(&sim.dust[0].particles) / (d0 * s) - 1.0);
+    eprintln!("gas + dust collapse at 0.6 t_ff: r50 error gas {g1:.2e}, dust {d1:.2e} (factor {s:.3})");
+    assert!(g1.abs() < 5e-3 && d1.abs() < 5e-3);
+}

@@ -1,7 +1,7 @@
 //! A Plummer (1911) sphere in virial equilibrium, gravity only (Aarseth, Hénon & Wielen 1974).
 //!
 //! `ρ(r) = 3M/(4π a³) (1 + r²/a²)^{-5/2}`, `M(<r) = M r³/(r² + a²)^{3/2}`; positions from the
-//! inverse of M(<r) (truncated at 10 a, 99.9% of the mass), speeds `v = q v_esc` with
+//! inverse of M(<r) (truncated at 20 a, 99.6% of the mass), speeds `v = q v_esc` with
 //! `v_esc = sqrt(2GM) (r² + a²)^{-1/4}` and q drawn from `q² (1 - q²)^{7/2}` by rejection, isotropic
 //! directions; then the centre of mass and its velocity are removed. The particles are gas with a
 //! negligible sound speed and no artificial viscosity, so only gravity acts; the equilibrium
@@ -19,7 +19,7 @@ pub fn defaults(cfg: &mut Config) {
     cfg.run.name = "plummer".into();
     cfg.run.t_end = 10.0;
     cfg.run.dt_output = 1.0;
-    cfg.setup.nx = 4000; // particles
+    cfg.setup.n_gas = 4000;
     cfg.setup.seed = 1;
     cfg.eos.r#type = EosKind::Isothermal;
     cfg.eos.cs0 = 1e-4;
@@ -28,7 +28,10 @@ pub fn defaults(cfg: &mut Config) {
     cfg.gravity.self_gravity = true;
 }
 
-/// Total energy of the Plummer sphere of mass `m` and scale `a` (G = 1).
+/// Truncation radius in units of a (M(<20a) = 0.9963 M; the mass is renormalised).
+pub const R_MAX: f64 = 20.0;
+
+/// Total energy of the (untruncated) Plummer sphere of mass `m` and scale `a` (G = 1).
 pub fn total_energy(m: f64, a: f64) -> f64 {
     -3.0 * PI * m * m / (64.0 * a)
 }
@@ -41,14 +44,14 @@ fn direction(rng: &mut SplitMix) -> [f64; 3] {
     [s * phi.cos(), s * phi.sin(), z]
 }
 
-/// Build the sphere with `setup.nx` particles.
+/// Build the sphere with `setup.n_gas` particles.
 pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
-    let n = cfg.setup.nx;
+    let n = cfg.setup.n_gas;
     if n < 100 {
         return Err(ConfigError {
-            key: "setup.nx".into(),
+            key: "setup.n_gas".into(),
             value: n.to_string(),
-            message: "the plummer setup takes setup.nx as the particle number; at least 100".into(),
+            message: "the plummer setup needs at least 100 particles".into(),
         });
     }
     let (m_tot, a) = (1.0, 1.0);
@@ -62,7 +65,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             continue;
         }
         let r = a / (f.powf(-2.0 / 3.0) - 1.0).sqrt();
-        if r > 10.0 * a {
+        if r > R_MAX * a {
             continue;
         }
         let q = loop {
@@ -95,5 +98,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let rho = 3.0 * m_tot / (4.0 * PI * a * a * a) * (1.0 + r2 / (a * a)).powf(-2.5);
         particles.push(NewParticle { x, v, m, h: cfg.sph.hfact * (m / rho).cbrt(), u: 0.0, fixed: false });
     }
-    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-10.0; 3], [10.0; 3]), flow: None })
+    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-R_MAX; 3], [R_MAX; 3]), flow: None })
 }
