@@ -247,6 +247,96 @@ fn interaction_list(
     }
 }
 
+/// The particles a query group sums directly, struct-of-arrays (loaded once per group), so
+/// that the Newtonian bulk of the pairs is one vectorisable pass and only the pairs inside the
+/// softening radius take the table.
+#[derive(Default)]
+struct DirectSources {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    m: Vec<f64>,
+    h2: Vec<f64>,
+    near: Vec<u32>,
+}
+
+impl DirectSources {
+    fn load(&mut self, src: &Source, ranges: &[(u32, u32)]) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.m.clear();
+        self.h2.clear();
+        for &(b0, b1) in ranges {
+            for b in b0 as usize..b1 as usize {
+                self.x.push(src.x[b][0]);
+                self.y.push(src.x[b][1]);
+                self.z.push(src.x[b][2]);
+                self.m.push(src.m[b]);
+                self.h2.push(src.h[b] * src.h[b]);
+            }
+        }
+        self.near.resize(self.x.len(), 0);
+    }
+
+    /// Field at `xa` (softening length `ha`) of every loaded source; coincident points (the
+    /// target itself) contribute nothing.
+    fn sum(&mut self, prm: &GravityParams, xa: Vec3, ha: f64) -> GravitySums {
+        let n = self.x.len();
+        let (x, y, z, m, h2) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.m[..n], &self.h2[..n]);
+        let (mut ax, mut ay, mut az, mut phi) = (0.0, 0.0, 0.0, 0.0);
+        match &prm.softening {
+            Softening::Plummer(eps) => {
+                let e2 = eps * eps;
+                for j in 0..n {
+                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
+                    let r2 = dx * dx + dy * dy + dz * dz;
+                    let w = if r2 > 0.0 { m[j] } else { 0.0 };
+                    let s = 1.0 / (r2 + e2).sqrt();
+                    let g = w * s * s * s;
+                    ax -= g * dx;
+                    ay -= g * dy;
+                    az -= g * dz;
+                    phi -= w * s;
+                }
+            }
+            Softening::Kernel(table) => {
+                let (r2_soft, ha2) = (table.support * table.support, ha * ha);
+                let mut count = 0;
+                for j in 0..n {
+                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
+                    let r2 = dx * dx + dy * dy + dz * dz;
+                    // inside either softening radius (or the target itself): the table, below
+                    let near = r2 < r2_soft * ha2.max(h2[j]);
+                    let w = if near { 0.0 } else { m[j] };
+                    let s = 1.0 / (if near { 1.0 } else { r2 }).sqrt();
+                    let g = w * s * s * s;
+                    ax -= g * dx;
+                    ay -= g * dy;
+                    az -= g * dz;
+                    phi -= w * s;
+                    self.near[count] = j as u32;
+                    count += usize::from(near);
+                }
+                for &j in &self.near[..count] {
+                    let j = j as usize;
+                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
+                    let r2 = dx * dx + dy * dy + dz * dz;
+                    if r2 == 0.0 {
+                        continue; // self (or coincident): no force, no self energy
+                    }
+                    let (g, p) = prm.softening.pair(r2, ha, h2[j].sqrt());
+                    ax -= m[j] * g * dx;
+                    ay -= m[j] * g * dy;
+                    az -= m[j] * g * dz;
+                    phi += m[j] * p;
+                }
+            }
+        }
+        GravitySums { a: [prm.g * ax, prm.g * ay, prm.g * az], phi: prm.g * phi }
+    }
+}
+
 /// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
 /// walked once per query group of the target tree. Potential includes no self term. With a
 /// non-empty `tgt_active`, only active targets are computed (the others get zeros) and groups
@@ -263,8 +353,8 @@ pub fn tree_gravity(
         .groups
         .par_iter()
         .map_init(
-            || (Vec::new(), Vec::new()),
-            |(nodes, ranges), &gi| {
+            || (Vec::new(), Vec::new(), DirectSources::default()),
+            |(nodes, ranges, direct), &gi| {
                 let g = &tgt_tree.nodes[gi as usize];
                 let (start, end) = (g.start as usize, g.end as usize);
                 let mut out = vec![GravitySums::default(); end - start];
@@ -274,6 +364,7 @@ pub fn tree_gravity(
                 }
                 for src in sources {
                     interaction_list(src, prm, g.lo, g.hi, g.h_max, nodes, ranges);
+                    direct.load(src, ranges);
                     for (k, a) in (start..end).enumerate() {
                         if !is_active(a) {
                             continue;
@@ -289,20 +380,11 @@ pub fn tree_gravity(
                             }
                             s.phi += f.phi;
                         }
-                        for &(b0, b1) in ranges.iter() {
-                            for b in b0 as usize..b1 as usize {
-                                let d = [xa[0] - src.x[b][0], xa[1] - src.x[b][1], xa[2] - src.x[b][2]];
-                                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                                if r2 == 0.0 {
-                                    continue; // self (or coincident): no force, no self energy
-                                }
-                                let (gf, pot) = prm.softening.pair(r2, tgt_h[a], src.h[b]);
-                                for c in 0..3 {
-                                    s.a[c] -= prm.g * src.m[b] * gf * d[c];
-                                }
-                                s.phi += prm.g * src.m[b] * pot;
-                            }
+                        let f = direct.sum(prm, xa, tgt_h[a]);
+                        for c in 0..3 {
+                            s.a[c] += f.a[c];
                         }
+                        s.phi += f.phi;
                     }
                 }
                 out
