@@ -38,20 +38,20 @@ fn cold_collapse(sets: &[&str], times: &[f64]) -> (Vec<[f64; 3]>, f64) {
     (errors, de)
 }
 
-/// N = 10578 (nx = 24), fixed kernel softening 0.01 (h ≈ 0.1 of the lattice would soften the
-/// ragged edge: with adaptive softening the 90% shell lags by 7% at 0.9 t_ff). Measured
-/// errors of r10/r50/r90: 1.9e-4/6.7e-4/1.3e-3 at 0.5 t_ff, 6.5e-3/7.4e-3/2.1e-2 at 0.9 t_ff;
-/// energy 2.4e-4. The outer shell's lag is the lattice surface's discreteness (its particles
-/// feel 1.5% less than G M(<r)/r² at t = 0, and a force deficit δ delays a shell by δ/2 of
-/// t_ff, which at 0.9 t_ff is 3δ in radius); at N = 24135 the errors at 0.9 t_ff are
-/// 3.1e-3/1.7e-3/3.7e-3 (`cold_collapse_study`). A factor 2 in G moves r50 by 40% at 0.5 t_ff.
+/// N = 24135 (nx = 32), fixed kernel softening 0.01, against PHYSICS.md §8.9's 1% at 0.9 t_ff
+/// for N ≳ 1e4. Measured errors of r10/r50/r90: 3.3e-4/5.1e-5/2.2e-5 at 0.5 t_ff,
+/// 3.1e-3/1.7e-3/3.7e-3 at 0.9 t_ff; energy 4.3e-5. At N = 10578 the 90% shell is 2.1% off at
+/// 0.9 t_ff (r10, r50: 0.7%): the lattice surface's particles feel 1.5% less than G M(<r)/r² at
+/// t = 0, and a force deficit δ delays a shell by δ/2 of t_ff, which at 0.9 t_ff is 3δ in
+/// radius. With adaptive softening (h ≈ 0.1 at this N) the ragged edge is softened and the 90%
+/// shell lags by 7% (`cold_collapse_study`). A factor 2 in G moves r50 by 40% at 0.5 t_ff.
 #[test]
 fn cold_collapse_lagrangian_radii() {
-    let sets = ["setup.nx=24", "gravity.softening=0.01", "timestep.C_force=0.05"];
+    let sets = ["setup.nx=32", "gravity.softening=0.01", "timestep.C_force=0.05"];
     let (errors, de) = cold_collapse(&sets, &[0.5, 0.9]);
-    for (e, bound) in errors.iter().zip([[3e-3, 3e-3, 3e-3], [1e-2, 1e-2, 3e-2]]) {
+    for (e, bound) in errors.iter().zip([2e-3, 1e-2]) {
         for k in 0..3 {
-            assert!(e[k] < bound[k], "Lagrangian radius {} off by {:.3e} > {}", FRACTIONS[k], e[k], bound[k]);
+            assert!(e[k] < bound, "Lagrangian radius {} off by {:.3e} > {bound}", FRACTIONS[k], e[k]);
         }
     }
     assert!(de < 1e-3, "energy error {de:.2e}");
@@ -98,8 +98,8 @@ fn evrard_energy() {
 #[ignore]
 fn cold_collapse_study() {
     for sets in [
+        vec!["setup.nx=24", "gravity.softening=0.01", "timestep.C_force=0.05"],
         vec!["setup.nx=24", "timestep.C_force=0.05"],
-        vec!["setup.nx=32", "gravity.softening=0.01", "timestep.C_force=0.05"],
     ] {
         eprintln!("{sets:?}");
         cold_collapse(&sets, &[0.5, 0.9]);
