@@ -132,3 +132,40 @@ def test_ev_has_dust_columns(dusty):
     # momentum exchanged between the phases, conserved in total
     assert ev["pxdust001"].iloc[-1] < ev["pxdust001"].iloc[0]
     assert ev["px"].iloc[-1] == pytest.approx(ev["px"].iloc[0], rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def disc_with_sink(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kepler")
+    subprocess.run(
+        [BIN, "run", "kepler", "--out", str(out), "--quiet", "--set", "setup.n_gas=300", "--set", "run.t_end=0.1",
+         "--set", "run.dt_output=0.1", "--set", "gravity.self_gravity=true", "--set", "gravity.softening=0.05",
+         "--set", "sinks=[{mass=1.0, accretion_radius=0.5}]"],
+        check=True,
+    )
+    return out
+
+
+def test_sinks_in_parttype3_and_their_ev(disc_with_sink):
+    snap = disc_with_sink / "kepler_00001.h5"
+    with h5py.File(snap, "r") as f:
+        n = f["Header"].attrs["NumPart_ThisFile"]
+        assert n[3] == 1
+        s = f["PartType3"]
+        assert s["Coordinates"].shape == (1, 3) and s["Masses"][0] >= 1.0
+        for name, ds in s.items():
+            for a in UNIT_ATTRS:
+                assert a in ds.attrs, f"PartType3/{name} lacks '{a}'"
+        assert "Potentials" in f["PartType0"]
+    sarracen = pytest.importorskip("sarracen")
+    ev = sarracen.read_phantom_ev(str(disc_with_sink / "keplerSink0001N01.ev"))
+    assert list(ev.columns[:5]) == ["time", "x", "y", "z", "mass"]
+    main = sarracen.read_phantom_ev(str(disc_with_sink / "kepler01.ev"))
+    assert main["epot"].iloc[0] < 0
+
+
+def test_swiftsimio_loads_sinks(disc_with_sink):
+    sw = pytest.importorskip("swiftsimio")
+    d = sw.load(str(disc_with_sink / "kepler_00001.h5"))
+    assert d.metadata.n_gas == 300 or d.metadata.n_gas > 250
+    assert d.sinks.masses.shape == (1,)
