@@ -57,6 +57,19 @@ fn particle_field(
     a
 }
 
+/// Add the chunks' sink reactions to `reaction` and their orbital frequencies to `omega_max`,
+/// in chunk order (so the sums do not depend on the thread count).
+fn merge_partials(partial: Vec<(Vec<Vec3>, f64)>, reaction: &mut [Vec3], omega_max: &mut f64) {
+    for (back, w) in partial {
+        *omega_max = omega_max.max(w);
+        for (r, b) in reaction.iter_mut().zip(&back) {
+            for c in 0..3 {
+                r[c] += b[c];
+            }
+        }
+    }
+}
+
 impl Simulation {
     /// True if there are fast forces to substep.
     pub fn has_point_masses(&self) -> bool {
@@ -127,14 +140,7 @@ impl Simulation {
                     (back, w_max)
                 })
                 .collect();
-            for (back, w) in partial {
-                omega_max = omega_max.max(w);
-                for s in 0..n_sinks {
-                    for c in 0..3 {
-                        reaction[s][c] += back[s][c];
-                    }
-                }
-            }
+            merge_partials(partial, &mut reaction, &mut omega_max);
         }
         self.finish_sink_forces(&pm, reaction, omega_max);
         for s in 0..self.sinks.len() {
@@ -192,14 +198,7 @@ impl Simulation {
                     (back, w_max)
                 })
                 .collect();
-            for (back, w) in partial {
-                omega_max = omega_max.max(w);
-                for s in 0..n_sinks {
-                    for c in 0..3 {
-                        reaction[s][c] += back[s][c];
-                    }
-                }
-            }
+            merge_partials(partial, &mut reaction, &mut omega_max);
         }
         self.finish_sink_forces(&pm, reaction, omega_max);
     }
