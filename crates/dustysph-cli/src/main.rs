@@ -230,12 +230,14 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
     );
     let t = sim.timings;
     println!(
-        "time in: tree builds {:.2} s, density {:.2} s, self-gravity {:.2} s, hydro forces {:.2} s, drag {:.2} s; {} point-mass substeps, {} step ends",
+        "time in: tree builds {:.2} s, density {:.2} s, self-gravity {:.2} s, hydro forces {:.2} s, drag {:.2} s, drifts and point-mass substeps {:.2} s, block-step bins {:.2} s; {} point-mass substeps, {} step ends",
         t.tree.as_secs_f64(),
         t.density.as_secs_f64(),
         t.gravity.as_secs_f64(),
         t.force.as_secs_f64(),
         t.drag.as_secs_f64(),
+        t.substeps.as_secs_f64(),
+        t.bins.as_secs_f64(),
         sim.substeps,
         sim.block_substeps
     );

@@ -299,6 +299,26 @@ pub enum AnalyticForm {
     Operator,
 }
 
+/// How a disc's star is represented (`setup.star`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StarKind {
+    /// A live sink particle that accretes (momentum conserved).
+    Sink,
+    /// A fixed external point-mass potential (particles inside the accretion radius removed).
+    Potential,
+}
+
+/// Initial dust velocities of a disc (`setup.dust_velocity`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DustVelocity {
+    /// Keplerian (the original study's start).
+    Keplerian,
+    /// The Nakagawa, Sekiya & Hayashi (1986) steady drift of dust and gas.
+    Nsh,
+}
+
 /// The built-in setups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -325,6 +345,8 @@ pub enum SetupName {
     Kepler,
     /// Plummer sphere in virial equilibrium, gravity only.
     Plummer,
+    /// The dusty protoplanetary disc of the science case.
+    Disc,
 }
 
 enum_config_value!(
@@ -356,7 +378,8 @@ enum_config_value!(
         SetupName::ColdCollapse,
         SetupName::Evrard,
         SetupName::Kepler,
-        SetupName::Plummer
+        SetupName::Plummer,
+        SetupName::Disc
     ]
 );
 enum_config_value!(
@@ -364,6 +387,8 @@ enum_config_value!(
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
 );
 enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
+enum_config_value!(StarKind, [StarKind::Sink, StarKind::Potential]);
+enum_config_value!(DustVelocity, [DustVelocity::Keplerian, DustVelocity::Nsh]);
 enum_config_value!(AnalyticForm, [AnalyticForm::Auto, AnalyticForm::Pair, AnalyticForm::Operator]);
 enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
 
@@ -717,15 +742,28 @@ config_section! {
         v0: f64 = 2.0, "code velocity", Dim::VELOCITY, Range::gt(0.0);
         /// (dustyshock_steady) length L of the live region behind the shock (live from -0.2 L).
         x_downstream: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
-        /// (kepler) number of gas particles in the disc (0: test particles only); (plummer) number
-        /// of particles.
+        /// (disc, kepler) number of gas particles in the disc (kepler: 0 = test particles only);
+        /// (plummer) number of particles.
         n_gas: usize = 0, "", Dim::NONE, Range::ANY;
-        /// (kepler) inner radius of the gas disc.
+        /// (disc) number of dust particles of each species.
+        n_dust: usize = 0, "", Dim::NONE, Range::ANY;
+        /// (disc, kepler) inner radius of the gas disc.
         R_in: f64 = 1.0, "code length", Dim::LENGTH, Range::gt(0.0);
-        /// (kepler) outer radius of the gas disc.
+        /// (disc, kepler) outer radius of the gas disc.
         R_out: f64 = 5.0, "code length", Dim::LENGTH, Range::gt(0.0);
-        /// (kepler) mass of the gas disc.
+        /// (disc, kepler) mass of the gas disc.
         disc_mass: f64 = 1e-3, "code mass", Dim::MASS, Range::gt(0.0);
+        /// (disc) power-law index p of the surface density, Σ ∝ R^-p.
+        p_index: f64 = 1.0, "", Dim::NONE, Range::within(0.0, 3.0);
+        /// (disc) mass of the star.
+        M_star: f64 = 1.0, "code mass", Dim::MASS, Range::gt(0.0);
+        /// (disc) the star as a live sink or a fixed external potential.
+        star: StarKind = StarKind::Sink, "", Dim::NONE, Range::ANY;
+        /// (disc) accretion radius of the star; unset: setup.R_in (as Phantom does).
+        accretion_radius: Option<f64> = None, "code length", Dim::LENGTH, Range::ge(0.0);
+        /// (disc) initial dust velocities: keplerian (the original study) or nsh (Nakagawa,
+        /// Sekiya & Hayashi 1986 drift equilibrium of dust and gas).
+        dust_velocity: DustVelocity = DustVelocity::Keplerian, "", Dim::NONE, Range::ANY;
     }
 }
 

@@ -332,6 +332,44 @@ pub struct DragPair {
     pub s: f64,
 }
 
+/// What a pair needs to refresh a non-linear stopping time without a neighbour search (kept
+/// apart from [`DragPair`], which the solver's iterations stream through).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairState {
+    /// `c t_s = ν m_b D_ab / (ρ_a + ρ_b)`: the coefficient without the stopping time.
+    pub geom: f64,
+    /// Gas density of the pair.
+    pub rho_g: f64,
+    /// Dust density of the pair.
+    pub rho_d: f64,
+    /// Gas isothermal sound speed of the pair.
+    pub c_iso: f64,
+}
+
+impl DragPair {
+    /// Recompute `c = geom / t_s` with the stopping time at relative velocity `dv`; pairs whose
+    /// t_s is infinite get `c = 0`.
+    #[inline]
+    pub fn refresh(&mut self, st: &PairState, dv: Vec3, grain: &Grain, prm: &DragParams) {
+        let speed = match prm.drag_speed {
+            DragSpeed::Projected => crate::vec3::dot(dv, self.rhat).abs(),
+            DragSpeed::Full => crate::vec3::norm(dv),
+        };
+        let (t_s, _) = stopping_time(prm, grain, st.rho_g, st.rho_d, st.c_iso, speed);
+        self.c = if t_s.is_finite() { st.geom / t_s } else { 0.0 };
+    }
+
+    /// The same pair seen from the partner: `r̂` reversed and this particle's mass `m_self`
+    /// in place of the partner's `m_partner`.
+    pub fn reversed(&self, st: &PairState, j: u32, m_self: f64, m_partner: f64) -> (DragPair, PairState) {
+        let f = m_self / m_partner;
+        (
+            DragPair { j, rhat: [-self.rhat[0], -self.rhat[1], -self.rhat[2]], c: self.c * f, s: self.s },
+            PairState { geom: st.geom * f, ..*st },
+        )
+    }
+}
+
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
 /// `v_ref`), for partners `nb` given with their indices.
 pub fn drag_pairs<'a, K: Kernel>(
@@ -341,8 +379,10 @@ pub fn drag_pairs<'a, K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
     out: &mut Vec<DragPair>,
+    state: &mut Vec<PairState>,
 ) {
     out.clear();
+    state.clear();
     for (j, b) in nb {
         let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
@@ -365,7 +405,9 @@ pub fn drag_pairs<'a, K: Kernel>(
             } else {
                 0.0
             };
-            out.push(DragPair { j, rhat, c: 3.0 * b.m * K::drag(r, h) / ((a.rho + b.rho) * t_s), s });
+            let geom = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
+            out.push(DragPair { j, rhat, c: geom / t_s, s });
+            state.push(PairState { geom, rho_g: gas.rho, rho_d: dust.rho, c_iso: gas.c_iso });
         }
     }
 }
@@ -549,7 +591,7 @@ mod tests {
         ];
         let s = drag_sums::<Cubic>(&g, &ds, true, &grain, &prm, DragScheme::Linear);
         let mut pairs = Vec::new();
-        drag_pairs::<Cubic>(&g, ds.iter().enumerate().map(|(j, d)| (j as u32, d)), true, &grain, &prm, &mut pairs);
+        drag_pairs::<Cubic>(&g, ds.iter().enumerate().map(|(j, d)| (j as u32, d)), true, &grain, &prm, &mut pairs, &mut Vec::new());
         let mut a = [0.0; 3];
         for p in &pairs {
             let w = crate::vec3::dot(crate::vec3::sub(g.v, ds[p.j as usize].v), p.rhat);

@@ -314,7 +314,9 @@ impl Simulation {
         let mut tick = 0;
         while tick < ticks {
             let next = self.next_step_end(ticks);
+            let t_drift = std::time::Instant::now();
             self.drift_with_substeps((next - tick) as f64 * tau);
+            self.timings.substeps += t_drift.elapsed();
             tick = next;
             self.t = if tick == ticks { t_start + dt } else { t_start + tick as f64 * tau };
             self.rebuild_trees();
@@ -344,7 +346,9 @@ impl Simulation {
                 self.restore_inactive(&saved);
                 let kicked = self.velocity_field();
                 self.store_velocity_field(predicted.clone());
+                let t_drag = std::time::Instant::now();
                 let mut v = self.implicit_drag_pairs(tick, tau)?;
+                self.timings.drag += t_drag.elapsed();
                 for (k, p) in self.phases().enumerate() {
                     for i in 0..p.len() {
                         if !p.active[i] && !p.fixed[i] {
@@ -361,11 +365,15 @@ impl Simulation {
             self.updates += self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
             self.block_substeps += 1;
             if tick < ticks {
+                let t_bins = std::time::Instant::now();
                 self.rebin_active(tick, dt, tau);
                 self.open_steps(tau);
+                self.timings.bins += t_bins.elapsed();
             }
             if self.accrete() {
                 self.fast_forces();
+                // the limiter's next neighbour pass needs trees of the remaining particles
+                self.rebuild_trees();
             }
         }
         for p in self.phases_mut() {

@@ -30,7 +30,7 @@
 
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
-use crate::drag::{DragLaw, DragPair, DragScheme};
+use crate::drag::{DragLaw, DragPair, DragScheme, PairState};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
@@ -49,6 +49,9 @@ pub const PICARD_MAX_ITER: usize = 50;
 pub(super) struct Operator {
     gas: Vec<Vec<Vec<DragPair>>>,
     dust: Vec<Vec<Vec<DragPair>>>,
+    /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
+    gas_state: Vec<Vec<Vec<PairState>>>,
+    dust_state: Vec<Vec<Vec<PairState>>>,
 }
 
 /// `Σ c S r̂` over a particle's pairs: the constant part of the reconstructed drag
@@ -136,14 +139,75 @@ impl Simulation {
     pub(super) fn operator(&self, v_ref: &Field) -> Operator {
         let c_iso = self.gas_c_iso();
         let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
-        let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
+        let mut op = Operator { gas: Vec::new(), dust: Vec::new(), gas_state: Vec::new(), dust_state: Vec::new() };
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (d, dust) in self.dust.iter().zip(&dust_sides) {
-                on_gas.push(loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag));
-                on_dust.push(loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag));
+                let (g, gs) = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
+                let (dd, ds) = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
+                op.gas.push(g);
+                op.gas_state.push(gs);
+                op.dust.push(dd);
+                op.dust_state.push(ds);
             }
         });
-        Operator { gas: on_gas, dust: on_dust }
+        op
+    }
+
+    /// The operator's pair lists are built for active particles only: give every inactive
+    /// particle the reverse of its active partners' pairs (`r̂ → -r̂`, the partner's mass in the
+    /// coefficient), so that the operator stays symmetric and every pair with an active member
+    /// is present on both sides.
+    fn complete_inactive_lists(&self, op: &mut Operator) {
+        let gas = &self.particles;
+        for k in 0..self.dust.len() {
+            let dust = &self.dust[k].particles;
+            for a in 0..gas.len() {
+                if !gas.active[a] {
+                    continue;
+                }
+                for i in 0..op.gas[k][a].len() {
+                    let (p, st) = (op.gas[k][a][i], op.gas_state[k][a][i]);
+                    let j = p.j as usize;
+                    if !dust.active[j] {
+                        let (rp, rs) = p.reversed(&st, a as u32, gas.m[a], dust.m[j]);
+                        op.dust[k][j].push(rp);
+                        op.dust_state[k][j].push(rs);
+                    }
+                }
+            }
+            for j in 0..dust.len() {
+                if !dust.active[j] {
+                    continue;
+                }
+                for i in 0..op.dust[k][j].len() {
+                    let (p, st) = (op.dust[k][j][i], op.dust_state[k][j][i]);
+                    let a = p.j as usize;
+                    if !gas.active[a] {
+                        let (rp, rs) = p.reversed(&st, j as u32, dust.m[j], gas.m[a]);
+                        op.gas[k][a].push(rp);
+                        op.gas_state[k][a].push(rs);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
+    /// search: the pair lists keep their geometry).
+    fn refresh_operator(&self, op: &mut Operator, v_ref: &Field) {
+        for k in 0..self.dust.len() {
+            let grain = &self.dust[k].grain;
+            op.gas[k].par_iter_mut().zip(&op.gas_state[k]).enumerate().for_each(|(a, (pairs, states))| {
+                for (p, st) in pairs.iter_mut().zip(states) {
+                    p.refresh(st, crate::vec3::sub(v_ref[0][a], v_ref[k + 1][p.j as usize]), grain, &self.drag);
+                }
+            });
+            op.dust[k].par_iter_mut().zip(&op.dust_state[k]).enumerate().for_each(|(j, (pairs, states))| {
+                for (p, st) in pairs.iter_mut().zip(states) {
+                    p.refresh(st, crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]), grain, &self.drag);
+                }
+            });
+        }
     }
 
     /// Multiply every pair's coefficient by its individual-step length `Δt_aj` (see the module
@@ -202,13 +266,18 @@ impl Simulation {
         let steps: Steps = self.phases().map(|p| p.fixed.iter().map(|&f| if f { 0.0 } else { 1.0 }).collect()).collect();
         let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
         let mut v_ref = v0.clone();
+        let mut base = self.operator(&v_ref);
+        self.complete_inactive_lists(&mut base);
         let mut op;
         let mut v_new;
         let mut iteration = 0;
         loop {
-            op = self.operator(&v_ref);
+            if iteration > 0 {
+                self.refresh_operator(&mut base, &v_ref);
+            }
+            op = Operator { gas: base.gas.clone(), dust: base.dust.clone(), gas_state: Vec::new(), dust_state: Vec::new() };
             self.scale_by_pair_steps(&mut op, tick, tau);
-            v_new = self.solve_with_operator(&op, &steps, &v0)?;
+            v_new = self.solve_with_operator(&op, &steps, &v0, (iteration > 0).then_some(&v_ref))?;
             iteration += 1;
             if !nonlinear || iteration > PICARD_MAX_ITER {
                 break;
@@ -295,20 +364,17 @@ impl Simulation {
         axpy_steps(p, -1.0, steps, &a)
     }
 
-    fn solve_backward_euler(&self, steps: &Steps, v0: &Field, v_ref: &Field) -> Result<Field, EngineError> {
-        let op = self.operator(v_ref);
-        self.solve_with_operator(&op, steps, v0)
-    }
 
     /// CG for `(I + D M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
-    fn solve_with_operator(&self, op: &Operator, steps: &Steps, v0: &Field) -> Result<Field, EngineError> {
-        let op = op;
-        let mut x = v0.clone();
-        // A v' = b with b = v0 (+ D a_S, the reconstruction's constant part); r = b - A v0
-        let a_drag = self.apply_operator(op, v0);
+    /// With `x0`, CG starts from it (a Picard iteration's previous solution) instead of `v0`.
+    fn solve_with_operator(&self, op: &Operator, steps: &Steps, v0: &Field, x0: Option<&Field>) -> Result<Field, EngineError> {
+        let x0 = x0.unwrap_or(v0);
+        let mut x = x0.clone();
+        // A v' = b with b = v0 (+ D a_S, the reconstruction's constant part);
+        // r = b - A x0 = (v0 - x0) + D (a_drag(x0) + a_S)
+        let a_drag = self.apply_operator(op, x0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
-        let zero: Field = v0.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
-        let mut r = axpy_steps(&zero, 1.0, steps, &forcing);
+        let mut r = axpy_steps(&axpy(v0, -1.0, x0), 1.0, steps, &forcing);
         let scale = weighted_dot(self, steps, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
         let mut rr = weighted_dot(self, steps, &r, &r);
@@ -342,13 +408,15 @@ impl Simulation {
         let v0 = self.velocity_field();
         let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
         let mut v_ref = v0.clone();
-        let mut v_new = self.solve_backward_euler(steps, &v0, &v_ref)?;
+        let mut op = self.operator(&v_ref);
+        let mut v_new = self.solve_with_operator(&op, steps, &v0, None)?;
         if nonlinear {
             for _ in 0..PICARD_MAX_ITER {
                 let change = axpy(&v_new, -1.0, &v_ref);
                 let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
                 v_ref = v_new;
-                v_new = self.solve_backward_euler(steps, &v0, &v_ref)?;
+                self.refresh_operator(&mut op, &v_ref);
+                v_new = self.solve_with_operator(&op, steps, &v0, Some(&v_ref))?;
                 if converged {
                     break;
                 }

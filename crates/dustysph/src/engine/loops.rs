@@ -5,7 +5,7 @@
 use super::EngineError;
 use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
-use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain};
+use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain, PairState};
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::gravity::SofteningTable;
 use crate::kernel::Kernel;
@@ -349,12 +349,14 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     domain: &Domain,
     grain: &Grain,
     prm: &DragParams,
-) -> Vec<Vec<DragPair>> {
-    over_drag_partners::<K, _>(targets, sources, domain, Vec::new(), |a, partners| {
-        let mut pairs = Vec::new();
-        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs);
-        pairs
+) -> (Vec<Vec<DragPair>>, Vec<Vec<PairState>>) {
+    over_drag_partners::<K, _>(targets, sources, domain, (Vec::new(), Vec::new()), |a, partners| {
+        let (mut pairs, mut state) = (Vec::new(), Vec::new());
+        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state);
+        (pairs, state)
     })
+    .into_iter()
+    .unzip()
 }
 
 /// The time-step limiter's neighbour pass (Saitoh & Makino 2009) from the particles `t` (tree

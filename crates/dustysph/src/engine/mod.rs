@@ -112,6 +112,10 @@ pub struct LoopTimings {
     pub drag: Duration,
     /// Self-gravity tree walks.
     pub gravity: Duration,
+    /// Drifts with the point masses' substeps.
+    pub substeps: Duration,
+    /// Block-step bookkeeping: new bins, limiter and wake-up.
+    pub bins: Duration,
     /// Number of density evaluations timed.
     pub evaluations: u64,
 }
@@ -357,7 +361,13 @@ fn first_non_finite(p: &Particles) -> Option<(u64, &'static str)> {
 
 impl Simulation {
     /// Set up from initial conditions and compute the forces at t = 0.
-    pub fn new(cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+    pub fn new(mut cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+        // the setup's star joins the configuration (and so the snapshots' /Parameters)
+        cfg.sinks.extend(ic.sinks.iter().cloned());
+        if let Some((m, r_acc)) = ic.external {
+            cfg.gravity.external_mass = m;
+            cfg.gravity.external_accretion_radius = r_acc;
+        }
         let grains = cfg.grains();
         if ic.dust.len() != grains.len() {
             return Err(EngineError::Setup(format!(
@@ -508,7 +518,9 @@ impl Simulation {
         for p in self.phases_mut() {
             kick_slow(p, 0.5 * dt, false);
         }
+        let t_drift = Instant::now();
         self.drift_with_substeps(dt);
+        self.timings.substeps += t_drift.elapsed();
         kick_slow(&mut self.particles, 0.5 * dt, false);
         if evolve_u {
             let p = &mut self.particles;

@@ -5,6 +5,7 @@
 //! To add one: a file here with `defaults` and `build`, and one entry in [`REGISTRY`].
 
 pub mod collapse;
+pub mod disc;
 pub mod dustybox;
 pub mod dustyshock;
 pub mod dustywave;
@@ -16,7 +17,7 @@ pub mod sod;
 pub mod steady_shock;
 pub mod uniform;
 
-use crate::config::{Config, ConfigError, SetupName};
+use crate::config::{Config, ConfigError, SetupName, SinkConfig};
 use crate::domain::{Domain, FlowBoundary};
 use crate::particles::Particles;
 
@@ -31,6 +32,11 @@ pub struct InitialConditions {
     pub domain: Domain,
     /// Inflow and outflow planes, for steady flows (none: boundary particles stay boundary).
     pub flow: Option<FlowBoundary>,
+    /// Sinks the setup places (the disc's star), added after any `[[sinks]]` of the config.
+    pub sinks: Vec<SinkConfig>,
+    /// A fixed point mass at the origin the setup asks for instead of a sink: (mass, accretion
+    /// radius); it sets `gravity.external_mass` and `gravity.external_accretion_radius`.
+    pub external: Option<(f64, f64)>,
 }
 
 /// One registered setup.
@@ -48,7 +54,14 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 11] = [
+pub const REGISTRY: [SetupEntry; 12] = [
+    SetupEntry {
+        name: SetupName::Disc,
+        key: "disc",
+        summary: "the science case: dusty protoplanetary disc around a 1 Msun star (2 x 12,500 particles, 1e4 yr)",
+        defaults: disc::defaults,
+        build: disc::build,
+    },
     SetupEntry {
         name: SetupName::Sod,
         key: "sod",

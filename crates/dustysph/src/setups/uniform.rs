@@ -62,5 +62,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         dust: Vec::new(),
         domain: Domain::periodic([-0.5 * l; 3], [0.5 * l; 3]),
         flow: None,
+        sinks: Vec::new(),
+        external: None,
     })
 }
