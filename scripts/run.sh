@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Build dustysph and run the default job (the built-in science case; for now the Sod tube)
+# Build dustysph and run the default job (the built-in science case: the dusty disc)
 # into ./output. Extra arguments go to `dustysph run`, e.g. `scripts/run.sh sedov --threads 2`.
 set -euo pipefail
 cd "$(dirname "$0")/.."

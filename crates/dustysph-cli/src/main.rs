@@ -19,7 +19,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a built-in setup or a TOML file (default: the science case, for now `sod`).
+    /// Run a built-in setup or a TOML file (default: the science case, `disc`).
     Run {
         /// A built-in setup name (see `dustysph setups`) or a FILE.toml.
         target: Option<String>,
@@ -40,7 +40,7 @@ enum Command {
     Setups,
     /// Print the fully resolved, annotated configuration of a setup or a TOML file.
     Params {
-        /// A built-in setup name or a FILE.toml (default: sod).
+        /// A built-in setup name or a FILE.toml (default: disc).
         target: Option<String>,
         /// Override a config key, as for `run`.
         #[arg(long = "set", value_name = "KEY=VALUE")]
@@ -168,7 +168,7 @@ fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
             value: v.to_string(),
             message: m,
         })?,
-        None => SetupName::Sod,
+        None => SetupName::Disc,
     };
     let mut cfg = setups::default_config(name);
     cfg.apply_table(&table)?;

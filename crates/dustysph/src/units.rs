@@ -231,8 +231,24 @@ pub fn parse_unit_expr(expr: &str, c: &Constants) -> Result<(f64, Dim), String> 
 
 /// Parse `"<number> <unit>"` (or a bare number, meaning code units) into code units, checking that
 /// the unit has dimension `want`.
+/// Times may also be given in orbits at a radius, `"10 orbits @ 100 au"`: the Keplerian period
+/// `2π sqrt(R³/(G M))` about one code mass (the default 1 Msun star), N times.
 pub fn parse_quantity(text: &str, want: Dim, units: &UnitSystem) -> Result<f64, String> {
     let text = text.trim();
+    if want == Dim::TIME {
+        if let Some((count, radius)) = text.split_once('@') {
+            let count = count.trim();
+            let n_text = count.strip_suffix("orbits").or_else(|| count.strip_suffix("orbit")).ok_or_else(|| {
+                format!("`{text}`: expected \"N orbits @ RADIUS\", e.g. \"10 orbits @ 100 au\"")
+            })?;
+            let n: f64 = n_text.trim().parse().map_err(|_| format!("`{text}` does not start with a number of orbits"))?;
+            let r = parse_quantity(radius, Dim::LENGTH, units)?;
+            if !(r > 0.0) {
+                return Err(format!("`{text}`: the radius must be > 0"));
+            }
+            return Ok(n * 2.0 * std::f64::consts::PI * (r * r * r).sqrt());
+        }
+    }
     let split = text.find(|ch: char| ch.is_whitespace()).unwrap_or(text.len());
     let (num, unit) = text.split_at(split);
     let value: f64 = num.parse().map_err(|_| format!("`{text}` does not start with a number"))?;
@@ -269,6 +285,12 @@ mod tests {
         let back = rho * u.umass / u.udist.powi(3);
         assert!((back / 2.4 - 1.0).abs() < 1e-12);
         assert_eq!(parse_quantity("0.25", Dim::TIME, &u).unwrap(), 0.25);
+        // one orbit at 1 au is one year (G M = 1 in code units); ten at 100 au are 1e4 yr
+        let orbit = parse_quantity("1 orbit @ 1 au", Dim::TIME, &u).unwrap();
+        assert!((orbit - 2.0 * std::f64::consts::PI).abs() < 1e-12);
+        let ten = parse_quantity("10 orbits @ 100 au", Dim::TIME, &u).unwrap();
+        assert!((ten / one_year - 1e4).abs() < 30.0, "{}", ten / one_year);
+        assert!(parse_quantity("10 turns @ 100 au", Dim::TIME, &u).is_err());
         assert!(parse_quantity("3 au", Dim::TIME, &u).unwrap_err().contains("length"));
         assert!(parse_quantity("3 parsnips", Dim::LENGTH, &u).is_err());
         let v = parse_quantity("1 km/s", Dim::VELOCITY, &u).unwrap();

@@ -1,0 +1,116 @@
+//! The science-case disc: equilibrium of the gas disc, and the dust's radial drift against the
+//! Nakagawa–Sekiya–Hayashi solution (PHYSICS.md §8.5).
+mod common;
+use common::*;
+use dustysph::config::SetupName;
+use dustysph::setups::disc::DiscModel;
+use dustysph::Particles;
+
+/// Mass and rms height of the particles in each annulus `[edges[k], edges[k+1])`.
+fn annuli(p: &Particles, edges: &[f64]) -> Vec<(f64, f64)> {
+    let mut out = vec![(0.0, 0.0, 0usize); edges.len() - 1];
+    for i in 0..p.len() {
+        let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
+        if let Some(k) = (0..edges.len() - 1).find(|&k| r >= edges[k] && r < edges[k + 1]) {
+            out[k].0 += p.m[i];
+            out[k].1 += p.x[i][2].powi(2);
+            out[k].2 += 1;
+        }
+    }
+    out.into_iter().map(|(m, z2, n)| (m, (z2 / n.max(1) as f64).sqrt())).collect()
+}
+
+/// Gas only, 3000 particles, two orbits at 100 au (2000 yr, 63 at the inner edge): a study of
+/// how the annuli's mass and thickness change (`DISC_N`, `DISC_ORBITS` to vary it).
+#[test]
+#[ignore]
+fn gas_disc_equilibrium_study() {
+    let n: usize = std::env::var("DISC_N").ok().and_then(|s| s.parse().ok()).unwrap_or(3000);
+    let ng = format!("setup.n_gas={n}");
+    let sets = [ng.as_str(), "setup.n_dust=0", "dust.species=[]"];
+    let cfg = config(SetupName::Disc, &sets);
+    let mut sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let edges = [20.0, 30.0, 45.0, 65.0, 90.0];
+    let before = annuli(&sim.particles, &edges);
+    let t_orbit = 2.0 * std::f64::consts::PI * 1000.0; // 100 au
+    for orbit in 1..=std::env::var("DISC_ORBITS").ok().and_then(|s| s.parse().ok()).unwrap_or(2) {
+        run_to(&mut sim, orbit as f64 * t_orbit);
+        let after = annuli(&sim.particles, &edges);
+        for k in 0..before.len() {
+            let r = 0.5 * (edges[k] + edges[k + 1]);
+            eprintln!(
+                "orbit {orbit}: R = [{}, {}): mass {:.4e} -> {:.4e} ({:+.2}%), rms z {:.3} -> {:.3} ({:+.2}%; H = {:.3})",
+                edges[k], edges[k + 1], before[k].0, after[k].0, 100.0 * (after[k].0 / before[k].0 - 1.0),
+                before[k].1, after[k].1, 100.0 * (after[k].1 / before[k].1 - 1.0), model.scale_height(r)
+            );
+        }
+    }
+    eprintln!("accreted {} particles; {} updates", 3000 - sim.particles.len(), sim.updates);
+}
+
+#[test]
+#[ignore]
+fn vertical_force_balance_study() {
+    let n: usize = std::env::var("DISC_N").ok().and_then(|s| s.parse().ok()).unwrap_or(3000);
+    let ng = format!("setup.n_gas={n}");
+    let cfg = config(SetupName::Disc, &[ng.as_str(), "setup.n_dust=0", "dust.species=[]"]);
+    let sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let p = &sim.particles;
+    let mut bins = vec![(0.0, 0.0, 0usize); 6];
+    let mut hh = (0.0, 0usize);
+    for i in 0..p.len() {
+        let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
+        if !(20.0..45.0).contains(&r) {
+            continue;
+        }
+        let h = model.scale_height(r);
+        let zeta = p.x[i][2] / h;
+        let k = ((zeta.abs() / 0.5) as usize).min(5);
+        let g = model.omega(r).powi(2) * p.x[i][2];
+        bins[k].0 += p.a[i][2] / g;
+        bins[k].1 += p.a_ext[i][2] / g;
+        bins[k].2 += 1;
+        hh.0 += p.h[i] / h;
+        hh.1 += 1;
+    }
+    eprintln!("mean h/H = {:.2}", hh.0 / hh.1 as f64);
+    for (k, (a, e, n)) in bins.iter().enumerate() {
+        eprintln!("|z|/H in [{:.1},{:.1}): slow a_z / (Ω² z) = {:+.3}, star a_z / (Ω² z) = {:+.3} ({n})", 0.5 * k as f64, 0.5 * (k + 1) as f64, a / *n as f64, e / *n as f64);
+    }
+}
+
+#[test]
+#[ignore]
+fn radial_force_balance_study() {
+    let cfg = config(SetupName::Disc, &["setup.n_gas=12500", "setup.n_dust=0", "dust.species=[]"]);
+    let sim = simulation(&cfg);
+    let p = &sim.particles;
+    let model = DiscModel::from_config(&cfg);
+    for (a, b) in [(20.0, 30.0), (45.0, 65.0)] {
+        let (mut s, mut s2, mut n, mut pz, mut pz2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..p.len() {
+            let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
+            if !(a..b).contains(&r) {
+                continue;
+            }
+            let (c, sn) = (p.x[i][0] / r, p.x[i][1] / r);
+            let v_phi = -p.v[i][0] * sn + p.v[i][1] * c;
+            let a_r = (p.a[i][0] + p.a_ext[i][0]) * c + (p.a[i][1] + p.a_ext[i][1]) * sn;
+            let cent = v_phi * v_phi / r;
+            let res = (a_r + cent) / cent; // 0 in balance
+            s += res;
+            s2 += res * res;
+            let gz = model.omega(r).powi(2) * model.scale_height(r);
+            let rz = (p.a[i][2] + p.a_ext[i][2]) / gz; // net vertical force in units of Ω² H
+            pz += rz;
+            pz2 += rz * rz;
+            n += 1.0;
+        }
+        eprintln!(
+            "R in [{a}, {b}): radial residual mean {:.2e} rms {:.2e} (of v_phi^2/R; (c_s/v_K)^2 = {:.2e}); vertical net mean {:.3} rms {:.3} (of Ω² H)",
+            s / n, (s2 / n).sqrt(), (model.scale_height(0.5 * (a + b)) / (0.5 * (a + b))).powi(2), pz / n, (pz2 / n).sqrt()
+        );
+    }
+}
