@@ -20,6 +20,63 @@ fn annuli(p: &Particles, edges: &[f64]) -> Vec<(f64, f64)> {
     out.into_iter().map(|(m, z2, n)| (m, (z2 / n.max(1) as f64).sqrt())).collect()
 }
 
+/// Thickness growth `rms z(t)/rms z(0) - 1` and mass change of the annuli after one orbit at
+/// 100 au, gas only, with `n` particles.
+fn one_orbit(n: usize, edges: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let ng = format!("setup.n_gas={n}");
+    let cfg = config(SetupName::Disc, &[ng.as_str(), "setup.n_dust=0", "dust.species=[]"]);
+    let mut sim = simulation(&cfg);
+    let before = annuli(&sim.particles, edges);
+    run_to(&mut sim, 2.0 * std::f64::consts::PI * 1000.0);
+    let after = annuli(&sim.particles, edges);
+    let growth = before.iter().zip(&after).map(|(b, a)| a.1 / b.1 - 1.0).collect();
+    let mass = before.iter().zip(&after).map(|(b, a)| a.0 / b.0 - 1.0).collect();
+    (growth, mass)
+}
+
+/// The disc starts in force balance, annulus by annulus, against the same particles' SPH
+/// forces (12,500 gas particles, as the default run): the mean radial residual
+/// `a_R + v_φ²/R` against the pressure term `(p + q + 3/2) c_s²/R` that the rotation curve
+/// corrects for, and the vertical residual `Σ z a_z / Σ z² Ω²` (0 in hydrostatic balance, -1
+/// without pressure). Measured: radial +0.08 / +0.15 / +0.04 of the pressure term in the annuli
+/// 30–45 / 45–65 / 65–90 au (without the correction the residual is +1, with a factor 2 in it
+/// ±0.5); vertical -0.13 / -0.14 / -0.13 (the SPH density of a Gaussian smoothed over h ≈ 0.6–1
+/// H is flatter at the midplane: slightly under-supported). Over the first orbit at 100 au the
+/// per-particle force error of the unrelaxed placement (rms ≈ c_s²/h, as large as Ω²H) turns
+/// into velocity dispersions of 0.3–0.7 c_s and the annuli thicken by 15–25% with global and
+/// individual steps alike, more at higher resolution (`gas_disc_equilibrium_study`): the disc
+/// needs a relaxed start, which is not done yet.
+#[test]
+fn gas_disc_starts_in_force_balance() {
+    let cfg = config(SetupName::Disc, &["setup.n_gas=12500", "setup.n_dust=0", "dust.species=[]"]);
+    let sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let p = &sim.particles;
+    for (a, b) in [(30.0, 45.0), (45.0, 65.0), (65.0, 90.0)] {
+        let (mut rad, mut press, mut za, mut zg, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..p.len() {
+            let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
+            if !(a..b).contains(&r) {
+                continue;
+            }
+            let (c, s) = (p.x[i][0] / r, p.x[i][1] / r);
+            let v_phi = -p.v[i][0] * s + p.v[i][1] * c;
+            let a_r = (p.a[i][0] + p.a_ext[i][0]) * c + (p.a[i][1] + p.a_ext[i][1]) * s;
+            let cs = model.sound_speed(r);
+            rad += a_r + v_phi * v_phi / r;
+            press += (model.p + 1.5 + model.q) * cs * cs / r;
+            let z = p.x[i][2];
+            za += z * (p.a[i][2] + p.a_ext[i][2]);
+            zg += z * z * model.omega(r).powi(2);
+            n += 1.0;
+        }
+        let (radial, vertical) = (rad / press, za / zg);
+        eprintln!("R in [{a}, {b}): {n} particles, radial residual / pressure term {radial:+.3}, vertical residual {vertical:+.3}");
+        assert!(radial.abs() < 0.3, "radial balance off by {radial} of the pressure term");
+        assert!(vertical.abs() < 0.3, "vertical balance off by {vertical} of gravity");
+    }
+}
+
 /// Gas only, 3000 particles, two orbits at 100 au (2000 yr, 63 at the inner edge): a study of
 /// how the annuli's mass and thickness change (`DISC_N`, `DISC_ORBITS` to vary it).
 #[test]
