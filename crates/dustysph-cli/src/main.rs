@@ -190,6 +190,9 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
         rayon::current_num_threads()
     );
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
+    if let Some((before, after)) = sim.relaxation {
+        println!("relaxed the initial gas: median residual force {before:.3} -> {after:.3} (units of c_s^2/h)");
+    }
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1000);
         b.set_style(

@@ -761,6 +761,10 @@ config_section! {
         star: StarKind = StarKind::Sink, "", Dim::NONE, Range::ANY;
         /// (disc) accretion radius of the star; unset: setup.R_in (as Phantom does).
         accretion_radius: Option<f64> = None, "code length", Dim::LENGTH, Range::ge(0.0);
+        /// (disc) iterations of the relaxation of the gas toward force balance before the run
+        /// (particles shifted in height and azimuth along their residual force, so that the
+        /// radial mass profile is kept exactly; 0: none).
+        relax_iterations: usize = 0, "", Dim::NONE, Range::within(0.0, 10000.0);
         /// (disc) initial dust velocities: keplerian (the original study) or nsh (Nakagawa,
         /// Sekiya & Hayashi 1986 drift equilibrium of dust and gas).
         dust_velocity: DustVelocity = DustVelocity::Keplerian, "", Dim::NONE, Range::ANY;

@@ -72,8 +72,41 @@ fn gas_disc_starts_in_force_balance() {
         }
         let (radial, vertical) = (rad / press, za / zg);
         eprintln!("R in [{a}, {b}): {n} particles, radial residual / pressure term {radial:+.3}, vertical residual {vertical:+.3}");
-        assert!(radial.abs() < 0.3, "radial balance off by {radial} of the pressure term");
-        assert!(vertical.abs() < 0.3, "vertical balance off by {vertical} of gravity");
+        assert!(radial.abs() < 0.2, "radial balance off by {radial} of the pressure term");
+        assert!(vertical.abs() < 0.03, "vertical balance off by {vertical} of gravity");
+    }
+    let (before, after) = sim.relaxation.expect("the disc relaxes by default");
+    assert!(after < 0.1 * before, "relaxation: median residual {before} -> {after}");
+}
+
+/// The gas disc over two orbits at 100 au (63 at the inner edge) with the quadratic viscosity
+/// term β = 2 (6000 particles, relaxed): a study, not yet an acceptance test. Measured: β = 2
+/// damps the SPH particle noise of the shear flow (vertical dispersion 0.15 c_s, thickness
+/// within 2% of H after one orbit at 8000 particles), but at this resolution its viscosity
+/// (∝ β h² |∇v|, α_SS of order β (h/H)²) drains the inner disc into the star: the 30–45 au
+/// annulus loses 17.5% of its mass in two orbits (+0.10 H thicker). With the original code's
+/// β = 0 (the default) the noise is not damped: vertical velocity dispersions reach
+/// 0.5–0.7 c_s within one orbit and the annuli thicken by 10–25% per orbit, with global and
+/// individual steps alike and more at higher resolution (8000 particles, one orbit: β = 0
+/// +22/+17/+8%, β = 2 +2/+2/-1%, α = 0.5 with β = 0 +5/+6/+1% in 30–45/45–65/65–90 au).
+/// Neither the time step (C_cour 0.1, C_ext 0.005), the star (sink or potential), self-gravity
+/// nor the viscosity form changes this. The next step is a disc viscosity that acts on all
+/// pairs with a chosen α_SS (Lodato & Price 2010) or a Cullen–Dehnen switch.
+#[test]
+#[ignore]
+fn gas_disc_two_orbits_with_beta_2_study() {
+    let sets = ["setup.n_gas=6000", "setup.n_dust=0", "dust.species=[]", "viscosity.beta=2.0"];
+    let cfg = config(SetupName::Disc, &sets);
+    let mut sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let edges = [30.0, 45.0, 65.0];
+    let before = annuli(&sim.particles, &edges);
+    run_to(&mut sim, 2.0 * 2.0 * std::f64::consts::PI * 1000.0);
+    let after = annuli(&sim.particles, &edges);
+    for k in 0..before.len() {
+        let h = model.scale_height(0.5 * (edges[k] + edges[k + 1]));
+        let (dm, dz) = (after[k].0 / before[k].0 - 1.0, (after[k].1 - before[k].1) / h);
+        eprintln!("R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)", edges[k], edges[k + 1], sim.updates);
     }
 }
 

@@ -33,6 +33,7 @@ mod exponential;
 mod gravity;
 mod implicit;
 mod loops;
+mod relax;
 mod splitting;
 
 use crate::config::{AnalyticForm, Config, DragIntegration};
@@ -213,6 +214,9 @@ pub struct Simulation {
     pub updates: u64,
     /// Step ends (force evaluations of some particles) of individual block steps so far.
     pub block_substeps: u64,
+    /// The median residual acceleration (units of c_s²/h) at the first and last iteration of
+    /// the relaxation of the initial gas, if there was one.
+    pub relaxation: Option<(f64, f64)>,
     softening_table: SofteningTable,
     /// Largest orbital frequency about a point mass at the last fast-force evaluation [1/time].
     omega_max: f64,
@@ -417,6 +421,7 @@ impl Simulation {
             substeps: 0,
             updates: 0,
             block_substeps: 0,
+            relaxation: None,
             softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
             omega_max: 0.0,
             a_grav: Vec::new(),
@@ -435,6 +440,9 @@ impl Simulation {
         }
         sim.fast_forces();
         sim.derivatives(None)?;
+        if let Some(eq) = &ic.equilibrium {
+            sim.relaxation = Some(sim.relax(eq)?);
+        }
         sim.check_fixed_step()?;
         if sim.cfg.timestep.individual {
             sim.dt_next = sim.next_block_length();

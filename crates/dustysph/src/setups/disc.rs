@@ -48,6 +48,7 @@ pub fn defaults(cfg: &mut Config) {
     s.M_star = 1.0;
     s.dust_to_gas = 0.01;
     s.lattice = Lattice::Cubic;
+    s.relax_iterations = 50;
     cfg.eos.r#type = EosKind::LocallyIsothermal;
     cfg.eos.r0 = 100.0 * au;
     cfg.eos.q = 0.375;
@@ -208,6 +209,30 @@ impl DiscModel {
     }
 }
 
+/// The disc's rotating equilibrium, for the relaxation of the initial gas distribution.
+#[derive(Clone, Copy, Debug)]
+pub struct Equilibrium {
+    /// The disc model.
+    pub model: DiscModel,
+    /// Whether the rotation includes the disc's own gravity.
+    pub self_gravity: bool,
+    /// Relaxation iterations (`setup.relax_iterations`).
+    pub iterations: usize,
+}
+
+impl Equilibrium {
+    /// The equilibrium gas velocity at x (pure rotation).
+    pub fn velocity(&self, x: [f64; 3]) -> [f64; 3] {
+        let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
+        cylindrical_velocity(x, 0.0, self.model.gas_v_phi(r, x[2], self.self_gravity))
+    }
+
+    /// The gas isothermal sound speed at x.
+    pub fn sound_speed(&self, x: [f64; 3]) -> f64 {
+        self.model.sound_speed((x[0] * x[0] + x[1] * x[1]).sqrt())
+    }
+}
+
 /// Drift velocities `(v_R,d, v_φ,d - v_K, v_R,g, v_φ,g - v_K)` of the steady NSH solution
 /// with back-reaction and no viscous inflow (PHYSICS.md §8.5) for Stokes number `st`,
 /// dust-to-gas ratio `d`, pressure parameter `eta` and Keplerian speed `v_k`.
@@ -322,7 +347,9 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         StarKind::Potential => (Vec::new(), Some((s.M_star, r_acc))),
     };
     let l = 2.0 * s.R_out;
-    Ok(InitialConditions { particles: gas, dust, domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks, external })
+    let equilibrium =
+        (s.relax_iterations > 0).then_some(Equilibrium { model, self_gravity: sg, iterations: s.relax_iterations });
+    Ok(InitialConditions { particles: gas, dust, domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks, external, equilibrium })
 }
 
 #[cfg(test)]

@@ -94,5 +94,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         }
     }
     let l = 2.0 * s.R_out;
-    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks: Vec::new(), external: None })
+    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks: Vec::new(), external: None, equilibrium: None })
 }

@@ -37,6 +37,8 @@ pub struct InitialConditions {
     /// A fixed point mass at the origin the setup asks for instead of a sink: (mass, accretion
     /// radius); it sets `gravity.external_mass` and `gravity.external_accretion_radius`.
     pub external: Option<(f64, f64)>,
+    /// The rotating equilibrium the gas is relaxed into before the run (the disc).
+    pub equilibrium: Option<disc::Equilibrium>,
 }
 
 /// One registered setup.

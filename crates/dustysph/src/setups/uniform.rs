@@ -64,5 +64,6 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         flow: None,
         sinks: Vec::new(),
         external: None,
+        equilibrium: None,
     })
 }
