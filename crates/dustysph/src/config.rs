@@ -347,6 +347,8 @@ pub enum SetupName {
     Plummer,
     /// The dusty protoplanetary disc of the science case.
     Disc,
+    /// Dust settling in a vertical disc column (Price & Laibe 2015).
+    Dustsettle,
 }
 
 enum_config_value!(
@@ -379,7 +381,8 @@ enum_config_value!(
         SetupName::Evrard,
         SetupName::Kepler,
         SetupName::Plummer,
-        SetupName::Disc
+        SetupName::Disc,
+        SetupName::Dustsettle
     ]
 );
 enum_config_value!(
@@ -892,6 +895,9 @@ config_section! {
         external_mass: f64 = 0.0, "code mass", Dim::MASS, Range::ge(0.0);
         /// Particles closer than this to the external point mass are removed (0: none).
         external_accretion_radius: f64 = 0.0, "code length", Dim::LENGTH, Range::ge(0.0);
+        /// With a value > 0, the external mass pulls only along y, as on a column of gas at this
+        /// distance from the star: a_y = -G M y / (R0² + y²)^{3/2} (the dust-settling test).
+        external_column_radius: f64 = 0.0, "code length", Dim::LENGTH, Range::ge(0.0);
     }
 }
 

@@ -74,6 +74,13 @@ pub const OVERDAMPED_WARNING: f64 = 0.1;
 /// Warn (on standard error, also with --quiet) about dust species whose drag is over-damped at
 /// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a).
 pub fn report_resolution(sim: &Simulation) {
+    if sim.h_capped > 0 {
+        eprintln!(
+            "warning: t = {}: {} particles have fewer neighbours than the h-rho relation asks for within one periodic box \
+             length; their h is capped at that limit (tenuous gas; enlarge the periodic box to resolve it)",
+            sim.t, sim.h_capped
+        );
+    }
     let fractions = sim.overdamped_fraction();
     if !fractions.is_empty() {
         let list: Vec<String> =

@@ -96,7 +96,12 @@ pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tr
     Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, bucket, group)
 }
 
-/// Density loop: h, ρ, Ω of every particle of one phase, over neighbours of that phase.
+/// Marks a density result whose h was capped at the limit.
+const CAPPED: u32 = u32::MAX;
+
+/// Density loop: h, ρ, Ω of every particle of one phase, over neighbours of that phase. With
+/// `cap_live` (a periodic box sets the limit) a live particle that would need h beyond the
+/// limit keeps h at it, like a boundary particle; returns how many live particles were capped.
 pub(super) fn density_pass<K: Kernel>(
     p: &mut Particles,
     tree: &mut Tree,
@@ -104,7 +109,8 @@ pub(super) fn density_pass<K: Kernel>(
     h_limit: f64,
     hfact: f64,
     tolh: f64,
-) -> Result<(), EngineError> {
+    cap_live: bool,
+) -> Result<usize, EngineError> {
     let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; p.len()];
     {
         let p = &*p;
@@ -146,8 +152,11 @@ pub(super) fn density_pass<K: Kernel>(
                                 // a boundary particle short of neighbours even at the limit
                                 // (a reservoir's far edge) keeps h at the limit: only live
                                 // particles must resolve their h-ρ relation
-                                Err(DensityError::NeedsLargerSearch(_)) if p.fixed[a] && h_search >= h_limit => {
+                                Err(DensityError::NeedsLargerSearch(_))
+                                    if (p.fixed[a] || cap_live) && h_search >= h_limit =>
+                                {
                                     chunk[k] = density_at_h::<K>(p.x[a], h_limit, pos, masses);
+                                    chunk[k].neighbours = CAPPED;
                                 }
                                 Err(DensityError::NeedsLargerSearch(h)) => {
                                     if need.is_none_or(|(_, hn)| h > hn) {
@@ -172,16 +181,18 @@ pub(super) fn density_pass<K: Kernel>(
             return Err(e);
         }
     }
+    let mut capped = 0;
     for (i, r) in out.iter().enumerate() {
         if p.active[i] {
             p.h[i] = r.h;
             p.rho[i] = r.rho;
             p.omega[i] = r.omega;
+            capped += usize::from(r.neighbours == CAPPED && !p.fixed[i]);
         }
     }
     // the tree's h_max must bound the new h for the force searches
     tree.refresh_h_max(&p.h);
-    Ok(())
+    Ok(capped)
 }
 
 /// Hydro force loop over the gas: acceleration, du/dt and signal speed of every particle.

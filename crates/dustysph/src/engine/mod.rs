@@ -76,7 +76,7 @@ pub enum EngineError {
         id: u64,
         /// The h it needed.
         h: f64,
-        /// The largest h allowed (half the smallest periodic box side / kernel support).
+        /// The largest h allowed (the smallest periodic box side / kernel support).
         h_limit: f64,
     },
     /// The initial conditions do not match the configuration.
@@ -91,7 +91,7 @@ impl fmt::Display for EngineError {
             }
             EngineError::SmoothingLength { id, h, h_limit } => write!(
                 f,
-                "particle {id} needs h = {h:.4e} but at most {h_limit:.4e} is allowed (too few neighbours, or the periodic box is smaller than two kernel radii)"
+                "particle {id} needs h = {h:.4e} but at most {h_limit:.4e} is allowed (too few neighbours, or the periodic box is smaller than one kernel radius)"
             ),
             EngineError::Setup(m) => write!(f, "{m}"),
         }
@@ -214,6 +214,9 @@ pub struct Simulation {
     pub updates: u64,
     /// Step ends (force evaluations of some particles) of individual block steps so far.
     pub block_substeps: u64,
+    /// Live particles whose h was capped at the periodic box's limit at the last density
+    /// evaluation (too few neighbours within one box length: tenuous gas).
+    pub h_capped: usize,
     /// The median residual acceleration (units of c_s²/h) at the first and last iteration of
     /// the relaxation of the initial gas, if there was one.
     pub relaxation: Option<(f64, f64)>,
@@ -422,6 +425,7 @@ impl Simulation {
             updates: 0,
             block_substeps: 0,
             relaxation: None,
+            h_capped: 0,
             softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
             omega_max: 0.0,
             a_grav: Vec::new(),
@@ -463,7 +467,8 @@ impl Simulation {
     /// The tree gravity and point masses assume open boundaries: refuse periodic boxes.
     fn check_gravity_domain(&self) -> Result<(), EngineError> {
         let periodic = self.domain.min_periodic_size().is_finite();
-        if periodic && (self.gravity.is_some() || self.has_point_masses()) {
+        let point_mass = !self.sinks.is_empty() || (self.cfg.gravity.external_mass > 0.0 && self.column().is_none());
+        if periodic && (self.gravity.is_some() || point_mass) {
             return Err(EngineError::Setup(format!(
                 "gravity.self_gravity, [[sinks]] and gravity.external_mass need open boundaries, but setup `{}` \
                  has a periodic box (Ewald summation is not implemented)",
@@ -492,7 +497,10 @@ impl Simulation {
         let support = self.cfg.sph.kernel.support();
         let periodic = self.domain.min_periodic_size();
         if periodic.is_finite() {
-            0.5 * periodic / support * (1.0 - 1e-12)
+            // the neighbour search tries the images -L, 0, +L of every periodic dimension, which
+            // holds every image within one box length: kernels up to that radius are summed
+            // exactly (a pair may then interact through two images)
+            periodic / support * (1.0 - 1e-12)
         } else {
             let (lo, hi) = bounding_box(&self.particles.x);
             let diag = ((0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>()).sqrt();
@@ -716,10 +724,12 @@ impl Simulation {
         let h_limit = self.h_limit();
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
         crate::with_kernel!(self.cfg.sph.kernel, K => {
-            loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh)?;
+            let cap = domain.min_periodic_size().is_finite();
+            let mut capped = loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh, cap)?;
             for d in &mut self.dust {
-                loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh)?;
+                capped += loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh, cap)?;
             }
+            self.h_capped = capped;
         });
         if self.cfg.dust.reconstruct && self.has_drag() {
             crate::with_kernel!(self.cfg.sph.kernel, K => {

@@ -21,6 +21,23 @@ use rayon::prelude::*;
 /// chunk totals does not depend on the thread count).
 const CHUNK: usize = 1024;
 
+/// The vertical pull of a star of mass `m` on a column of gas at distance `r0` (along y).
+#[derive(Clone, Copy)]
+pub(super) struct Column {
+    m: f64,
+    r0: f64,
+}
+
+impl Column {
+    /// Acceleration along y, potential, and the vertical oscillation frequency.
+    #[inline]
+    fn field(&self, y: f64) -> (f64, f64, f64) {
+        let d2 = self.r0 * self.r0 + y * y;
+        let inv = 1.0 / d2.sqrt();
+        (-self.m * y * inv * inv * inv, -self.m * inv, (self.m / (self.r0 * self.r0 * self.r0)).sqrt())
+    }
+}
+
 /// A point mass acting on particles: position, mass, softening radius.
 #[derive(Clone, Copy)]
 struct PointMass {
@@ -34,6 +51,7 @@ struct PointMass {
 #[inline]
 fn particle_field(
     pm: &[PointMass],
+    column: Option<Column>,
     table: &crate::gravity::SofteningTable,
     x: Vec3,
     m: f64,
@@ -53,6 +71,11 @@ fn particle_field(
             }
         }
         *w_max = w_max.max(orbital_frequency(1.0, q.m, r2, q.softening));
+    }
+    if let Some(c) = column {
+        let (ay, _, w) = c.field(x[1]);
+        a[1] += ay;
+        *w_max = w_max.max(w);
     }
     a
 }
@@ -76,15 +99,22 @@ impl Simulation {
         !self.sinks.is_empty() || self.cfg.gravity.external_mass > 0.0
     }
 
-    /// Sinks and the external mass (last) as point masses.
+    /// Sinks and the external mass (last) as point masses (the external mass only when it is a
+    /// point mass, not a column field).
     fn point_masses(&self) -> Vec<PointMass> {
         let mut pm: Vec<PointMass> = (0..self.sinks.len())
             .map(|s| PointMass { x: self.sinks.x[s], m: self.sinks.m[s], softening: self.sinks.softening[s] })
             .collect();
-        if self.cfg.gravity.external_mass > 0.0 {
+        if self.cfg.gravity.external_mass > 0.0 && self.column().is_none() {
             pm.push(PointMass { x: [0.0; 3], m: self.cfg.gravity.external_mass, softening: 0.0 });
         }
         pm
+    }
+
+    /// The column field `(M, R0)`: the star's pull along y on a column at distance R0.
+    pub(super) fn column(&self) -> Option<Column> {
+        let g = &self.cfg.gravity;
+        (g.external_mass > 0.0 && g.external_column_radius > 0.0).then_some(Column { m: g.external_mass, r0: g.external_column_radius })
     }
 
     /// One substep of length `h` of the fast forces in a single pass over the particles: the
@@ -101,6 +131,7 @@ impl Simulation {
             }
         }
         let pm = self.point_masses();
+        let column = self.column();
         let n_sinks = self.sinks.len();
         let table = &self.softening_table;
         let domain = self.domain;
@@ -132,7 +163,7 @@ impl Simulation {
                             x[d] += h * v[d];
                         }
                         *x = domain.wrap(*x);
-                        *a = particle_field(&pm, table, *x, m[i], n_sinks, &mut back, &mut w_max);
+                        *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut back, &mut w_max);
                         for d in 0..3 {
                             v[d] += hh * a[d];
                         }
@@ -178,6 +209,7 @@ impl Simulation {
     /// the largest orbital frequency (for the substep).
     pub(super) fn fast_forces(&mut self) {
         let pm = self.point_masses();
+        let column = self.column();
         let n_sinks = self.sinks.len();
         let table = &self.softening_table;
         let mut reaction = vec![[0.0; 3]; n_sinks];
@@ -193,7 +225,7 @@ impl Simulation {
                     let mut w_max: f64 = 0.0;
                     for (k, a) in chunk.iter_mut().enumerate() {
                         let i = c * CHUNK + k;
-                        *a = if fixed[i] { [0.0; 3] } else { particle_field(&pm, table, x[i], m[i], n_sinks, &mut back, &mut w_max) };
+                        *a = if fixed[i] { [0.0; 3] } else { particle_field(&pm, column, table, x[i], m[i], n_sinks, &mut back, &mut w_max) };
                     }
                     (back, w_max)
                 })
@@ -207,6 +239,7 @@ impl Simulation {
     /// potential energy [energy].
     pub(super) fn point_mass_energy(&self) -> f64 {
         let pm = self.point_masses();
+        let column = self.column();
         let table = &self.softening_table;
         let mut e = 0.0;
         for p in self.phases() {
@@ -214,6 +247,9 @@ impl Simulation {
                 for q in &pm {
                     let d = [p.x[i][0] - q.x[0], p.x[i][1] - q.x[1], p.x[i][2] - q.x[2]];
                     e += p.m[i] * q.m * point_mass_pair(table, dot(d, d), q.softening).1;
+                }
+                if let Some(c) = column {
+                    e += p.m[i] * c.field(p.x[i][1]).1;
                 }
             }
         }
@@ -274,7 +310,7 @@ impl Simulation {
     /// entered the external accretion radius. Returns whether anything was accreted.
     pub(super) fn accrete(&mut self) -> bool {
         let r_ext = self.cfg.gravity.external_accretion_radius;
-        let ext = self.cfg.gravity.external_mass > 0.0 && r_ext > 0.0;
+        let ext = self.cfg.gravity.external_mass > 0.0 && r_ext > 0.0 && self.column().is_none();
         if self.sinks.is_empty() && !ext {
             return false;
         }

@@ -6,6 +6,7 @@
 
 pub mod collapse;
 pub mod disc;
+pub mod dustsettle;
 pub mod dustybox;
 pub mod dustyshock;
 pub mod dustywave;
@@ -56,7 +57,7 @@ pub struct SetupEntry {
 }
 
 /// Every built-in setup.
-pub const REGISTRY: [SetupEntry; 12] = [
+pub const REGISTRY: [SetupEntry; 13] = [
     SetupEntry {
         name: SetupName::Disc,
         key: "disc",
@@ -112,6 +113,13 @@ pub const REGISTRY: [SetupEntry; 12] = [
         summary: "steady isothermal dusty shock with finite drag, inflow/outflow in the shock frame (exact ODE profile)",
         defaults: steady_shock::defaults,
         build: steady_shock::build,
+    },
+    SetupEntry {
+        name: SetupName::Dustsettle,
+        key: "dustsettle",
+        summary: "dust settling in a vertical disc column at 50 au (Price & Laibe 2015; single-grain reference)",
+        defaults: dustsettle::defaults,
+        build: dustsettle::build,
     },
     SetupEntry {
         name: SetupName::ColdCollapse,
