@@ -13,7 +13,7 @@
 //! leave their phase and their mass, momentum and angular momentum go to the sink.
 
 use super::Simulation;
-use crate::sinks::{accrete, capture, orbital_frequency, point_mass_pair, Capture};
+use crate::sinks::{accrete, capture, point_mass_pair, Capture};
 use crate::vec3::{dot, Vec3};
 use rayon::prelude::*;
 
@@ -47,7 +47,8 @@ struct PointMass {
 }
 
 /// The point masses' acceleration of a particle of mass `m` at `x`; adds the particle's pull
-/// on each sink (`m g d`, per unit sink mass) to `back` and its orbital frequencies to `w_max`.
+/// on each sink (`m g d`, per unit sink mass) to `back` and the squares of its orbital
+/// frequencies to `w2_max`.
 #[inline]
 fn particle_field(
     pm: &[PointMass],
@@ -57,7 +58,7 @@ fn particle_field(
     m: f64,
     n_sinks: usize,
     back: &mut [Vec3],
-    w_max: &mut f64,
+    w2_max: &mut f64,
 ) -> Vec3 {
     let mut a = [0.0; 3];
     for (s, q) in pm.iter().enumerate() {
@@ -70,18 +71,19 @@ fn particle_field(
                 back[s][c] += m * g * d[c];
             }
         }
-        *w_max = w_max.max(orbital_frequency(1.0, q.m, r2, q.softening));
+        // the local orbital frequency squared, G M g (G M/r³ outside the softening)
+        *w2_max = w2_max.max(q.m * g);
     }
     if let Some(c) = column {
         let (ay, _, w) = c.field(x[1]);
         a[1] += ay;
-        *w_max = w_max.max(w);
+        *w2_max = w2_max.max(w * w);
     }
     a
 }
 
-/// Add the chunks' sink reactions to `reaction` and their orbital frequencies to `omega_max`,
-/// in chunk order (so the sums do not depend on the thread count).
+/// Add the chunks' sink reactions to `reaction` and their squared orbital frequencies to
+/// `omega_max` (a square), in chunk order (so the sums do not depend on the thread count).
 fn merge_partials(partial: Vec<(Vec<Vec3>, f64)>, reaction: &mut [Vec3], omega_max: &mut f64) {
     for (back, w) in partial {
         *omega_max = omega_max.max(w);
@@ -182,8 +184,8 @@ impl Simulation {
     }
 
     /// The sinks' accelerations from the particles' summed `reaction` and from each other and
-    /// the external mass; stores the largest orbital frequency.
-    fn finish_sink_forces(&mut self, pm: &[PointMass], reaction: Vec<Vec3>, mut omega_max: f64) {
+    /// the external mass; stores the largest orbital frequency (`w2_max` its square so far).
+    fn finish_sink_forces(&mut self, pm: &[PointMass], reaction: Vec<Vec3>, mut w2_max: f64) {
         let table = &self.softening_table;
         for s in 0..self.sinks.len() {
             let mut a = reaction[s];
@@ -198,11 +200,11 @@ impl Simulation {
                 for c in 0..3 {
                     a[c] -= q.m * g * d[c];
                 }
-                omega_max = omega_max.max(orbital_frequency(1.0, q.m + self.sinks.m[s], r2, soft));
+                w2_max = w2_max.max((q.m + self.sinks.m[s]) * g);
             }
             self.sinks.a[s] = a;
         }
-        self.omega_max = omega_max;
+        self.omega_max = w2_max.sqrt();
     }
 
     /// Recompute the fast accelerations: every live particle's `a_ext`, every sink's `a`, and
