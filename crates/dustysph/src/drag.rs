@@ -430,27 +430,7 @@ mod tests {
         }
     }
 
-    /// erf by Abramowitz & Stegun 7.1.26 is too coarse; use a series/continued fraction.
-    fn erf(x: f64) -> f64 {
-        // series for |x| < 3, asymptotic complement above
-        if x.abs() < 3.0 {
-            let mut sum = x;
-            let mut term = x;
-            for n in 1..200 {
-                term *= -x * x / n as f64;
-                sum += term / (2 * n + 1) as f64;
-            }
-            2.0 / PI.sqrt() * sum
-        } else {
-            let mut t = 1.0;
-            let mut sum = 1.0;
-            for n in 1..10 {
-                t *= -((2 * n - 1) as f64) / (2.0 * x * x);
-                sum += t;
-            }
-            1.0 - (-x * x).exp() / (x * PI.sqrt()) * sum
-        }
-    }
+    use crate::special::erf;
 
     /// RMS over 0 < Δv/c ≤ 10 of Kwok's t_s/t_s(0) against the exact free-molecular value
     /// `prefactor / (ψ H(ψ))` (PHYSICS.md §3.1).

@@ -29,6 +29,7 @@ pub mod particles;
 pub mod riemann;
 pub mod setups;
 pub mod sinks;
+pub mod special;
 pub mod timestep;
 pub mod tree;
 pub mod units;

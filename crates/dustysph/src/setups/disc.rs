@@ -28,6 +28,7 @@ use crate::domain::Domain;
 use crate::drag::{stopping_time, DragLaw};
 use crate::hydro::Viscosity;
 use crate::particles::{NewParticle, Particles};
+pub use crate::special::normal_quantile;
 use crate::units::Dim;
 use std::f64::consts::PI;
 
@@ -65,25 +66,6 @@ pub fn defaults(cfg: &mut Config) {
         grain_density: Some(2.4 / units.cgs_per_code(Dim::DENSITY)),
     }];
     cfg.timestep.individual = true;
-}
-
-/// Inverse of the standard normal CDF (Acklam's rational approximation, |error| < 1.2e-9).
-pub fn normal_quantile(p: f64) -> f64 {
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
-    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
-    if p < 0.02425 {
-        tail((-2.0 * p.ln()).sqrt())
-    } else if p > 1.0 - 0.02425 {
-        -tail((-2.0 * (1.0 - p).ln()).sqrt())
-    } else {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    }
 }
 
 /// The van der Corput radical inverse of `i` in `base`, in (0, 1).
@@ -357,10 +339,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn quantile_and_sequences() {
-        for (p, z) in [(0.5, 0.0), (0.8413447460685429, 1.0), (0.022750131948179195, -2.0), (0.9986501019683699, 3.0)] {
-            assert!((normal_quantile(p) - z).abs() < 1e-8, "{p}");
-        }
+    fn van_der_corput_sequence() {
         assert_eq!(van_der_corput(0, 2), 0.5);
         assert_eq!(van_der_corput(1, 2), 0.25);
         assert_eq!(van_der_corput(2, 2), 0.75);

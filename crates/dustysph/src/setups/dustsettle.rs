@@ -16,7 +16,7 @@
 //! the terminal-velocity limit `ẏ = g_y T_s` of small grains and the damped oscillations of large
 //! ones.
 
-use super::disc::normal_quantile;
+use crate::special::{erf, erf_inv};
 use super::lattice::fill_box;
 use super::InitialConditions;
 use crate::config::{Config, ConfigError, DragIntegration, EosKind, Lattice, SpeciesConfig};
@@ -65,17 +65,12 @@ pub fn column(cfg: &Config) -> (f64, f64, f64) {
     (omega, cs / omega, cs)
 }
 
-/// `erf⁻¹(x)` from the normal quantile.
-fn erf_inv(x: f64) -> f64 {
-    normal_quantile(0.5 * (x + 1.0)) / std::f64::consts::SQRT_2
-}
-
 /// A lattice stretched to `ρ0 exp(-y²/2H²)` for |y| < 3H, `nx` across the box `[-H, H]`,
 /// offset by `shift` spacings; returns the points and the mass per point at density `rho0`.
 fn stretched_lattice(nx: usize, h: f64, rho0: f64, shift: f64) -> (Vec<[f64; 3]>, f64, [f64; 3]) {
     let dx = 2.0 * h / nx as f64;
     // the uniform-density column of the same mass: half height Y
-    let erf_max = libm_erf(Y_MAX / std::f64::consts::SQRT_2);
+    let erf_max = erf(Y_MAX / std::f64::consts::SQRT_2);
     let y_eq = h * (PI / 2.0).sqrt() * erf_max;
     // as deep in z as wide in x: the kernels of the tenuous gas near 3H (h ≈ 4.5 h_mid ≈
     // 5.4 dx) must fit the periodic box (h < box/4), so nx ≥ 22
@@ -100,18 +95,6 @@ fn stretched_lattice(nx: usize, h: f64, rho0: f64, shift: f64) -> (Vec<[f64; 3]>
         })
         .collect();
     (stretched, rho0 * vol, [h, 4.0 * Y_MAX * h, half_z])
-}
-
-/// erf by its continued fraction / series (double precision), for the lattice's extent.
-fn libm_erf(x: f64) -> f64 {
-    // Abramowitz & Stegun 7.1.28-style series is enough at x ≤ 3: use the Taylor series
-    let mut sum = x;
-    let mut term = x;
-    for n in 1..120 {
-        term *= -x * x / n as f64;
-        sum += term / (2 * n + 1) as f64;
-    }
-    2.0 / PI.sqrt() * sum
 }
 
 /// Build the column.

@@ -1,0 +1,66 @@
+//! Special functions the setups and tests need: the error function and the inverse of the
+//! normal distribution function.
+
+use std::f64::consts::PI;
+
+/// `erf(x)`: the Taylor series below |x| = 3 (200 terms, double precision there) and the
+/// asymptotic expansion of `erfc` above (Abramowitz & Stegun 7.1.5 and 7.1.23).
+pub fn erf(x: f64) -> f64 {
+    if x.abs() < 3.0 {
+        let mut sum = x;
+        let mut term = x;
+        for n in 1..200 {
+            term *= -x * x / n as f64;
+            sum += term / (2 * n + 1) as f64;
+        }
+        2.0 / PI.sqrt() * sum
+    } else {
+        let mut t = 1.0;
+        let mut sum = 1.0;
+        for n in 1..10 {
+            t *= -((2 * n - 1) as f64) / (2.0 * x * x);
+            sum += t;
+        }
+        x.signum() * (1.0 - (-x * x).exp() / (x.abs() * PI.sqrt()) * sum)
+    }
+}
+
+/// Inverse of the standard normal CDF (Acklam's rational approximation, |error| < 1.2e-9).
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
+    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
+    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// `erf⁻¹(x)` for |x| < 1.
+pub fn erf_inv(x: f64) -> f64 {
+    normal_quantile(0.5 * (x + 1.0)) / std::f64::consts::SQRT_2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn erf_and_quantile() {
+        assert!((erf(1.0) - 0.8427007929497149).abs() < 1e-15);
+        assert!((erf(3.5) - 0.9999992569016276).abs() < 1e-11); // asymptotic series: ~5e-12
+        assert!((erf(-0.5) + 0.5204998778130465).abs() < 1e-15);
+        for (p, z) in [(0.5, 0.0), (0.8413447460685429, 1.0), (0.022750131948179195, -2.0), (0.9986501019683699, 3.0)] {
+            assert!((normal_quantile(p) - z).abs() < 1e-8, "{p}");
+        }
+        assert!((erf(erf_inv(0.7)) - 0.7).abs() < 1e-8);
+    }
+}
