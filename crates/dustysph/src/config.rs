@@ -801,6 +801,9 @@ config_section! {
         beta: f64 = 2.0, "", Dim::NONE, Range::within(0.0, 20.0);
         /// Artificial conductivity coefficient alpha_u (adiabatic gas only; 0 = off).
         alpha_u: f64 = 1.0, "", Dim::NONE, Range::within(0.0, 10.0);
+        /// Apply the linear viscosity to receding pairs too (Lodato & Price 2010 disc viscosity:
+        /// a shear viscosity with alpha_SS ≈ alpha h/(10 H) for the cubic kernel).
+        all_pairs: bool = false, "", Dim::NONE, Range::ANY;
     }
 }
 
@@ -1163,6 +1166,7 @@ impl Config {
             beta: self.viscosity.beta,
             alpha_u: self.viscosity.alpha_u,
             evolve_u: self.eos.r#type == EosKind::Adiabatic,
+            all_pairs: self.viscosity.all_pairs,
         }
     }
 

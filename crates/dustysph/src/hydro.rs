@@ -57,6 +57,9 @@ pub struct HydroParams {
     pub alpha_u: f64,
     /// Whether du/dt is wanted (adiabatic gas).
     pub evolve_u: bool,
+    /// Apply the viscosity to receding pairs too (the "disc viscosity" of Lodato & Price 2010:
+    /// a shear viscosity with α_SS ≈ α h/(10 H) for the cubic kernel).
+    pub all_pairs: bool,
 }
 
 /// Monaghan–Gingold softening η² of μ_ab.
@@ -157,14 +160,16 @@ pub fn force_sums<'a, K: Kernel>(
         // for receding pairs without a branch
         let proj_in = proj.min(0.0);
         s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj_in);
+        // with disc viscosity the linear term acts on receding pairs too
+        let proj_in = if prm.all_pairs { proj } else { proj_in };
         // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
         let (mut term_a, mut term_b) = ((a.p_term + a.soft_term) * f_a, (b.p_term + b.soft_term) * f_b);
         let mut du = a.p_term * f_a * proj;
         match prm.viscosity {
             Viscosity::SignalVelocity => {
                 // q^a_ab / (Ω_a ρ_a²) = -½ v_sig,a (v_ab·r̂_ab) / (Ω_a ρ_a)
-                let vsig_a = prm.alpha * a.c_s - prm.beta * proj_in;
-                let vsig_b = prm.alpha * b.c_s - prm.beta * proj_in;
+                let vsig_a = prm.alpha * a.c_s - prm.beta * proj_in.min(0.0);
+                let vsig_b = prm.alpha * b.c_s - prm.beta * proj_in.min(0.0);
                 let qa_term = -0.5 * vsig_a * proj_in * a.omega_rho_inv * f_a;
                 term_a += qa_term;
                 term_b += -0.5 * vsig_b * proj_in * b.omega_rho_inv * f_b;
@@ -211,7 +216,7 @@ mod tests {
     #[test]
     fn pair_terms_are_antisymmetric() {
         for visc in [Viscosity::SignalVelocity, Viscosity::MonaghanGingold] {
-            let prm = HydroParams { viscosity: visc, alpha: 1.0, beta: 2.0, alpha_u: 1.0, evolve_u: true };
+            let prm = HydroParams { viscosity: visc, alpha: 1.0, beta: 2.0, alpha_u: 1.0, evolve_u: true, all_pairs: false };
             let a = view([0.1, 0.2, -0.1], [1.0, 0.0, 0.5], 0.8, 1.2, 1.0, 1.25);
             let b = view([0.5, -0.3, 0.4], [-0.5, 0.2, -0.1], 1.1, 0.9, 0.5, 0.83);
             let sa = force_sums::<Cubic>(&a, &[b], &prm);

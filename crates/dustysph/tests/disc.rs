@@ -20,20 +20,6 @@ fn annuli(p: &Particles, edges: &[f64]) -> Vec<(f64, f64)> {
     out.into_iter().map(|(m, z2, n)| (m, (z2 / n.max(1) as f64).sqrt())).collect()
 }
 
-/// Thickness growth `rms z(t)/rms z(0) - 1` and mass change of the annuli after one orbit at
-/// 100 au, gas only, with `n` particles.
-fn one_orbit(n: usize, edges: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let ng = format!("setup.n_gas={n}");
-    let cfg = config(SetupName::Disc, &[ng.as_str(), "setup.n_dust=0", "dust.species=[]"]);
-    let mut sim = simulation(&cfg);
-    let before = annuli(&sim.particles, edges);
-    run_to(&mut sim, 2.0 * std::f64::consts::PI * 1000.0);
-    let after = annuli(&sim.particles, edges);
-    let growth = before.iter().zip(&after).map(|(b, a)| a.1 / b.1 - 1.0).collect();
-    let mass = before.iter().zip(&after).map(|(b, a)| a.0 / b.0 - 1.0).collect();
-    (growth, mass)
-}
-
 /// The disc starts in force balance, annulus by annulus, against the same particles' SPH
 /// forces (12,500 gas particles, as the default run): the mean radial residual
 /// `a_R + v_φ²/R` against the pressure term `(p + q + 3/2) c_s²/R` that the rotation curve
@@ -108,6 +94,50 @@ fn gas_disc_two_orbits_with_beta_2_study() {
         let (dm, dz) = (after[k].0 / before[k].0 - 1.0, (after[k].1 - before[k].1) / h);
         eprintln!("R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)", edges[k], edges[k + 1], sim.updates);
     }
+}
+
+/// A gas-only disc stays in vertical equilibrium over two orbits at 100 au (63 at the inner
+/// edge) with the disc viscosity of Lodato & Price (2010): the linear term on all pairs,
+/// α = 0.3, β = 0 (α_SS ≈ α h/(10 H) ≈ 0.02–0.04). 6000 particles, relaxed start, annuli 30–45
+/// and 45–65 au. Measured: thickness +0.065 / +0.058 H, mass -5.8% / -4.2%; with the original
+/// viscosity (α = 0.1, β = 0, approaching pairs) +0.39 / +0.32 H and -8.3% / -4.5%. Both lose
+/// mass to the inner edge, whose rarefaction and drain into the sink cross the disc at c_s
+/// within these 63 inner orbits; the disc viscosity must not drain more (β = 2 drains 17.5%).
+/// Bounds: thickness within 0.1 H, at most 0.3 of the original's thickening, mass change no
+/// worse than the original's + 1%.
+#[test]
+fn gas_disc_stays_in_equilibrium_with_disc_viscosity() {
+    let disc = two_orbits(&["viscosity.all_pairs=true", "viscosity.alpha=0.3"]);
+    let original = two_orbits(&[]);
+    eprintln!("disc viscosity {disc:.3?}; original {original:.3?}");
+    for (k, (d, o)) in disc.iter().zip(&original).enumerate() {
+        assert!(d.1.abs() < 0.1, "annulus {k}: thickness changes by {:.3} H", d.1);
+        assert!(d.1.abs() < 0.3 * o.1.abs(), "annulus {k}: thickening {:.3} H vs original {:.3} H", d.1, o.1);
+        assert!(d.0.abs() <= o.0.abs() + 0.01, "annulus {k}: mass change {:.3} vs original {:.3}", d.0, o.0);
+    }
+}
+
+/// Mass change and rms-thickness change (in H) of the annuli 30–45 and 45–65 au over two
+/// orbits at 100 au, gas only, 6000 particles, with `extra` settings.
+fn two_orbits(extra: &[&str]) -> Vec<(f64, f64)> {
+    let mut sets = vec!["setup.n_gas=6000", "setup.n_dust=0", "dust.species=[]"];
+    sets.extend_from_slice(extra);
+
+    let cfg = config(SetupName::Disc, &sets);
+    let mut sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let edges = [30.0, 45.0, 65.0];
+    let before = annuli(&sim.particles, &edges);
+    run_to(&mut sim, 2.0 * 2.0 * std::f64::consts::PI * 1000.0);
+    let after = annuli(&sim.particles, &edges);
+    let mut results = Vec::new();
+    for k in 0..before.len() {
+        let h = model.scale_height(0.5 * (edges[k] + edges[k + 1]));
+        let (dm, dz) = (after[k].0 / before[k].0 - 1.0, (after[k].1 - before[k].1) / h);
+        eprintln!("R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)", edges[k], edges[k + 1], sim.updates);
+        results.push((dm, dz));
+    }
+    results
 }
 
 /// Gas only, 3000 particles, two orbits at 100 au (2000 yr, 63 at the inner edge): a study of
