@@ -420,8 +420,7 @@ impl SofteningChoice {
 }
 
 impl ConfigValue for SofteningChoice {
-    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String> {
-        let _ = dim;
+    fn from_toml(v: &toml::Value, _: Dim, units: &UnitSystem) -> Result<Self, String> {
         match v.as_str() {
             Some("adaptive") => Ok(SofteningChoice::Adaptive),
             Some("fixed") => Ok(SofteningChoice::Fixed),

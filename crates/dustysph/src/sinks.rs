@@ -84,14 +84,6 @@ pub fn point_mass_pair(table: &SofteningTable, r2: f64, radius: f64) -> (f64, f6
     (g / (h * h * h), p / h)
 }
 
-/// Local orbital frequency `sqrt(G M / r³)` of a particle about a point mass (softened within
-/// `radius` so that it stays finite).
-#[inline]
-pub fn orbital_frequency(g: f64, m: f64, r2: f64, radius: f64) -> f64 {
-    let r2 = r2.max(radius * radius).max(1e-300);
-    (g * m / (r2 * r2.sqrt())).sqrt()
-}
-
 /// What an accretion check decided for one particle and one sink.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Capture {

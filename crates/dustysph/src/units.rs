@@ -243,7 +243,7 @@ pub fn parse_quantity(text: &str, want: Dim, units: &UnitSystem) -> Result<f64, 
             })?;
             let n: f64 = n_text.trim().parse().map_err(|_| format!("`{text}` does not start with a number of orbits"))?;
             let r = parse_quantity(radius, Dim::LENGTH, units)?;
-            if !(r > 0.0) {
+            if r.is_nan() || r <= 0.0 {
                 return Err(format!("`{text}`: the radius must be > 0"));
             }
             return Ok(n * 2.0 * std::f64::consts::PI * (r * r * r).sqrt());

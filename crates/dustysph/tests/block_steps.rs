@@ -3,7 +3,7 @@
 mod common;
 use common::*;
 use dustysph::config::SetupName;
-use dustysph::setups::{dustybox, sod};
+use dustysph::setups::sod;
 use dustysph::Simulation;
 
 fn run(setup: SetupName, sets: &[&str], t_end: f64) -> Simulation {

@@ -116,7 +116,7 @@ fn cold_collapse_force_profile() {
     let r = |i: usize| dustysph::vec3::norm(p.x[i]);
     idx.sort_by(|&a, &b| r(a).total_cmp(&r(b)));
     let mut enclosed = 0.0;
-    let mut bins = vec![(0.0, 0usize); 10];
+    let mut bins = [(0.0, 0usize); 10];
     for &i in &idx {
         let ri = r(i);
         let ar = -dustysph::vec3::dot(p.a[i], p.x[i]) / ri;

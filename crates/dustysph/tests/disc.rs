@@ -24,14 +24,12 @@ fn annuli(p: &Particles, edges: &[f64]) -> Vec<(f64, f64)> {
 /// forces (12,500 gas particles, as the default run): the mean radial residual
 /// `a_R + v_φ²/R` against the pressure term `(p + q + 3/2) c_s²/R` that the rotation curve
 /// corrects for, and the vertical residual `Σ z a_z / Σ z² Ω²` (0 in hydrostatic balance, -1
-/// without pressure). Measured: radial +0.08 / +0.15 / +0.04 of the pressure term in the annuli
+/// without pressure). Measured after the default relaxation (50 iterations; median residual
+/// force 0.76 → 0.04 c_s²/h): radial +0.03 / +0.006 / -0.12 of the pressure term in the annuli
 /// 30–45 / 45–65 / 65–90 au (without the correction the residual is +1, with a factor 2 in it
-/// ±0.5); vertical -0.13 / -0.14 / -0.13 (the SPH density of a Gaussian smoothed over h ≈ 0.6–1
-/// H is flatter at the midplane: slightly under-supported). Over the first orbit at 100 au the
-/// per-particle force error of the unrelaxed placement (rms ≈ c_s²/h, as large as Ω²H) turns
-/// into velocity dispersions of 0.3–0.7 c_s and the annuli thicken by 15–25% with global and
-/// individual steps alike, more at higher resolution (`gas_disc_equilibrium_study`): the disc
-/// needs a relaxed start, which is not done yet.
+/// ±0.5); vertical +0.005 / +0.003 / +0.001 (unrelaxed: -0.13 each, the SPH density of a
+/// Gaussian smoothed over h ≈ 0.6–1 H being flatter at the midplane). Unrelaxed, the
+/// per-particle force error of the placement has an rms of about c_s²/h, as large as Ω²H.
 #[test]
 fn gas_disc_starts_in_force_balance() {
     let cfg = config(SetupName::Disc, &["setup.n_gas=12500", "setup.n_dust=0", "dust.species=[]"]);
@@ -65,35 +63,22 @@ fn gas_disc_starts_in_force_balance() {
     assert!(after < 0.1 * before, "relaxation: median residual {before} -> {after}");
 }
 
-/// The gas disc over two orbits at 100 au (63 at the inner edge) with the quadratic viscosity
-/// term β = 2 (6000 particles, relaxed): a study, not yet an acceptance test. Measured: β = 2
-/// damps the SPH particle noise of the shear flow (vertical dispersion 0.15 c_s, thickness
-/// within 2% of H after one orbit at 8000 particles), but at this resolution its viscosity
-/// (∝ β h² |∇v|, α_SS of order β (h/H)²) drains the inner disc into the star: the 30–45 au
-/// annulus loses 17.5% of its mass in two orbits (+0.10 H thicker). With the original code's
-/// β = 0 (the default) the noise is not damped: vertical velocity dispersions reach
-/// 0.5–0.7 c_s within one orbit and the annuli thicken by 10–25% per orbit, with global and
-/// individual steps alike and more at higher resolution (8000 particles, one orbit: β = 0
-/// +22/+17/+8%, β = 2 +2/+2/-1%, α = 0.5 with β = 0 +5/+6/+1% in 30–45/45–65/65–90 au).
-/// Neither the time step (C_cour 0.1, C_ext 0.005), the star (sink or potential), self-gravity
-/// nor the viscosity form changes this. The next step is a disc viscosity that acts on all
-/// pairs with a chosen α_SS (Lodato & Price 2010) or a Cullen–Dehnen switch.
+/// The gas disc over two orbits at 100 au with the quadratic viscosity term β = 2 (6000
+/// particles, relaxed): a study. Measured: β = 2 damps the SPH particle noise of the shear
+/// flow (vertical dispersion 0.15 c_s, thickness within 2% of H after one orbit at 8000
+/// particles), but at this resolution its viscosity (∝ β h² |∇v|, α_SS of order β (h/H)²)
+/// drains the inner disc into the star: the 30–45 au annulus loses 17.5% of its mass in two
+/// orbits (+0.10 H thicker). With the original code's β = 0 (the default) the noise is not
+/// damped: vertical velocity dispersions reach 0.5–0.7 c_s within one orbit and the annuli
+/// thicken by 10–25% per orbit, with global and individual steps alike and more at higher
+/// resolution (8000 particles, one orbit: β = 0 +22/+17/+8%, β = 2 +2/+2/-1%, α = 0.5 with
+/// β = 0 +5/+6/+1% in 30–45/45–65/65–90 au). Neither the time step (C_cour 0.1, C_ext 0.005),
+/// the star (sink or potential), self-gravity nor the viscosity form changes this; the disc
+/// viscosity does (`gas_disc_stays_in_equilibrium_with_disc_viscosity`).
 #[test]
 #[ignore]
 fn gas_disc_two_orbits_with_beta_2_study() {
-    let sets = ["setup.n_gas=6000", "setup.n_dust=0", "dust.species=[]", "viscosity.beta=2.0"];
-    let cfg = config(SetupName::Disc, &sets);
-    let mut sim = simulation(&cfg);
-    let model = DiscModel::from_config(&cfg);
-    let edges = [30.0, 45.0, 65.0];
-    let before = annuli(&sim.particles, &edges);
-    run_to(&mut sim, 2.0 * 2.0 * std::f64::consts::PI * 1000.0);
-    let after = annuli(&sim.particles, &edges);
-    for k in 0..before.len() {
-        let h = model.scale_height(0.5 * (edges[k] + edges[k + 1]));
-        let (dm, dz) = (after[k].0 / before[k].0 - 1.0, (after[k].1 - before[k].1) / h);
-        eprintln!("R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)", edges[k], edges[k + 1], sim.updates);
-    }
+    two_orbits(&["viscosity.beta=2.0"]);
 }
 
 /// A gas-only disc stays in vertical equilibrium over two orbits at 100 au (63 at the inner
@@ -122,7 +107,6 @@ fn gas_disc_stays_in_equilibrium_with_disc_viscosity() {
 fn two_orbits(extra: &[&str]) -> Vec<(f64, f64)> {
     let mut sets = vec!["setup.n_gas=6000", "setup.n_dust=0", "dust.species=[]"];
     sets.extend_from_slice(extra);
-
     let cfg = config(SetupName::Disc, &sets);
     let mut sim = simulation(&cfg);
     let model = DiscModel::from_config(&cfg);
@@ -138,99 +122,4 @@ fn two_orbits(extra: &[&str]) -> Vec<(f64, f64)> {
         results.push((dm, dz));
     }
     results
-}
-
-/// Gas only, 3000 particles, two orbits at 100 au (2000 yr, 63 at the inner edge): a study of
-/// how the annuli's mass and thickness change (`DISC_N`, `DISC_ORBITS` to vary it).
-#[test]
-#[ignore]
-fn gas_disc_equilibrium_study() {
-    let n: usize = std::env::var("DISC_N").ok().and_then(|s| s.parse().ok()).unwrap_or(3000);
-    let ng = format!("setup.n_gas={n}");
-    let sets = [ng.as_str(), "setup.n_dust=0", "dust.species=[]"];
-    let cfg = config(SetupName::Disc, &sets);
-    let mut sim = simulation(&cfg);
-    let model = DiscModel::from_config(&cfg);
-    let edges = [20.0, 30.0, 45.0, 65.0, 90.0];
-    let before = annuli(&sim.particles, &edges);
-    let t_orbit = 2.0 * std::f64::consts::PI * 1000.0; // 100 au
-    for orbit in 1..=std::env::var("DISC_ORBITS").ok().and_then(|s| s.parse().ok()).unwrap_or(2) {
-        run_to(&mut sim, orbit as f64 * t_orbit);
-        let after = annuli(&sim.particles, &edges);
-        for k in 0..before.len() {
-            let r = 0.5 * (edges[k] + edges[k + 1]);
-            eprintln!(
-                "orbit {orbit}: R = [{}, {}): mass {:.4e} -> {:.4e} ({:+.2}%), rms z {:.3} -> {:.3} ({:+.2}%; H = {:.3})",
-                edges[k], edges[k + 1], before[k].0, after[k].0, 100.0 * (after[k].0 / before[k].0 - 1.0),
-                before[k].1, after[k].1, 100.0 * (after[k].1 / before[k].1 - 1.0), model.scale_height(r)
-            );
-        }
-    }
-    eprintln!("accreted {} particles; {} updates", 3000 - sim.particles.len(), sim.updates);
-}
-
-#[test]
-#[ignore]
-fn vertical_force_balance_study() {
-    let n: usize = std::env::var("DISC_N").ok().and_then(|s| s.parse().ok()).unwrap_or(3000);
-    let ng = format!("setup.n_gas={n}");
-    let cfg = config(SetupName::Disc, &[ng.as_str(), "setup.n_dust=0", "dust.species=[]"]);
-    let sim = simulation(&cfg);
-    let model = DiscModel::from_config(&cfg);
-    let p = &sim.particles;
-    let mut bins = vec![(0.0, 0.0, 0usize); 6];
-    let mut hh = (0.0, 0usize);
-    for i in 0..p.len() {
-        let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
-        if !(20.0..45.0).contains(&r) {
-            continue;
-        }
-        let h = model.scale_height(r);
-        let zeta = p.x[i][2] / h;
-        let k = ((zeta.abs() / 0.5) as usize).min(5);
-        let g = model.omega(r).powi(2) * p.x[i][2];
-        bins[k].0 += p.a[i][2] / g;
-        bins[k].1 += p.a_ext[i][2] / g;
-        bins[k].2 += 1;
-        hh.0 += p.h[i] / h;
-        hh.1 += 1;
-    }
-    eprintln!("mean h/H = {:.2}", hh.0 / hh.1 as f64);
-    for (k, (a, e, n)) in bins.iter().enumerate() {
-        eprintln!("|z|/H in [{:.1},{:.1}): slow a_z / (Ω² z) = {:+.3}, star a_z / (Ω² z) = {:+.3} ({n})", 0.5 * k as f64, 0.5 * (k + 1) as f64, a / *n as f64, e / *n as f64);
-    }
-}
-
-#[test]
-#[ignore]
-fn radial_force_balance_study() {
-    let cfg = config(SetupName::Disc, &["setup.n_gas=12500", "setup.n_dust=0", "dust.species=[]"]);
-    let sim = simulation(&cfg);
-    let p = &sim.particles;
-    let model = DiscModel::from_config(&cfg);
-    for (a, b) in [(20.0, 30.0), (45.0, 65.0)] {
-        let (mut s, mut s2, mut n, mut pz, mut pz2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for i in 0..p.len() {
-            let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
-            if !(a..b).contains(&r) {
-                continue;
-            }
-            let (c, sn) = (p.x[i][0] / r, p.x[i][1] / r);
-            let v_phi = -p.v[i][0] * sn + p.v[i][1] * c;
-            let a_r = (p.a[i][0] + p.a_ext[i][0]) * c + (p.a[i][1] + p.a_ext[i][1]) * sn;
-            let cent = v_phi * v_phi / r;
-            let res = (a_r + cent) / cent; // 0 in balance
-            s += res;
-            s2 += res * res;
-            let gz = model.omega(r).powi(2) * model.scale_height(r);
-            let rz = (p.a[i][2] + p.a_ext[i][2]) / gz; // net vertical force in units of Ω² H
-            pz += rz;
-            pz2 += rz * rz;
-            n += 1.0;
-        }
-        eprintln!(
-            "R in [{a}, {b}): radial residual mean {:.2e} rms {:.2e} (of v_phi^2/R; (c_s/v_K)^2 = {:.2e}); vertical net mean {:.3} rms {:.3} (of Ω² H)",
-            s / n, (s2 / n).sqrt(), (model.scale_height(0.5 * (a + b)) / (0.5 * (a + b))).powi(2), pz / n, (pz2 / n).sqrt()
-        );
-    }
 }

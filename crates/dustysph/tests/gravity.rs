@@ -136,8 +136,8 @@ fn tree_net_force_is_small() {
     let mut net = [0.0; 3];
     let mut total = 0.0;
     for (i, s) in g.iter().enumerate() {
-        for d in 0..3 {
-            net[d] += c.m[i] * s.a[d];
+        for (n, a) in net.iter_mut().zip(s.a) {
+            *n += c.m[i] * a;
         }
         total += c.m[i] * (s.a[0].powi(2) + s.a[1].powi(2) + s.a[2].powi(2)).sqrt();
     }

@@ -32,7 +32,7 @@ struct KickState {
 
 /// The bin whose step `block / 2^bin` is the longest not above `dt`, within `0..=max_bins`.
 fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
-    if !(dt < block) {
+    if dt.is_nan() || dt >= block {
         return 0;
     }
     let mut b = (block / dt).log2().ceil().max(0.0) as u32;
@@ -91,24 +91,6 @@ impl Simulation {
         }
     }
 
-    /// Phase `k` (0 the gas, k + 1 dust species k) and its tree.
-    fn phase_and_tree(&self, k: usize) -> (&crate::particles::Particles, &crate::tree::Tree) {
-        if k == 0 {
-            (&self.particles, &self.tree)
-        } else {
-            (&self.dust[k - 1].particles, &self.dust[k - 1].tree)
-        }
-    }
-
-    /// Phase `k`, mutable.
-    fn phase_mut(&mut self, k: usize) -> &mut crate::particles::Particles {
-        if k == 0 {
-            &mut self.particles
-        } else {
-            &mut self.dust[k - 1].particles
-        }
-    }
-
     /// Raise every active particle's bin to its neighbours' largest minus one, over its own
     /// phase and, with drag, over its drag partners (a dust particle takes at least the bin of
     /// its shortest gas partner: it has no pressure to set a step of its own, and its density
@@ -132,8 +114,8 @@ impl Simulation {
         }
         let mut changed = false;
         for (t, s, offset) in couplings {
-            let (tp, tt) = self.phase_and_tree(t);
-            let (sp, st) = self.phase_and_tree(s);
+            let (tp, tt) = (self.phase(t), self.phase_tree(t));
+            let (sp, st) = (self.phase(s), self.phase_tree(s));
             let (limited, wakes) =
                 crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, offset));
             let tp = self.phase_mut(t);
@@ -258,11 +240,14 @@ impl Simulation {
     }
 
     /// Put the saved kicked state back on the inactive particles.
-    fn restore_inactive(&mut self, saved: &KickState) {
+    /// (With `velocities` false only the internal energies.)
+    fn restore_inactive(&mut self, saved: &KickState, velocities: bool) {
         for (k, p) in self.phases_mut().enumerate() {
             for i in 0..p.len() {
                 if !p.active[i] && !p.fixed[i] {
-                    p.v[i] = saved.v[k][i];
+                    if velocities {
+                        p.v[i] = saved.v[k][i];
+                    }
                     if k == 0 {
                         p.u[i] = saved.u[i];
                     }
@@ -285,7 +270,7 @@ impl Simulation {
                 let b = p.bin[i];
                 if want > b {
                     p.bin[i] = want;
-                } else if want < b && tick % ticks_of[b as usize - 1] == 0 {
+                } else if want < b && tick.is_multiple_of(ticks_of[b as usize - 1]) {
                     p.bin[i] = b - 1;
                 }
             }
@@ -341,11 +326,10 @@ impl Simulation {
             self.correction_error = err;
             if implicit {
                 // the drag acts on the present velocities (the inactive particles' predicted
-                // ones); inactive particles keep their kicked velocities plus the drag impulse
+                // ones) and heats the kicked energies; inactive particles keep their kicked
+                // velocities plus the drag impulse
+                self.restore_inactive(&saved, false);
                 let predicted = self.velocity_field();
-                self.restore_inactive(&saved);
-                let kicked = self.velocity_field();
-                self.store_velocity_field(predicted.clone());
                 let t_drag = std::time::Instant::now();
                 let mut v = self.implicit_drag_pairs(tick, tau)?;
                 self.timings.drag += t_drag.elapsed();
@@ -353,14 +337,14 @@ impl Simulation {
                     for i in 0..p.len() {
                         if !p.active[i] && !p.fixed[i] {
                             for d in 0..3 {
-                                v[k][i][d] = kicked[k][i][d] + (v[k][i][d] - predicted[k][i][d]);
+                                v[k][i][d] = saved.v[k][i][d] + (v[k][i][d] - predicted[k][i][d]);
                             }
                         }
                     }
                 }
                 self.store_velocity_field(v);
             } else {
-                self.restore_inactive(&saved);
+                self.restore_inactive(&saved, true);
             }
             self.updates += self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
             self.block_substeps += 1;

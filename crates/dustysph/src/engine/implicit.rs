@@ -82,48 +82,12 @@ fn pair_accel(pairs: &[DragPair], ya: Vec3, partner: &[Vec3]) -> Vec3 {
 pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
     let mut s = 0.0;
     for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
-        let m = if k == 0 { &sim.particles.m } else { &sim.dust[k - 1].particles.m };
+        let m = &sim.phase(k).m;
         for i in 0..xs.len() {
             s += m[i] * (xs[i][0] * ys[i][0] + xs[i][1] * ys[i][1] + xs[i][2] * ys[i][2]);
         }
     }
     s
-}
-
-/// Step length of every particle of every phase (gas first); 0 for rows that do not move.
-pub(super) type Steps = Vec<Vec<f64>>;
-
-/// `Σ w m x·y` with the CG weights `w = Δt_max/Δt` of the moving rows (0 for the others; 1
-/// everywhere with one global step, so that the iterates do not depend on the weighting).
-fn weighted_dot(sim: &Simulation, steps: &Steps, x: &Field, y: &Field) -> f64 {
-    let dt_max = steps.iter().flatten().fold(0.0f64, |m, &d| m.max(d));
-    let mut s = 0.0;
-    for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
-        let m = if k == 0 { &sim.particles.m } else { &sim.dust[k - 1].particles.m };
-        for i in 0..xs.len() {
-            let dt = steps[k][i];
-            if dt > 0.0 {
-                let w = if dt == dt_max { 1.0 } else { dt_max / dt };
-                s += w * m[i] * (xs[i][0] * ys[i][0] + xs[i][1] * ys[i][1] + xs[i][2] * ys[i][2]);
-            }
-        }
-    }
-    s
-}
-
-/// `x + s D y` with per-row step lengths `D`.
-fn axpy_steps(x: &Field, s: f64, steps: &Steps, y: &Field) -> Field {
-    x.iter()
-        .zip(y)
-        .zip(steps)
-        .map(|((xs, ys), ds)| {
-            xs.iter()
-                .zip(ys)
-                .zip(ds)
-                .map(|((a, b), &d)| [a[0] + s * d * b[0], a[1] + s * d * b[1], a[2] + s * d * b[2]])
-                .collect()
-        })
-        .collect()
 }
 
 /// `x + s y`.
@@ -210,8 +174,9 @@ impl Simulation {
         }
     }
 
-    /// Multiply every pair's coefficient by its individual-step length `Δt_aj` (see the module
-    /// doc) at `tick` (ticks of `tau`).
+    /// Multiply every pair's coefficient, and the geometry its refreshes start from, by its
+    /// individual-step length `Δt_aj` (see the module doc) at `tick` (ticks of `tau`), so that
+    /// the solve takes a unit step.
     fn scale_by_pair_steps(&self, op: &mut Operator, tick: u64, tau: f64) {
         let live_active = |p: &crate::particles::Particles, i: usize| p.active[i] && !p.fixed[i];
         let pair_dt = |g: usize, d: &crate::particles::Particles, j: usize| {
@@ -222,19 +187,20 @@ impl Simulation {
                 0.0
             }
         };
-        for (k, lists) in op.gas.iter_mut().enumerate() {
+        for k in 0..self.dust.len() {
             let d = &self.dust[k].particles;
-            for (a, pairs) in lists.iter_mut().enumerate() {
-                for p in pairs.iter_mut() {
-                    p.c *= pair_dt(a, d, p.j as usize);
+            for (a, (pairs, states)) in op.gas[k].iter_mut().zip(op.gas_state[k].iter_mut()).enumerate() {
+                for (p, st) in pairs.iter_mut().zip(states.iter_mut()) {
+                    let dt = pair_dt(a, d, p.j as usize);
+                    p.c *= dt;
+                    st.geom *= dt;
                 }
             }
-        }
-        for (k, lists) in op.dust.iter_mut().enumerate() {
-            let d = &self.dust[k].particles;
-            for (j, pairs) in lists.iter_mut().enumerate() {
-                for p in pairs.iter_mut() {
-                    p.c *= pair_dt(p.j as usize, d, j);
+            for (j, (pairs, states)) in op.dust[k].iter_mut().zip(op.dust_state[k].iter_mut()).enumerate() {
+                for (p, st) in pairs.iter_mut().zip(states.iter_mut()) {
+                    let dt = pair_dt(p.j as usize, d, j);
+                    p.c *= dt;
+                    st.geom *= dt;
                 }
             }
         }
@@ -263,32 +229,10 @@ impl Simulation {
     /// returns the new velocities and heats the gas.
     pub(super) fn implicit_drag_pairs(&mut self, tick: u64, tau: f64) -> Result<Field, EngineError> {
         let v0 = self.velocity_field();
-        let steps: Steps = self.phases().map(|p| p.fixed.iter().map(|&f| if f { 0.0 } else { 1.0 }).collect()).collect();
-        let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
-        let mut v_ref = v0.clone();
-        let mut base = self.operator(&v_ref);
-        self.complete_inactive_lists(&mut base);
-        let mut op;
-        let mut v_new;
-        let mut iteration = 0;
-        loop {
-            if iteration > 0 {
-                self.refresh_operator(&mut base, &v_ref);
-            }
-            op = Operator { gas: base.gas.clone(), dust: base.dust.clone(), gas_state: Vec::new(), dust_state: Vec::new() };
-            self.scale_by_pair_steps(&mut op, tick, tau);
-            v_new = self.solve_with_operator(&op, &steps, &v0, (iteration > 0).then_some(&v_ref))?;
-            iteration += 1;
-            if !nonlinear || iteration > PICARD_MAX_ITER {
-                break;
-            }
-            let change = axpy(&v_new, -1.0, &v_ref);
-            let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
-            v_ref = v_new.clone();
-            if converged {
-                break;
-            }
-        }
+        let mut op = self.operator(&v0);
+        self.complete_inactive_lists(&mut op);
+        self.scale_by_pair_steps(&mut op, tick, tau);
+        let (v_new, _) = self.picard_solve(&mut op, 1.0, &v0)?;
         if self.eos.evolves_u() {
             let du = self.pair_heating(&op, &v_new, &midpoint(&v0, &v_new));
             for (i, d) in du.iter().enumerate() {
@@ -358,35 +302,34 @@ impl Simulation {
         out
     }
 
-    /// `A p = p - D a_drag(p)`.
-    fn apply_a(&self, steps: &Steps, op: &Operator, p: &Field) -> Field {
+    /// `A p = p - Δt a_drag(p)`.
+    fn apply_a(&self, dt: f64, op: &Operator, p: &Field) -> Field {
         let a = self.apply_operator(op, p);
-        axpy_steps(p, -1.0, steps, &a)
+        axpy(p, -dt, &a)
     }
 
-
-    /// CG for `(I + D M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
+    /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
     /// With `x0`, CG starts from it (a Picard iteration's previous solution) instead of `v0`.
-    fn solve_with_operator(&self, op: &Operator, steps: &Steps, v0: &Field, x0: Option<&Field>) -> Result<Field, EngineError> {
+    fn solve_with_operator(&self, op: &Operator, dt: f64, v0: &Field, x0: Option<&Field>) -> Result<Field, EngineError> {
         let x0 = x0.unwrap_or(v0);
         let mut x = x0.clone();
-        // A v' = b with b = v0 (+ D a_S, the reconstruction's constant part);
-        // r = b - A x0 = (v0 - x0) + D (a_drag(x0) + a_S)
+        // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part);
+        // r = b - A x0 = (v0 - x0) + Δt (a_drag(x0) + a_S)
         let a_drag = self.apply_operator(op, x0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
-        let mut r = axpy_steps(&axpy(v0, -1.0, x0), 1.0, steps, &forcing);
-        let scale = weighted_dot(self, steps, v0, v0).sqrt().max(1e-300);
+        let mut r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
+        let scale = dot(self, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
-        let mut rr = weighted_dot(self, steps, &r, &r);
+        let mut rr = dot(self, &r, &r);
         for _ in 0..CG_MAX_ITER {
             if rr.sqrt() <= CG_TOL * scale {
                 return Ok(x);
             }
-            let ap = self.apply_a(steps, op, &p);
-            let alpha = rr / weighted_dot(self, steps, &p, &ap);
+            let ap = self.apply_a(dt, op, &p);
+            let alpha = rr / dot(self, &p, &ap);
             x = axpy(&x, alpha, &p);
             r = axpy(&r, -alpha, &ap);
-            let rr_new = weighted_dot(self, steps, &r, &r);
+            let rr_new = dot(self, &r, &r);
             p = axpy(&r, rr_new / rr, &p);
             rr = rr_new;
         }
@@ -398,40 +341,35 @@ impl Simulation {
 
     /// One backward-Euler drag step of length `dt`, applied to every phase (with heating).
     pub(super) fn implicit_drag(&mut self, dt: f64) -> Result<(), EngineError> {
-        let steps: Steps = self.phases().map(|p| p.fixed.iter().map(|&f| if f { 0.0 } else { dt }).collect()).collect();
-        self.implicit_drag_steps(&steps)
+        let v0 = self.velocity_field();
+        let mut op = self.operator(&v0);
+        let (v_new, v_ref) = self.picard_solve(&mut op, dt, &v0)?;
+        let w = v_new.clone();
+        self.finish_operator_drag(dt, &w, &v_ref, &v0, v_new);
+        Ok(())
     }
 
-    /// One backward-Euler drag step with step length `steps[k][i]` for particle i of phase k
-    /// (0: held at its current velocity), with heating.
-    pub(super) fn implicit_drag_steps(&mut self, steps: &Steps) -> Result<(), EngineError> {
-        let v0 = self.velocity_field();
+    /// The backward-Euler solve from `v0` with the operator (built at `v0`), repeated for
+    /// non-linear laws with the stopping times refreshed at the last solution until it stops
+    /// changing (Picard, each solve warm-started from the last). Returns the solution and the
+    /// velocities the final stopping times were taken at.
+    fn picard_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
         let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
         let mut v_ref = v0.clone();
-        let mut op = self.operator(&v_ref);
-        let mut v_new = self.solve_with_operator(&op, steps, &v0, None)?;
+        let mut v_new = self.solve_with_operator(op, dt, v0, None)?;
         if nonlinear {
             for _ in 0..PICARD_MAX_ITER {
                 let change = axpy(&v_new, -1.0, &v_ref);
                 let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
                 v_ref = v_new;
-                self.refresh_operator(&mut op, &v_ref);
-                v_new = self.solve_with_operator(&op, steps, &v0, Some(&v_ref))?;
+                self.refresh_operator(op, &v_ref);
+                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref))?;
                 if converged {
                     break;
                 }
             }
         }
-        if self.eos.evolves_u() {
-            let heat = self.gas_drag_heating(&v_new, &v_ref, &midpoint(&v0, &v_new), DragScheme::ImplicitHeating);
-            for (i, h) in heat.iter().enumerate() {
-                if !self.particles.fixed[i] {
-                    self.particles.u[i] += steps[0][i] * h;
-                }
-            }
-        }
-        self.store_velocity_field(v_new);
-        Ok(())
+        Ok((v_new, v_ref))
     }
 
     /// Set every phase's velocities from `v`.

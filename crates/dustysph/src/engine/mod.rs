@@ -228,9 +228,8 @@ pub struct Simulation {
     tree: Tree,
 }
 
-/// `v += dt a` with the slow accelerations on every live particle (and `u += dt du/dt` when
-/// `evolve_u`).
-fn kick_slow(p: &mut Particles, dt: f64, evolve_u: bool) {
+/// `v += dt a` with the slow accelerations on every live particle.
+fn kick_slow(p: &mut Particles, dt: f64) {
     (&mut p.v, &p.a, &p.fixed).into_par_iter().for_each(|(v, a, &fixed)| {
         if !fixed {
             for d in 0..3 {
@@ -238,13 +237,15 @@ fn kick_slow(p: &mut Particles, dt: f64, evolve_u: bool) {
             }
         }
     });
-    if evolve_u {
-        (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
-            if !fixed {
-                *u += dt * du;
-            }
-        });
-    }
+}
+
+/// `u += dt du/dt` on every live particle.
+fn predict_u(p: &mut Particles, dt: f64) {
+    (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
+        if !fixed {
+            *u += dt * du;
+        }
+    });
 }
 
 /// Apply a drag impulse `dt a` (and heating `dt du/dt`) at the current positions: every pair's
@@ -459,6 +460,33 @@ impl Simulation {
         std::iter::once(&self.particles).chain(self.dust.iter().map(|d| &d.particles))
     }
 
+    /// Phase `k`: 0 the gas, k + 1 dust species k.
+    fn phase(&self, k: usize) -> &Particles {
+        if k == 0 {
+            &self.particles
+        } else {
+            &self.dust[k - 1].particles
+        }
+    }
+
+    /// Phase `k`, mutable.
+    fn phase_mut(&mut self, k: usize) -> &mut Particles {
+        if k == 0 {
+            &mut self.particles
+        } else {
+            &mut self.dust[k - 1].particles
+        }
+    }
+
+    /// The tree of phase `k`.
+    fn phase_tree(&self, k: usize) -> &Tree {
+        if k == 0 {
+            &self.tree
+        } else {
+            &self.dust[k - 1].tree
+        }
+    }
+
     /// Every phase's particles, gas first, mutable.
     pub fn phases_mut(&mut self) -> impl Iterator<Item = &mut Particles> {
         std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles))
@@ -532,22 +560,16 @@ impl Simulation {
         }
         // kick, drift (with the point masses' substeps), predict v* = v + ½dt a (PHYSICS.md §1.7)
         for p in self.phases_mut() {
-            kick_slow(p, 0.5 * dt, false);
+            kick_slow(p, 0.5 * dt);
         }
         let t_drift = Instant::now();
         self.drift_with_substeps(dt);
         self.timings.substeps += t_drift.elapsed();
-        kick_slow(&mut self.particles, 0.5 * dt, false);
-        if evolve_u {
-            let p = &mut self.particles;
-            (&mut p.u, &p.du_dt, &p.fixed).into_par_iter().for_each(|(u, du, &fixed)| {
-                if !fixed {
-                    *u += dt * du;
-                }
-            });
+        for p in self.phases_mut() {
+            kick_slow(p, 0.5 * dt);
         }
-        for d in &mut self.dust {
-            kick_slow(&mut d.particles, 0.5 * dt, false);
+        if evolve_u {
+            predict_u(&mut self.particles, dt);
         }
         self.check_finite()?;
         self.derivatives(Some(dt))?;

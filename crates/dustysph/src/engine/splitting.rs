@@ -122,8 +122,8 @@ impl Simulation {
     /// One substep of length `h` of the fast forces in a single pass over the particles: the
     /// sinks kick and drift first, then each particle kicks, drifts, gets its new `a_ext`
     /// from the sinks' new positions (its reaction summed for the sinks) and kicks again; last
-    /// the sinks take their new accelerations and kick. The same arithmetic as kick, drift,
-    /// [`Simulation::fast_forces`], kick in turn.
+    /// the sinks take their new accelerations and kick. With `h = 0` it only evaluates the
+    /// fields ([`Simulation::fast_forces`]).
     fn fast_substep(&mut self, h: f64) {
         let hh = 0.5 * h;
         for s in 0..self.sinks.len() {
@@ -210,31 +210,8 @@ impl Simulation {
     /// Recompute the fast accelerations: every live particle's `a_ext`, every sink's `a`, and
     /// the largest orbital frequency (for the substep).
     pub(super) fn fast_forces(&mut self) {
-        let pm = self.point_masses();
-        let column = self.column();
-        let n_sinks = self.sinks.len();
-        let table = &self.softening_table;
-        let mut reaction = vec![[0.0; 3]; n_sinks];
-        let mut omega_max: f64 = 0.0;
-        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
-            let (x, m, fixed) = (&p.x, &p.m, &p.fixed);
-            let partial: Vec<(Vec<Vec3>, f64)> = p
-                .a_ext
-                .par_chunks_mut(CHUNK)
-                .enumerate()
-                .map(|(c, chunk)| {
-                    let mut back = vec![[0.0; 3]; n_sinks];
-                    let mut w_max: f64 = 0.0;
-                    for (k, a) in chunk.iter_mut().enumerate() {
-                        let i = c * CHUNK + k;
-                        *a = if fixed[i] { [0.0; 3] } else { particle_field(&pm, column, table, x[i], m[i], n_sinks, &mut back, &mut w_max) };
-                    }
-                    (back, w_max)
-                })
-                .collect();
-            merge_partials(partial, &mut reaction, &mut omega_max);
-        }
-        self.finish_sink_forces(&pm, reaction, omega_max);
+        // a substep of length 0: kicks and drifts by exactly zero, the fields evaluated anew
+        self.fast_substep(0.0);
     }
 
     /// Potential energy of the particles in the point masses' field plus the sinks' mutual
@@ -256,10 +233,9 @@ impl Simulation {
             }
         }
         for s in 0..self.sinks.len() {
-            for (t, q) in pm.iter().enumerate().skip(s + 1) {
+            for q in pm.iter().skip(s + 1) {
                 let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
                 let soft = q.softening.max(self.sinks.softening[s]);
-                let _ = t;
                 e += self.sinks.m[s] * q.m * point_mass_pair(table, dot(d, d), soft).1;
             }
         }
@@ -319,16 +295,17 @@ impl Simulation {
         let mut any = false;
         let n_phases = 1 + self.dust.len();
         for k in 0..n_phases {
-            let p = if k == 0 { &self.particles } else { &self.dust[k - 1].particles };
+            let p = self.phase(k);
             let mut keep = vec![true; p.len()];
-            let mut taken: Vec<(usize, usize)> = Vec::new();
+            // (mass, position, velocity, capturing sink; None: the external mass)
+            let mut taken: Vec<(f64, Vec3, Vec3, Option<usize>)> = Vec::new();
             for i in 0..p.len() {
                 if p.fixed[i] {
                     continue;
                 }
                 if ext && dot(p.x[i], p.x[i]) < r_ext * r_ext {
                     keep[i] = false;
-                    taken.push((i, usize::MAX));
+                    taken.push((p.m[i], p.x[i], p.v[i], None));
                     continue;
                 }
                 let mut best: Option<(usize, f64)> = None;
@@ -343,27 +320,22 @@ impl Simulation {
                 }
                 if let Some((s, _)) = best {
                     keep[i] = false;
-                    taken.push((i, s));
+                    taken.push((p.m[i], p.x[i], p.v[i], Some(s)));
                 }
             }
             if taken.is_empty() {
                 continue;
             }
             any = true;
-            let (m, x, v): (Vec<f64>, Vec<Vec3>, Vec<Vec3>) =
-                (taken.iter().map(|&(i, _)| p.m[i]).collect(), taken.iter().map(|&(i, _)| p.x[i]).collect(), taken.iter().map(|&(i, _)| p.v[i]).collect());
-            for (j, &(_, s)) in taken.iter().enumerate() {
-                if s == usize::MAX {
-                    self.external_accreted += m[j];
-                } else {
-                    accrete(&mut self.sinks, s, m[j], x[j], v[j]);
+            for (m, x, v, sink) in taken {
+                match sink {
+                    Some(s) => accrete(&mut self.sinks, s, m, x, v),
+                    None => self.external_accreted += m,
                 }
             }
-            if k == 0 {
-                self.particles.retain(&keep);
-            } else {
+            self.phase_mut(k).retain(&keep);
+            if k > 0 {
                 let d = &mut self.dust[k - 1];
-                d.particles.retain(&keep);
                 d.t_s = d.t_s.iter().zip(&keep).filter(|(_, &k)| k).map(|(t, _)| *t).collect();
             }
         }

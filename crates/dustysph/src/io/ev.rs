@@ -77,11 +77,23 @@ pub fn columns(n_species: usize) -> Vec<String> {
 
 /// The header line.
 pub fn header(n_species: usize) -> String {
+    header_of(columns(n_species).iter().map(String::as_str))
+}
+
+/// The header line of the labels `cols`: `#` then `(1x,'[',i2.2,1x,a11,']',2x)` per column.
+fn header_of<'a>(cols: impl IntoIterator<Item = &'a str>) -> String {
     let mut s = String::from("#");
-    for (i, c) in columns(n_species).iter().enumerate() {
+    for (i, c) in cols.into_iter().enumerate() {
         s.push_str(&format!(" [{:02} {:>11}]  ", i + 1, c));
     }
     s
+}
+
+/// Append one row of `1pe18.10,1x` values and flush it.
+fn write_values(out: &mut BufWriter<File>, values: &[f64]) -> io::Result<()> {
+    let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
+    writeln!(out, "{}", row.trim_end())?;
+    out.flush()
 }
 
 /// An open `.ev` file.
@@ -132,24 +144,7 @@ impl EvFile {
         for (m, p) in tot.dust_mass.iter().zip(&tot.dust_momentum) {
             values.extend([*m, p[0], p[1], p[2]]);
         }
-        let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
-        writeln!(self.out, "{}", row.trim_end())?;
-        self.out.flush()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn fortran_format() {
-        assert_eq!(fortran_e18_10(1.0), "  1.0000000000E+00");
-        assert_eq!(fortran_e18_10(-0.00123), " -1.2300000000E-03");
-        assert_eq!(fortran_e18_10(0.0), "  0.0000000000E+00");
-        assert_eq!(fortran_e18_10(1.5e120), "  1.5000000000+120");
-        assert!(header(0).starts_with("# [01        time]   [02        ekin]"));
-        assert!(header(2).ends_with("[33   pzdust002]  "));
+        write_values(&mut self.out, &values)
     }
 }
 
@@ -167,11 +162,7 @@ impl SinkEvFile {
     /// Create (truncating) and write the header.
     pub fn create(path: &Path) -> io::Result<Self> {
         let mut out = BufWriter::new(File::create(path)?);
-        let mut h = String::from("#");
-        for (i, c) in SINK_COLUMNS.iter().enumerate() {
-            h.push_str(&format!(" [{:02} {:>11}]  ", i + 1, c));
-        }
-        writeln!(out, "{h}")?;
+        writeln!(out, "{}", header_of(SINK_COLUMNS))?;
         Ok(SinkEvFile { out })
     }
 
@@ -193,8 +184,21 @@ impl SinkEvFile {
             sinks.accreted_mass[s],
             sinks.accreted_count[s] as f64,
         ];
-        let row: String = values.iter().map(|&v| format!("{} ", fortran_e18_10(v))).collect();
-        writeln!(self.out, "{}", row.trim_end())?;
-        self.out.flush()
+        write_values(&mut self.out, &values)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fortran_format() {
+        assert_eq!(fortran_e18_10(1.0), "  1.0000000000E+00");
+        assert_eq!(fortran_e18_10(-0.00123), " -1.2300000000E-03");
+        assert_eq!(fortran_e18_10(0.0), "  0.0000000000E+00");
+        assert_eq!(fortran_e18_10(1.5e120), "  1.5000000000+120");
+        assert!(header(0).starts_with("# [01        time]   [02        ekin]"));
+        assert!(header(2).ends_with("[33   pzdust002]  "));
     }
 }

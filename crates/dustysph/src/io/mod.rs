@@ -38,6 +38,11 @@ pub fn ev_path(dir: &Path, name: &str, number: usize) -> PathBuf {
     dir.join(format!("{name}{number:02}.ev"))
 }
 
+/// The `.ev` file of sink `k` (1-based) of run `name`: `DIR/<name>Sink<kkkk>N01.ev`, Phantom's name.
+pub fn sink_ev_path(dir: &Path, name: &str, k: usize) -> PathBuf {
+    dir.join(format!("{name}Sink{k:04}N01.ev"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -59,9 +64,4 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
         std::fs::remove_dir_all(&dir).unwrap();
     }
-}
-
-/// The `.ev` file of sink `k` (1-based) of run `name`: `DIR/<name>Sink<kkkk>N01.ev`, Phantom's name.
-pub fn sink_ev_path(dir: &Path, name: &str, k: usize) -> PathBuf {
-    dir.join(format!("{name}Sink{k:04}N01.ev"))
 }

@@ -22,7 +22,7 @@
 //! vertical profile without Poisson noise.
 
 use super::InitialConditions;
-use crate::config::{Config, ConfigError, DustVelocity, EosKind, Lattice, SinkConfig, SofteningChoice, StarKind};
+use crate::config::{Config, ConfigError, DustVelocity, EosKind, SinkConfig, SofteningChoice, StarKind};
 use crate::config::{DragIntegration, SpeciesConfig};
 use crate::domain::Domain;
 use crate::drag::{stopping_time, DragLaw};
@@ -48,7 +48,6 @@ pub fn defaults(cfg: &mut Config) {
     s.p_index = 1.0;
     s.M_star = 1.0;
     s.dust_to_gas = 0.01;
-    s.lattice = Lattice::Cubic;
     s.relax_iterations = 50;
     cfg.eos.r#type = EosKind::LocallyIsothermal;
     cfg.eos.r0 = 100.0 * au;
