@@ -290,7 +290,14 @@ fn bad_sinks_and_periodic_gravity_fail_with_clear_errors() {
     let o = dustysph(&["run", "kepler", "--out", dir.to_str().unwrap(), "--set", "sinks=[{mass=-1.0}]"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("sinks[0].mass"), "{}", stderr(&o));
-    let o = dustysph(&["run", "kepler", "--out", dir.to_str().unwrap(), "--set", "sinks=[{mass=1.0, position=[1.0, 2.0]}]"]);
+    let o = dustysph(&[
+        "run",
+        "kepler",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "sinks=[{mass=1.0, position=[1.0, 2.0]}]",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("array of 3"), "{}", stderr(&o));
     let o = dustysph(&["run", "uniform", "--out", dir.to_str().unwrap(), "--set", "gravity.self_gravity=true"]);
@@ -301,7 +308,14 @@ fn bad_sinks_and_periodic_gravity_fail_with_clear_errors() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("gravity.softening"), "{}", stderr(&o));
     let o = dustysph(&[
-        "run", "dustybox", "--out", dir.to_str().unwrap(), "--set", "timestep.individual=true", "--set", "dust.integration=analytic",
+        "run",
+        "dustybox",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "timestep.individual=true",
+        "--set",
+        "dust.integration=analytic",
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("dust.integration"), "{}", stderr(&o));

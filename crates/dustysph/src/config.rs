@@ -508,8 +508,13 @@ impl SinkConfig {
                 "velocity" => s.velocity = Self::vector(val, Dim::VELOCITY, units, k).map_err(err)?,
                 "spin" => s.spin = Self::vector(val, Dim { l: 2, m: 1, t: -1 }, units, k).map_err(err)?,
                 other => {
-                    let hint = closest(other, Self::KEYS).map(|c| format!(" (did you mean `{c}`?)")).unwrap_or_default();
-                    return Err((k.clone(), String::new(), format!("unknown key{hint}; keys are {}", Self::KEYS.join(", "))));
+                    let hint =
+                        closest(other, Self::KEYS).map(|c| format!(" (did you mean `{c}`?)")).unwrap_or_default();
+                    return Err((
+                        k.clone(),
+                        String::new(),
+                        format!("unknown key{hint}; keys are {}", Self::KEYS.join(", ")),
+                    ));
                 }
             }
         }

@@ -571,7 +571,15 @@ mod tests {
         ];
         let s = drag_sums::<Cubic>(&g, &ds, true, &grain, &prm, DragScheme::Linear);
         let mut pairs = Vec::new();
-        drag_pairs::<Cubic>(&g, ds.iter().enumerate().map(|(j, d)| (j as u32, d)), true, &grain, &prm, &mut pairs, &mut Vec::new());
+        drag_pairs::<Cubic>(
+            &g,
+            ds.iter().enumerate().map(|(j, d)| (j as u32, d)),
+            true,
+            &grain,
+            &prm,
+            &mut pairs,
+            &mut Vec::new(),
+        );
         let mut a = [0.0; 3];
         for p in &pairs {
             let w = crate::vec3::dot(crate::vec3::sub(g.v, ds[p.j as usize].v), p.rhat);

@@ -216,7 +216,8 @@ mod tests {
     #[test]
     fn pair_terms_are_antisymmetric() {
         for visc in [Viscosity::SignalVelocity, Viscosity::MonaghanGingold] {
-            let prm = HydroParams { viscosity: visc, alpha: 1.0, beta: 2.0, alpha_u: 1.0, evolve_u: true, all_pairs: false };
+            let prm =
+                HydroParams { viscosity: visc, alpha: 1.0, beta: 2.0, alpha_u: 1.0, evolve_u: true, all_pairs: false };
             let a = view([0.1, 0.2, -0.1], [1.0, 0.0, 0.5], 0.8, 1.2, 1.0, 1.25);
             let b = view([0.5, -0.3, 0.4], [-0.5, 0.2, -0.1], 1.1, 0.9, 0.5, 0.83);
             let sa = force_sums::<Cubic>(&a, &[b], &prm);

@@ -238,10 +238,12 @@ pub fn parse_quantity(text: &str, want: Dim, units: &UnitSystem) -> Result<f64, 
     if want == Dim::TIME {
         if let Some((count, radius)) = text.split_once('@') {
             let count = count.trim();
-            let n_text = count.strip_suffix("orbits").or_else(|| count.strip_suffix("orbit")).ok_or_else(|| {
-                format!("`{text}`: expected \"N orbits @ RADIUS\", e.g. \"10 orbits @ 100 au\"")
-            })?;
-            let n: f64 = n_text.trim().parse().map_err(|_| format!("`{text}` does not start with a number of orbits"))?;
+            let n_text = count
+                .strip_suffix("orbits")
+                .or_else(|| count.strip_suffix("orbit"))
+                .ok_or_else(|| format!("`{text}`: expected \"N orbits @ RADIUS\", e.g. \"10 orbits @ 100 au\""))?;
+            let n: f64 =
+                n_text.trim().parse().map_err(|_| format!("`{text}` does not start with a number of orbits"))?;
             let r = parse_quantity(radius, Dim::LENGTH, units)?;
             if r.is_nan() || r <= 0.0 {
                 return Err(format!("`{text}`: the radius must be > 0"));

@@ -22,7 +22,8 @@ fn sod_individual_matches_global() {
     let global = run(SetupName::Sod, &["setup.nx=32"], 0.2);
     let indiv = run(SetupName::Sod, &["setup.nx=32", "timestep.individual=true"], 0.2);
     let cfg = config(SetupName::Sod, &["setup.nx=32"]);
-    let (lg, li) = (sod::density_l1(&cfg, &global.particles, 0.2, 0.5), sod::density_l1(&cfg, &indiv.particles, 0.2, 0.5));
+    let (lg, li) =
+        (sod::density_l1(&cfg, &global.particles, 0.2, 0.5), sod::density_l1(&cfg, &indiv.particles, 0.2, 0.5));
     eprintln!(
         "Sod: L1(rho) global {lg:.5} ({} updates), individual {li:.5} ({} updates, {} blocks, {} step ends)",
         global.updates, indiv.updates, indiv.step, indiv.block_substeps
@@ -101,7 +102,11 @@ fn keplerian_disc_individual_matches_global() {
     let start = simulation(&cfg);
     let l0 = start.totals().angular_momentum[2];
     let global = run(SetupName::Kepler, &sets, t_end);
-    let indiv = run(SetupName::Kepler, &["setup.n_gas=3000", "sinks=[{mass=1.0, accretion_radius=0.5}]", "timestep.individual=true"], t_end);
+    let indiv = run(
+        SetupName::Kepler,
+        &["setup.n_gas=3000", "sinks=[{mass=1.0, accretion_radius=0.5}]", "timestep.individual=true"],
+        t_end,
+    );
     // cylindrical radius of every particle by id
     let radii = |s: &Simulation| -> std::collections::HashMap<u64, f64> {
         s.particles.id.iter().zip(&s.particles.x).map(|(&id, x)| (id, (x[0] * x[0] + x[1] * x[1]).sqrt())).collect()

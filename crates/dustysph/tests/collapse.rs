@@ -69,7 +69,13 @@ fn evrard_energy() {
     let t0 = sim.totals();
     assert!((t0.epot + 2.0 / 3.0).abs() < 0.02, "E_pot(0) = {} vs -2/3", t0.epot);
     assert!((t0.etherm - 0.05).abs() < 1e-12);
-    let reference = [(0.5, 0.128, 0.076, -0.821), (0.8, 0.412, 0.467, -1.496), (1.0, 0.273, 1.579, -2.468), (1.2, 0.119, 1.427, -2.162), (1.5, 0.243, 0.764, -1.623)];
+    let reference = [
+        (0.5, 0.128, 0.076, -0.821),
+        (0.8, 0.412, 0.467, -1.496),
+        (1.0, 0.273, 1.579, -2.468),
+        (1.2, 0.119, 1.427, -2.162),
+        (1.5, 0.243, 0.764, -1.623),
+    ];
     let mut de: f64 = 0.0;
     let mut eth_max: f64 = 0.0;
     for &(t, ek, eth, ep) in &reference {
@@ -127,7 +133,12 @@ fn cold_collapse_force_profile() {
         bins[b].1 += 1;
     }
     for (k, (s, n)) in bins.iter().enumerate() {
-        eprintln!("r in [{:.1},{:.1}): a_r r^2 / M(<r) = {:.4} ({n})", k as f64 / 10.0, (k + 1) as f64 / 10.0, s / *n as f64);
+        eprintln!(
+            "r in [{:.1},{:.1}): a_r r^2 / M(<r) = {:.4} ({n})",
+            k as f64 / 10.0,
+            (k + 1) as f64 / 10.0,
+            s / *n as f64
+        );
     }
 }
 
@@ -144,7 +155,11 @@ fn plummer_sphere_stays_in_equilibrium() {
     let r0 = radii(&sim);
     let e0 = energy(&sim);
     let t0 = sim.totals();
-    eprintln!("Plummer t = 0: E = {e0:.4} (analytic {:.4}), 2T/|W| = {:.3}", plummer::total_energy(1.0, 1.0), 2.0 * t0.ekin / t0.epot.abs());
+    eprintln!(
+        "Plummer t = 0: E = {e0:.4} (analytic {:.4}), 2T/|W| = {:.3}",
+        plummer::total_energy(1.0, 1.0),
+        2.0 * t0.ekin / t0.epot.abs()
+    );
     let mut worst = [0.0f64; 3];
     for t in [2.5, 5.0, 7.5, 10.0] {
         run_to(&mut sim, t);
@@ -155,7 +170,14 @@ fn plummer_sphere_stays_in_equilibrium() {
         }
         eprintln!(
             "t = {t}: r10/r50/r90 = {:.3}/{:.3}/{:.3} (t = 0: {:.3}/{:.3}/{:.3}), 2T/|W| = {:.3}, dE/E = {:.2e}",
-            r[0], r[1], r[2], r0[0], r0[1], r0[2], 2.0 * tot.ekin / tot.epot.abs(), energy(&sim) / e0 - 1.0
+            r[0],
+            r[1],
+            r[2],
+            r0[0],
+            r0[1],
+            r0[2],
+            2.0 * tot.ekin / tot.epot.abs(),
+            energy(&sim) / e0 - 1.0
         );
     }
     assert!((e0 / plummer::total_energy(1.0, 1.0) - 1.0).abs() < 0.05);
@@ -174,7 +196,10 @@ fn plummer_sampling_study() {
         let p = &ic.particles;
         let r = lagrangian_radii(&p.x, &p.m, [0.0; 3], &[0.1, 0.5, 0.9]);
         let t: f64 = p.v.iter().zip(&p.m).map(|(v, m)| 0.5 * m * dustysph::vec3::dot(*v, *v)).sum();
-        eprintln!("N = {n} seed {seed}: r10/r50/r90 = {:.3}/{:.3}/{:.3} (untruncated 0.524/1.305/3.706), T = {t:.4} (0.1473)", r[0], r[1], r[2]);
+        eprintln!(
+            "N = {n} seed {seed}: r10/r50/r90 = {:.3}/{:.3}/{:.3} (untruncated 0.524/1.305/3.706), T = {t:.4} (0.1473)",
+            r[0], r[1], r[2]
+        );
     }
 }
 
@@ -185,11 +210,13 @@ fn plummer_sampling_study() {
 fn gas_and_dust_collapse_together() {
     use dustysph::particles::{NewParticle, Particles};
     use dustysph::setups::InitialConditions;
-    let mut cfg = config(SetupName::ColdCollapse, &["gravity.softening=0.02", "dust.drag=off", "timestep.C_force=0.05"]);
+    let mut cfg =
+        config(SetupName::ColdCollapse, &["gravity.softening=0.02", "dust.drag=off", "timestep.C_force=0.05"]);
     let mut t = toml::Table::new();
     dustysph::config::apply_override(&mut t, "dust.species=[{grain_size=\"1 mm\"}]").unwrap();
     cfg.apply_table(&t).unwrap();
-    let (pts, vol) = dustysph::setups::lattice::fill_box([-1.0; 3], [1.0; 3], 16, dustysph::config::Lattice::ClosePacked);
+    let (pts, vol) =
+        dustysph::setups::lattice::fill_box([-1.0; 3], [1.0; 3], 16, dustysph::config::Lattice::ClosePacked);
     let inside: Vec<_> = pts.into_iter().filter(|x| dustysph::vec3::norm(*x) < 1.0).collect();
     let m = 0.5 / inside.len() as f64;
     let (mut gas, mut dust) = (Particles::default(), Particles::default());
@@ -200,7 +227,15 @@ fn gas_and_dust_collapse_together() {
         dust.push(NewParticle { x: xd, v: [0.0; 3], m, h: 1.2 * vol.cbrt(), u: 0.0, fixed: false });
     }
     let domain = dustysph::domain::Domain::open([-1.0; 3], [1.0; 3]);
-    let ic = InitialConditions { particles: gas, dust: vec![dust], domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None };
+    let ic = InitialConditions {
+        particles: gas,
+        dust: vec![dust],
+        domain,
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    };
     let mut sim = Simulation::new(cfg, ic).unwrap();
     let centre = sim.totals().com;
     let r_of = |p: &Particles| lagrangian_radii(&p.x, &p.m, centre, &[0.5])[0];

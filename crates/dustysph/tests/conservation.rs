@@ -22,7 +22,15 @@ fn random_cloud(n: usize, seed: u64) -> InitialConditions {
             particles.push(NewParticle { x, v, m, h: 0.1, u: 1.0 + rng.uniform(), fixed: false });
         }
     }
-    InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-1.0; 3], [1.0; 3]), flow: None, sinks: Vec::new(), external: None, equilibrium: None }
+    InitialConditions {
+        particles,
+        dust: Vec::new(),
+        domain: Domain::open([-1.0; 3], [1.0; 3]),
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    }
 }
 
 fn check_pair_sums(visc: &str) {

@@ -63,7 +63,13 @@ fn dust_identical_with_1_and_2_threads() {
 
 #[test]
 fn gravity_sinks_and_individual_steps_identical_with_1_and_2_threads() {
-    let sets = ["setup.n_gas=1500", "sinks=[{mass=1.0, accretion_radius=0.5}]", "gravity.self_gravity=true", "gravity.softening=0.05", "timestep.individual=true"];
+    let sets = [
+        "setup.n_gas=1500",
+        "sinks=[{mass=1.0, accretion_radius=0.5}]",
+        "gravity.self_gravity=true",
+        "gravity.softening=0.05",
+        "timestep.individual=true",
+    ];
     let a = run_with_threads(1, SetupName::Kepler, &sets, 0.5);
     let b = run_with_threads(2, SetupName::Kepler, &sets, 0.5);
     assert_bitwise_equal(&a, &b);

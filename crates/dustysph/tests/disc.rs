@@ -118,7 +118,12 @@ fn two_orbits(extra: &[&str]) -> Vec<(f64, f64)> {
     for k in 0..before.len() {
         let h = model.scale_height(0.5 * (edges[k] + edges[k + 1]));
         let (dm, dz) = (after[k].0 / before[k].0 - 1.0, (after[k].1 - before[k].1) / h);
-        eprintln!("R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)", edges[k], edges[k + 1], sim.updates);
+        eprintln!(
+            "R in [{}, {}): mass {dm:+.3}, rms z change {dz:+.3} H ({} updates)",
+            edges[k],
+            edges[k + 1],
+            sim.updates
+        );
         results.push((dm, dz));
     }
     results

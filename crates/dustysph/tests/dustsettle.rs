@@ -22,9 +22,10 @@ fn settle(sets: &[&str]) -> Vec<(f64, f64, f64)> {
         let d = &sim.dust[0].particles;
         let pos: std::collections::HashMap<u64, f64> = d.id.iter().zip(&d.x).map(|(&id, x)| (id, x[1])).collect();
         let measured = band.iter().map(|(id, _)| pos[id].abs()).sum::<f64>() / band.len() as f64 / h;
-        let exact = band.iter().map(|&(_, y0)| single_grain_height(&cfg, &grain, &prm, y0, f * orbit).abs()).sum::<f64>()
-            / band.len() as f64
-            / h;
+        let exact =
+            band.iter().map(|&(_, y0)| single_grain_height(&cfg, &grain, &prm, y0, f * orbit).abs()).sum::<f64>()
+                / band.len() as f64
+                / h;
         eprintln!("{sets:?}: t = {f} orbits: mean |y| of the 2H band {measured:.4} H, single grains {exact:.4} H ({} particles)", band.len());
         out.push((f, measured, exact));
     }

@@ -59,7 +59,8 @@ fn accretion_conserves_mass_and_momentum() {
     for i in 0..n_side {
         for j in 0..n_side {
             for k in 0..n_side {
-                let off = [(i as f64 + 0.5) * dx - r_cloud, (j as f64 + 0.5) * dx - r_cloud, (k as f64 + 0.5) * dx - r_cloud];
+                let off =
+                    [(i as f64 + 0.5) * dx - r_cloud, (j as f64 + 0.5) * dx - r_cloud, (k as f64 + 0.5) * dx - r_cloud];
                 if norm(off) < r_cloud {
                     let x = [1.5 + off[0], off[1], off[2]];
                     particles.push(NewParticle { x, v: [-1.0, 0.3, 0.0], m, h: 1.2 * dx, u: 0.0, fixed: false });
@@ -69,7 +70,15 @@ fn accretion_conserves_mass_and_momentum() {
     }
     let n0 = particles.len();
     let domain = dustysph::domain::Domain::open([-3.0; 3], [3.0; 3]);
-    let ic = InitialConditions { particles, dust: Vec::new(), domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None };
+    let ic = InitialConditions {
+        particles,
+        dust: Vec::new(),
+        domain,
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    };
     let mut sim = Simulation::new(cfg, ic).unwrap();
     let t0 = sim.totals();
     let p_scale = t0.mass * 1.0;

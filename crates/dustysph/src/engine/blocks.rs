@@ -346,7 +346,8 @@ impl Simulation {
             } else {
                 self.restore_inactive(&saved, true);
             }
-            self.updates += self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
+            self.updates +=
+                self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
             self.block_substeps += 1;
             if tick < ticks {
                 let t_bins = std::time::Instant::now();

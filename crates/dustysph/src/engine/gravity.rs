@@ -1,8 +1,8 @@
 //! Self-gravity of every phase on every phase by the octree (`crate::gravity`), on the same
 //! trees as the neighbour search; the result joins the slow accelerations of the leapfrog.
 
-use super::Simulation;
 use super::loops;
+use super::Simulation;
 use crate::gravity::{tree_gravity, GravitySums, Softening, Source};
 use crate::vec3::Vec3;
 
@@ -23,8 +23,10 @@ impl Simulation {
     pub(super) fn softening_terms(&self) -> Vec<f64> {
         match &self.gravity {
             Some(prm) if prm.fixed_h.is_none() => match &prm.softening {
-                Softening::Kernel(table) => crate::with_kernel!(self.cfg.sph.kernel, K => loops::softening_term_pass::<K>(
-                    &self.particles, &self.tree, &self.domain, table, prm.g)),
+                Softening::Kernel(table) => {
+                    crate::with_kernel!(self.cfg.sph.kernel, K => loops::softening_term_pass::<K>(
+                    &self.particles, &self.tree, &self.domain, table, prm.g))
+                }
                 Softening::Plummer(_) => Vec::new(),
             },
             _ => Vec::new(),
@@ -45,7 +47,12 @@ impl Simulation {
                 .zip(&eps)
                 .map(|((p, tree), h)| Source { tree, x: &p.x, m: &p.m, h })
                 .collect();
-            phases.iter().zip(&trees).zip(&eps).map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &p.active, &sources, &prm)).collect()
+            phases
+                .iter()
+                .zip(&trees)
+                .zip(&eps)
+                .map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &p.active, &sources, &prm))
+                .collect()
         };
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {

@@ -216,7 +216,9 @@ impl Simulation {
                 for (k, lists) in op.gas.iter().enumerate() {
                     for p in &lists[a] {
                         let j = p.j as usize;
-                        du += p.c * proj(v_new[0][a], v_new[k + 1][j], p.rhat) * proj(v_mid[0][a], v_mid[k + 1][j], p.rhat);
+                        du += p.c
+                            * proj(v_new[0][a], v_new[k + 1][j], p.rhat)
+                            * proj(v_mid[0][a], v_mid[k + 1][j], p.rhat);
                     }
                 }
                 du
@@ -310,7 +312,13 @@ impl Simulation {
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
     /// With `x0`, CG starts from it (a Picard iteration's previous solution) instead of `v0`.
-    fn solve_with_operator(&self, op: &Operator, dt: f64, v0: &Field, x0: Option<&Field>) -> Result<Field, EngineError> {
+    fn solve_with_operator(
+        &self,
+        op: &Operator,
+        dt: f64,
+        v0: &Field,
+        x0: Option<&Field>,
+    ) -> Result<Field, EngineError> {
         let x0 = x0.unwrap_or(v0);
         let mut x = x0.clone();
         // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part);

@@ -6,8 +6,8 @@ use super::EngineError;
 use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
 use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain, PairState};
-use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::gravity::SofteningTable;
+use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
 use crate::particles::Particles;
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
@@ -209,8 +209,17 @@ pub(super) fn hydro_pass<K: Kernel>(
     let views: Vec<HydroView> = (0..p.len())
         .into_par_iter()
         .map(|i| {
-            let mut v =
-                HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i]);
+            let mut v = HydroView::new(
+                p.x[i],
+                p.v[i],
+                p.m[i],
+                p.h[i],
+                p.rho[i],
+                p.omega[i],
+                pressure[i],
+                sound_speed[i],
+                p.u[i],
+            );
             v.soft_term = p.soft[i];
             v
         })

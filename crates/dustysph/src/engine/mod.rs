@@ -41,10 +41,10 @@ use crate::domain::{Domain, FlowBoundary};
 use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
 use crate::eos::Eos;
 use crate::gravity::{GravityParams, SofteningTable};
-use crate::sinks::Sinks;
 use crate::hydro::{HydroParams, HydroSums};
 use crate::particles::Particles;
 use crate::setups::InitialConditions;
+use crate::sinks::Sinks;
 use crate::timestep::{courant_dt, force_dt};
 use crate::tree::{bounding_box, Tree};
 use crate::vec3::{cross, dot, Vec3};
@@ -907,7 +907,8 @@ impl Simulation {
                     continue;
                 }
                 let dt_d = DRAG_DT_FACTOR * t_s[i];
-                p.dt_want[i] = force_dt(p.h[i], a[i], tcfg.C_force).min(if explicit_drag { dt_d } else { f64::INFINITY });
+                p.dt_want[i] =
+                    force_dt(p.h[i], a[i], tcfg.C_force).min(if explicit_drag { dt_d } else { f64::INFINITY });
                 dt_drag = dt_drag.min(dt_d);
             }
             apply_accelerations(&mut d.particles, &a, None, correct, &mut c);

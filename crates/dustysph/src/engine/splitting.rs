@@ -116,7 +116,8 @@ impl Simulation {
     /// The column field `(M, R0)`: the star's pull along y on a column at distance R0.
     pub(super) fn column(&self) -> Option<Column> {
         let g = &self.cfg.gravity;
-        (g.external_mass > 0.0 && g.external_column_radius > 0.0).then_some(Column { m: g.external_mass, r0: g.external_column_radius })
+        (g.external_mass > 0.0 && g.external_column_radius > 0.0)
+            .then_some(Column { m: g.external_mass, r0: g.external_column_radius })
     }
 
     /// One substep of length `h` of the fast forces in a single pass over the particles: the
@@ -141,38 +142,37 @@ impl Simulation {
         let mut omega_max: f64 = 0.0;
         for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
             let (m, fixed) = (&p.m, &p.fixed);
-            let partial: Vec<(Vec<Vec3>, f64)> = p
-                .x
-                .par_chunks_mut(CHUNK)
-                .zip(p.v.par_chunks_mut(CHUNK))
-                .zip(p.a_ext.par_chunks_mut(CHUNK))
-                .enumerate()
-                .map(|(c, ((xs, vs), as_))| {
-                    let mut back = vec![[0.0; 3]; n_sinks];
-                    let mut w_max: f64 = 0.0;
-                    for k in 0..xs.len() {
-                        let i = c * CHUNK + k;
-                        let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
-                        if fixed[i] {
+            let partial: Vec<(Vec<Vec3>, f64)> =
+                p.x.par_chunks_mut(CHUNK)
+                    .zip(p.v.par_chunks_mut(CHUNK))
+                    .zip(p.a_ext.par_chunks_mut(CHUNK))
+                    .enumerate()
+                    .map(|(c, ((xs, vs), as_))| {
+                        let mut back = vec![[0.0; 3]; n_sinks];
+                        let mut w_max: f64 = 0.0;
+                        for k in 0..xs.len() {
+                            let i = c * CHUNK + k;
+                            let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
+                            if fixed[i] {
+                                for d in 0..3 {
+                                    x[d] += h * v[d];
+                                }
+                                *x = domain.wrap(*x);
+                                continue;
+                            }
                             for d in 0..3 {
+                                v[d] += hh * a[d];
                                 x[d] += h * v[d];
                             }
                             *x = domain.wrap(*x);
-                            continue;
+                            *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut back, &mut w_max);
+                            for d in 0..3 {
+                                v[d] += hh * a[d];
+                            }
                         }
-                        for d in 0..3 {
-                            v[d] += hh * a[d];
-                            x[d] += h * v[d];
-                        }
-                        *x = domain.wrap(*x);
-                        *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut back, &mut w_max);
-                        for d in 0..3 {
-                            v[d] += hh * a[d];
-                        }
-                    }
-                    (back, w_max)
-                })
-                .collect();
+                        (back, w_max)
+                    })
+                    .collect();
             merge_partials(partial, &mut reaction, &mut omega_max);
         }
         self.finish_sink_forces(&pm, reaction, omega_max);
@@ -310,8 +310,16 @@ impl Simulation {
                 }
                 let mut best: Option<(usize, f64)> = None;
                 for s in 0..self.sinks.len() {
-                    let d = [p.x[i][0] - self.sinks.x[s][0], p.x[i][1] - self.sinks.x[s][1], p.x[i][2] - self.sinks.x[s][2]];
-                    let dv = [p.v[i][0] - self.sinks.v[s][0], p.v[i][1] - self.sinks.v[s][1], p.v[i][2] - self.sinks.v[s][2]];
+                    let d = [
+                        p.x[i][0] - self.sinks.x[s][0],
+                        p.x[i][1] - self.sinks.x[s][1],
+                        p.x[i][2] - self.sinks.x[s][2],
+                    ];
+                    let dv = [
+                        p.v[i][0] - self.sinks.v[s][0],
+                        p.v[i][1] - self.sinks.v[s][1],
+                        p.v[i][2] - self.sinks.v[s][2],
+                    ];
                     if let Capture::Yes(e) = capture(1.0, self.sinks.m[s], self.sinks.r_acc[s], d, dv) {
                         if best.is_none_or(|(_, b)| e < b) {
                             best = Some((s, e));

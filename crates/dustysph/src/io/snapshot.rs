@@ -242,7 +242,16 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     let fixed: Vec<i8> = order.iter().map(|&i| i8::from(p.fixed[i])).collect();
     dataset(&g, "BoundaryFlags", &fixed, 1, Dim::NONE, &units, "1 for boundary particles held fixed", "dimensionless")?;
     if sim.gravity.is_some() {
-        dataset(&g, "Potentials", &col(&p.phi), 1, Dim::SPECIFIC_ENERGY, &units, "Self-gravity potential per unit mass", "code energy/mass")?;
+        dataset(
+            &g,
+            "Potentials",
+            &col(&p.phi),
+            1,
+            Dim::SPECIFIC_ENERGY,
+            &units,
+            "Self-gravity potential per unit mass",
+            "code energy/mass",
+        )?;
     }
     if !sim.dust.is_empty() {
         write_dust(&f, sim, &units)?;
@@ -259,15 +268,35 @@ fn write_sinks(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Re
     let g = f.create_group("PartType3")?;
     let s = &sim.sinks;
     let (_, shift) = box_and_shift(sim);
-    let flat = |v: &[[f64; 3]], sh: [f64; 3]| -> Vec<f64> { v.iter().flat_map(|x| [x[0] + sh[0], x[1] + sh[1], x[2] + sh[2]]).collect() };
+    let flat = |v: &[[f64; 3]], sh: [f64; 3]| -> Vec<f64> {
+        v.iter().flat_map(|x| [x[0] + sh[0], x[1] + sh[1], x[2] + sh[2]]).collect()
+    };
     let ul = "code length (au by default)";
     dataset(&g, "Coordinates", &flat(&s.x, shift), 3, Dim::LENGTH, units, "Positions, shifted by Header/Shift", ul)?;
     dataset(&g, "Velocities", &flat(&s.v, [0.0; 3]), 3, Dim::VELOCITY, units, "Velocities", "code velocity")?;
     dataset(&g, "Masses", &s.m, 1, Dim::MASS, units, "Sink masses (accreted mass included)", "code mass")?;
     let spin_dim = crate::units::Dim { l: 2, m: 1, t: -1 };
-    dataset(&g, "Spins", &flat(&s.spin, [0.0; 3]), 3, spin_dim, units, "Spin angular momenta", "code mass length^2/time")?;
+    dataset(
+        &g,
+        "Spins",
+        &flat(&s.spin, [0.0; 3]),
+        3,
+        spin_dim,
+        units,
+        "Spin angular momenta",
+        "code mass length^2/time",
+    )?;
     dataset(&g, "AccretionRadii", &s.r_acc, 1, Dim::LENGTH, units, "Accretion radii h_acc", ul)?;
-    dataset(&g, "SofteningRadii", &s.softening, 1, Dim::LENGTH, units, "Radius of kernel softening of the sink's gravity (0: none)", ul)?;
+    dataset(
+        &g,
+        "SofteningRadii",
+        &s.softening,
+        1,
+        Dim::LENGTH,
+        units,
+        "Radius of kernel softening of the sink's gravity (0: none)",
+        ul,
+    )?;
     dataset(&g, "AccretedMasses", &s.accreted_mass, 1, Dim::MASS, units, "Mass accreted so far", "code mass")?;
     let ids: Vec<i64> = s.id.iter().map(|&i| i as i64).collect();
     dataset(&g, "ParticleIDs", &ids, 1, Dim::NONE, units, "Unique identifiers (after gas and dust)", "dimensionless")?;

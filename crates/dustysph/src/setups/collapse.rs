@@ -121,9 +121,24 @@ fn sphere(cfg: &Config, stretch: impl Fn(Vec3) -> Vec3, u: f64) -> InitialCondit
         // initial h from the local density of the stretched lattice (refined by the h-rho solve)
         let r = norm(x).max(1e-3);
         let dilation = norm(xs) / r;
-        particles.push(NewParticle { x: xs, v: [0.0; 3], m, h: cfg.sph.hfact * vol.cbrt() * dilation, u, fixed: false });
+        particles.push(NewParticle {
+            x: xs,
+            v: [0.0; 3],
+            m,
+            h: cfg.sph.hfact * vol.cbrt() * dilation,
+            u,
+            fixed: false,
+        });
     }
-    InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-1.0; 3], [1.0; 3]), flow: None, sinks: Vec::new(), external: None, equilibrium: None }
+    InitialConditions {
+        particles,
+        dust: Vec::new(),
+        domain: Domain::open([-1.0; 3], [1.0; 3]),
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    }
 }
 
 /// Build the cold collapse: unit mass, unit radius, at rest.

@@ -330,7 +330,15 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     let l = 2.0 * s.R_out;
     let equilibrium =
         (s.relax_iterations > 0).then_some(Equilibrium { model, self_gravity: sg, iterations: s.relax_iterations });
-    Ok(InitialConditions { particles: gas, dust, domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks, external, equilibrium })
+    Ok(InitialConditions {
+        particles: gas,
+        dust,
+        domain: Domain::open([-l; 3], [l; 3]),
+        flow: None,
+        sinks,
+        external,
+        equilibrium,
+    })
 }
 
 #[cfg(test)]

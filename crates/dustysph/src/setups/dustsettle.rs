@@ -16,13 +16,13 @@
 //! the terminal-velocity limit `ẏ = g_y T_s` of small grains and the damped oscillations of large
 //! ones.
 
-use crate::special::{erf, erf_inv};
 use super::lattice::fill_box;
 use super::InitialConditions;
 use crate::config::{Config, ConfigError, DragIntegration, EosKind, Lattice, SpeciesConfig};
 use crate::domain::Domain;
 use crate::drag::{stopping_time, DragLaw, DragParams, Grain};
 use crate::particles::{NewParticle, Particles};
+use crate::special::{erf, erf_inv};
 use crate::units::Dim;
 use std::f64::consts::PI;
 
@@ -103,7 +103,8 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         return Err(ConfigError {
             key: "gravity.external_column_radius".into(),
             value: cfg.gravity.external_column_radius.to_string(),
-            message: "the dustsettle column needs gravity.external_mass > 0 and gravity.external_column_radius > 0".into(),
+            message: "the dustsettle column needs gravity.external_mass > 0 and gravity.external_column_radius > 0"
+                .into(),
         });
     }
     if cfg.eos.r#type != EosKind::Isothermal {
@@ -129,7 +130,15 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     let dust = cfg.dust.species.iter().map(|_| phase(0.5, s.dust_to_gas * s.rho0 / n_species).0).collect();
     let mut domain = Domain::periodic([-half[0], -half[1], -half[2]], [half[0], half[1], half[2]]);
     domain.periodic[1] = false;
-    Ok(InitialConditions { particles: gas, dust, domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None })
+    Ok(InitialConditions {
+        particles: gas,
+        dust,
+        domain,
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    })
 }
 
 /// Height after time `t` of a single grain released at rest at `y0` in the initial gas column

@@ -84,7 +84,15 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             p
         })
         .collect();
-    Ok(InitialConditions { particles: gas, dust, domain: d, flow: None, sinks: Vec::new(), external: None, equilibrium: None })
+    Ok(InitialConditions {
+        particles: gas,
+        dust,
+        domain: d,
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    })
 }
 
 /// The drag coefficient K of one species.

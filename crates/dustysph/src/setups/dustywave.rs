@@ -206,7 +206,15 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         }
         p
     };
-    Ok(InitialConditions { particles: phase(rho_g * vol), dust: vec![phase(rho_d * vol)], domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None })
+    Ok(InitialConditions {
+        particles: phase(rho_g * vol),
+        dust: vec![phase(rho_d * vol)],
+        domain,
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    })
 }
 
 /// L2 errors of (v_g, v_d) against the exact solution at the simulation's time, relative to A.

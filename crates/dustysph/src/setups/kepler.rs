@@ -66,7 +66,9 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             return Err(ConfigError {
                 key: "sinks".into(),
                 value: String::new(),
-                message: "the kepler disc needs a central mass: a first [[sinks]] with mass > 0 or gravity.external_mass".into(),
+                message:
+                    "the kepler disc needs a central mass: a first [[sinks]] with mass > 0 or gravity.external_mass"
+                        .into(),
             });
         }
         let (p_idx, q) = (1.0, cfg.eos.q);
@@ -94,5 +96,13 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         }
     }
     let l = 2.0 * s.R_out;
-    Ok(InitialConditions { particles, dust: Vec::new(), domain: Domain::open([-l; 3], [l; 3]), flow: None, sinks: Vec::new(), external: None, equilibrium: None })
+    Ok(InitialConditions {
+        particles,
+        dust: Vec::new(),
+        domain: Domain::open([-l; 3], [l; 3]),
+        flow: None,
+        sinks: Vec::new(),
+        external: None,
+        equilibrium: None,
+    })
 }
