@@ -10,6 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+mod figures;
+mod study;
+
 #[derive(Parser)]
 #[command(name = "dustysph", version, about = "Two-fluid (gas + dust) SPH for protoplanetary discs")]
 struct Cli {
@@ -46,6 +49,30 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Draw a figure: `rz SNAPSHOT` (r-z cross section), `sigma DIR` (dust surface density of
+    /// every run in DIR, start and end), `column SNAPSHOT` (face-on and edge-on column density).
+    Plot {
+        /// rz, sigma or column.
+        #[arg(value_enum)]
+        kind: PlotKind,
+        /// A snapshot (rz, column) or a directory of runs (sigma).
+        path: PathBuf,
+        /// Output file (default: next to the input).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// png or pdf.
+        #[arg(long, default_value = "png")]
+        format: String,
+    },
+    /// Run a study and draw its figures: `grain-sizes` (the science case: one disc per grain
+    /// size, or one disc with every size as a species).
+    Study {
+        /// The study: grain-sizes.
+        #[arg(value_enum)]
+        which: study::StudyKind,
+        #[command(flatten)]
+        args: study::StudyArgs,
+    },
     /// Time the tree, density and force loops on the `uniform` setup.
     Bench {
         /// Setup to benchmark (default: uniform).
@@ -65,8 +92,19 @@ enum Command {
     },
 }
 
+/// The figures of `dustysph plot`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum PlotKind {
+    /// r-z cross section of a snapshot, gas dots and dust density contours.
+    Rz,
+    /// Dust surface density against R of every run in a directory, start and end.
+    Sigma,
+    /// Face-on and edge-on column-density maps of gas and dust.
+    Column,
+}
+
 /// A failure and the exit status it maps to (2: bad input, 1: the run failed).
-struct Failure {
+pub(crate) struct Failure {
     message: String,
     status: u8,
 }
@@ -83,7 +121,7 @@ fn engine_failure(e: dustysph::engine::EngineError) -> Failure {
     Failure { message: e.to_string(), status }
 }
 
-fn bad_input(message: String) -> Failure {
+pub(crate) fn bad_input(message: String) -> Failure {
     Failure { message, status: 2 }
 }
 
@@ -102,6 +140,8 @@ fn main() -> ExitCode {
         Command::Params { target, set } => resolve(target.as_deref(), &set).map(|cfg| {
             print!("{}", cfg.annotated_toml_with_defaults(&setups::default_config(cfg.setup.name)));
         }),
+        Command::Plot { kind, path, out, format } => plot(kind, &path, out.as_deref(), &format),
+        Command::Study { which, args } => set_threads(args.threads).and_then(|_| study::run(which, &args)),
         Command::Bench { target, n, steps, threads, set } => {
             set_threads(threads).and_then(|_| bench(target.as_deref(), n, steps, &set))
         }
@@ -160,7 +200,7 @@ fn input_table(target: Option<&str>, sets: &[String]) -> Result<toml::Table, Fai
 }
 
 /// The fully resolved configuration: setup defaults, then the file, then `--set`.
-fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
+pub(crate) fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
     let table = input_table(target, sets)?;
     let name = match table.get("setup").and_then(|s| s.get("name")) {
         Some(v) => SetupName::from_toml(v, Dim::NONE, &UnitSystem::default()).map_err(|m| ConfigError {
@@ -176,7 +216,30 @@ fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
 }
 
 fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
-    let cfg = resolve(target, sets)?;
+    run_config(resolve(target, sets)?, out, quiet).map(|_| ())
+}
+
+fn plot(kind: PlotKind, path: &Path, out: Option<&Path>, format: &str) -> Result<(), Failure> {
+    if !matches!(format, "png" | "pdf") {
+        return Err(bad_input(format!("--format = {format}: must be png or pdf")));
+    }
+    if !path.exists() {
+        return Err(bad_input(format!("{}: no such file or directory", path.display())));
+    }
+    let kind = match kind {
+        PlotKind::Rz => "rz",
+        PlotKind::Sigma => "sigma",
+        PlotKind::Column => "column",
+    };
+    let mut args = vec![kind.to_string(), path.display().to_string(), "--format".into(), format.into()];
+    if let Some(o) = out {
+        args.extend(["--out".into(), o.display().to_string()]);
+    }
+    figures::plot(&args).map_err(|message| Failure { message, status: 1 })
+}
+
+/// Run a resolved configuration into `out`; the simulation at its end.
+pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulation, Failure> {
     let ic = setups::build(&cfg)?;
     let n = ic.particles.len();
     let n_dust: usize = ic.dust.iter().map(|d| d.len()).sum();
@@ -244,7 +307,7 @@ fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result
         sim.substeps,
         sim.block_substeps
     );
-    Ok(())
+    Ok(sim)
 }
 
 fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Result<(), Failure> {

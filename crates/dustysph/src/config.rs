@@ -8,7 +8,7 @@
 //! Values are TOML. A dimensional value may be a bare number (code units) or a string with
 //! units, e.g. `t_end = "1000 yr"` (see [`crate::units`]).
 
-use crate::drag::{DragLaw, DragParams, DragSpeed, Grain, S_EFF_CGS};
+use crate::drag::{DragLaw, DragParams, DragSpeed, GasDensity, Grain, S_EFF_CGS};
 use crate::eos::{Eos, RadiusKind};
 use crate::gravity::{GravityParams, Softening, SofteningTable};
 use crate::hydro::{HydroParams, Viscosity};
@@ -390,6 +390,7 @@ enum_config_value!(
     [DragLaw::Off, DragLaw::ConstantK, DragLaw::ConstantTs, DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes]
 );
 enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
+enum_config_value!(GasDensity, [GasDensity::Pair, GasDensity::DustSite]);
 enum_config_value!(StarKind, [StarKind::Sink, StarKind::Potential]);
 enum_config_value!(DustVelocity, [DustVelocity::Keplerian, DustVelocity::Nsh]);
 enum_config_value!(AnalyticForm, [AnalyticForm::Auto, AnalyticForm::Pair, AnalyticForm::Operator]);
@@ -775,6 +776,9 @@ config_section! {
         /// (disc) initial dust velocities: keplerian (the original study) or nsh (Nakagawa,
         /// Sekiya & Hayashi 1986 drift equilibrium of dust and gas).
         dust_velocity: DustVelocity = DustVelocity::Keplerian, "", Dim::NONE, Range::ANY;
+        /// (disc) initial dust scale height as a fraction of the gas's (1: the dust overlaid on
+        /// the gas, as the original; below 1: an already settled Gaussian layer).
+        dust_height_ratio: f64 = 1.0, "", Dim::NONE, Range::within(1e-3, 1.0);
     }
 }
 
@@ -849,6 +853,10 @@ config_section! {
         epstein_prefactor: f64 = (8.0 / std::f64::consts::PI).sqrt(), "", Dim::NONE, Range::above_upto(0.0, 10.0);
         /// Relative speed in non-linear stopping times: projected |v_ab.r_ab| (Phantom) or full |v_a - v_b|.
         drag_speed: DragSpeed = DragSpeed::Projected, "", Dim::NONE, Range::ANY;
+        /// Gas density in a pair's stopping time: pair (the gas particle's; Laibe & Price 2012a,
+        /// Phantom) or dust_site (interpolated at the dust particle: no bias of the drag toward
+        /// the denser side of the kernel where the gas has a density gradient and shears).
+        gas_density: GasDensity = GasDensity::Pair, "", Dim::NONE, Range::ANY;
         /// Mid-point velocity reconstruction in the drag force (Price & Laibe 2020), which reduces
         /// the over-damping where h > c_s t_s.
         reconstruct: bool = false, "", Dim::NONE, Range::ANY;
@@ -1127,6 +1135,7 @@ impl Config {
             s_eff: S_EFF_CGS / (units.umass / (units.udist * units.udist)),
             reconstruct: self.dust.reconstruct,
             drag_speed: self.dust.drag_speed,
+            gas_density: self.dust.gas_density,
         }
     }
 

@@ -84,6 +84,32 @@ pub struct DragParams {
     pub reconstruct: bool,
     /// Which relative speed sets a non-linear t_s (Kwok factor, Stokes Reynolds number).
     pub drag_speed: DragSpeed,
+    /// Which gas density sets the pair's stopping time.
+    pub gas_density: GasDensity,
+}
+
+/// The gas density in a pair's stopping time.
+///
+/// With `pair`, the gas particle's own density (Laibe & Price 2012a; Phantom): for drag laws
+/// with `t_s ∝ 1/ρ_g` (Epstein, Stokes) the pair weight `m_j D / ((ρ_a + ρ_j) t_s)` is then
+/// independent of ρ_j, so the drag pulls a dust particle toward the *mass*-weighted mean gas
+/// velocity over its kernel. Where the gas density has a gradient across the kernel and the
+/// gas shears, that mean is biased: in a disc, more mass on the inner side, where the gas
+/// rotates faster, weakens the headwind by about `0.3 Ω |∂ln ρ/∂R| ⟨r²⟩_D`, of order (h/H)²
+/// of the headwind itself (a third at h ≈ 0.8 H), and the radial drift with it.
+/// With `dust_site`, the gas density interpolated at the dust particle's position,
+/// `ρ̃_g = Σ_j m_j W(r_aj, max(h_a, h_j))`, a pair quantity (so momentum and energy stay exact
+/// pair by pair): the weight becomes `(m_j/ρ_j) D ρ̃_g v_th/(ρ_s s)`, a *volume*-weighted mean
+/// of the gas velocity times the local density, unbiased by the gradient. Both agree in
+/// uniform gas. For constant K or t_s the choice does not matter to the weighting.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GasDensity {
+    /// The gas particle's density (Laibe & Price 2012a; Phantom).
+    #[default]
+    Pair,
+    /// The gas density interpolated at the dust particle.
+    DustSite,
 }
 
 /// The relative speed of a pair that enters non-linear stopping times (PHYSICS.md §11 item 6).
@@ -198,6 +224,18 @@ pub struct DragView {
     pub v_mid: Vec3,
     /// Velocity gradient `∂v_i/∂x_k` of the particle's own phase [1/time] (reconstruction).
     pub grad_v: [[f64; 3]; 3],
+    /// Gas density at the particle (dust particles, with `GasDensity::DustSite`; else 0)
+    /// [mass/length³].
+    pub rho_gas_site: f64,
+}
+
+/// The gas density of the pair (gas, dust) in its stopping time.
+#[inline]
+pub fn pair_gas_density(prm: &DragParams, gas: &DragView, dust: &DragView) -> f64 {
+    match prm.gas_density {
+        GasDensity::DustSite if dust.rho_gas_site > 0.0 => dust.rho_gas_site,
+        _ => gas.rho,
+    }
 }
 
 /// How the pair drag is turned into an acceleration.
@@ -283,7 +321,7 @@ pub fn drag_sums<'a, K: Kernel>(
             DragSpeed::Full => crate::vec3::norm(crate::vec3::sub(va, vb)),
         };
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, speed);
+        let (t_s, _) = stopping_time(prm, grain, pair_gas_density(prm, gas, dust), dust.rho, gas.c_iso, speed);
         s.t_s_min = s.t_s_min.min(t_s);
         if !t_s.is_finite() {
             continue;
@@ -398,7 +436,8 @@ pub fn drag_pairs<'a, K: Kernel>(
             DragSpeed::Full => crate::vec3::norm(dv),
         };
         let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let (t_s, _) = stopping_time(prm, grain, gas.rho, dust.rho, gas.c_iso, speed);
+        let rho_g = pair_gas_density(prm, gas, dust);
+        let (t_s, _) = stopping_time(prm, grain, rho_g, dust.rho, gas.c_iso, speed);
         if t_s.is_finite() {
             let s = if prm.reconstruct {
                 mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat))
@@ -407,7 +446,7 @@ pub fn drag_pairs<'a, K: Kernel>(
             };
             let geom = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
             out.push(DragPair { j, rhat, c: geom / t_s, s });
-            state.push(PairState { geom, rho_g: gas.rho, rho_d: dust.rho, c_iso: gas.c_iso });
+            state.push(PairState { geom, rho_g, rho_d: dust.rho, c_iso: gas.c_iso });
         }
     }
 }
@@ -427,6 +466,7 @@ mod tests {
             s_eff: S_EFF_CGS,
             reconstruct: false,
             drag_speed: DragSpeed::Projected,
+            gas_density: GasDensity::Pair,
         }
     }
 

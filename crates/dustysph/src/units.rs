@@ -167,7 +167,7 @@ fn named_unit(name: &str, c: &Constants) -> Option<(f64, Dim)> {
         "cm" => (1.0, D::LENGTH),
         "m" => (1e2, D::LENGTH),
         "mm" => (1e-1, D::LENGTH),
-        "um" | "micron" => (1e-4, D::LENGTH),
+        "um" | "µm" | "micron" => (1e-4, D::LENGTH),
         "km" => (1e5, D::LENGTH),
         "au" | "AU" => (c.au, D::LENGTH),
         "pc" => (c.pc, D::LENGTH),

@@ -128,3 +128,139 @@ fn two_orbits(extra: &[&str]) -> Vec<(f64, f64)> {
     }
     results
 }
+
+/// Radial position, radial velocity and height of particle i.
+fn cylindrical(p: &Particles, i: usize) -> (f64, f64, f64) {
+    let r = (p.x[i][0].powi(2) + p.x[i][1].powi(2)).sqrt();
+    (r, (p.x[i][0] * p.v[i][0] + p.x[i][1] * p.v[i][1]) / r, p.x[i][2])
+}
+
+/// One measurement, annulus by annulus, of species k's radial drift: `[v_R,d, v_R,g, NSH with
+/// the gas's measured state, NSH with the model's η, St, gas headwind / model]` (means).
+///
+/// The gas's state is measured on the gas particles of the annulus within H/2 of the midplane:
+/// its mean radial velocity v_R,g (the viscous inflow and whatever the gas does) and its mean
+/// azimuthal offset from the circular speed δv_φ,g (−η v_K/2 in the model). The prediction at
+/// each dust particle, with its local Stokes number St (the stopping time in the model's gas at
+/// its R and z) and dust-to-gas ratio D, is the steady linear solution of PHYSICS.md §8.5,
+/// `v_R,d = [2 St δv_φ,g + (1 + D) v_R,g] / [St² + (1 + D)²]` (with the model: `δv_φ,g = −η v_K/2`
+/// at the particle's height and `v_R,g` the measured inflow).
+fn drift_sample(sim: &dustysph::Simulation, cfg: &dustysph::config::Config, k: usize, edges: &[f64]) -> Vec<[f64; 6]> {
+    use dustysph::drag::stopping_time;
+    let model = DiscModel::from_config(cfg);
+    let annulus = |r: f64| (0..edges.len() - 1).find(|&a| r >= edges[a] && r < edges[a + 1]);
+    // per annulus: Σ v_R,g, Σ δv_φ,g, Σ headwind / model headwind, count
+    let mut gas = vec![[0.0f64; 4]; edges.len() - 1];
+    let g = &sim.particles;
+    for i in 0..g.len() {
+        let (r, v_r, z) = cylindrical(g, i);
+        if let Some(a) = annulus(r).filter(|_| z.abs() < 0.5 * model.scale_height(r)) {
+            let v_phi = (g.x[i][0] * g.v[i][1] - g.x[i][1] * g.v[i][0]) / r;
+            let v_c = model.circular_speed(r, z, false);
+            let dv_phi = v_phi - v_c;
+            gas[a] = [gas[a][0] + v_r, gas[a][1] + dv_phi, gas[a][2] + dv_phi / (-0.5 * model.eta_at(r, z, false) * v_c), gas[a][3] + 1.0];
+        }
+    }
+    let (prm, grain) = (cfg.drag_params(), cfg.grains()[k]);
+    let d_each = cfg.setup.dust_to_gas / cfg.dust.species.len() as f64;
+    let p = &sim.dust[k].particles;
+    let mut out = vec![[0.0; 7]; edges.len() - 1];
+    for i in 0..p.len() {
+        let (r, v_r, z) = cylindrical(p, i);
+        let Some(a) = annulus(r) else { continue };
+        let n_g = gas[a][3].max(1.0);
+        let (v_rg, dv_phig) = (gas[a][0] / n_g, gas[a][1] / n_g);
+        let d = model.dust_to_gas_at(r, z, d_each, cfg.setup.dust_height_ratio);
+        let rho_g = model.density(r, z);
+        let (t_s, _) = stopping_time(&prm, &grain, rho_g, d * rho_g, model.sound_speed(r), 0.0);
+        let v_c = model.circular_speed(r, z, false);
+        let st = t_s * v_c / r;
+        let den = st * st + (1.0 + d).powi(2);
+        let from_gas = (2.0 * st * dv_phig + (1.0 + d) * v_rg) / den;
+        let from_model = (-st * model.eta_at(r, z, false) * v_c + (1.0 + d) * v_rg) / den;
+        let o = &mut out[a];
+        *o = [o[0] + v_r, o[1] + v_rg, o[2] + from_gas, o[3] + from_model, o[4] + st, o[5] + gas[a][2] / n_g, o[6] + 1.0];
+    }
+    out.iter().map(|o| std::array::from_fn(|c| o[c] / o[6])).collect()
+}
+
+/// Radial drift of dust against the Nakagawa–Sekiya–Hayashi solution (PHYSICS.md §8.5) for
+/// Stokes numbers 0.1–10: three species (0.9 mm, 9 mm, 9 cm; Epstein drag; St ≈ 0.1, 1, 10 at
+/// 60 au, rising ∝ R) in one gas disc (30–100 au, 8000 particles, Σ ∝ 1/R, star as a potential,
+/// no self-gravity, disc viscosity α = 0.3 on all pairs), the dust in a settled layer (H_d =
+/// 0.1 H, so that η is the midplane's) at a dust-to-gas ratio of 1e-3 per species (test
+/// particles), started in the NSH equilibrium with the gas's relaxed rotation; the drag with
+/// the gas density at the dust particle (`dust.gas_density = "dust_site"`) and the mid-point
+/// reconstruction (`dust.reconstruct`). Means over 11 samples in one orbit at 60 au, in four
+/// annuli 40–80 au, where the disc is resolved (h ≈ 0.8 H; more than 2h from the edges: in
+/// 80–90 au, within 2h of the outer edge, all species drift 45–60% too fast as the edge's
+/// rarefaction runs in).
+///
+/// Measured: the drift relative to the gas, `v_R,d − v_R,g`, against NSH with the gas's
+/// measured headwind and inflow (see `drift_sample`) in 40–50 / 50–60 / 60–70 / 70–80 au:
+/// St ≈ 0.1: −0.05 / +0.10 / +0.04 / −0.11; St ≈ 1: −0.07 / −0.03 / −0.08 / −0.13;
+/// St ≈ 10: −0.10 / +0.04 / −0.04 / −0.09; against NSH with the model's η at the particles'
+/// heights: within 0.16 everywhere (the gas's headwind is 1.05–1.17 of the model's).
+/// Bounds 0.15 and 0.2; a factor 2 in St or η fails them.
+///
+/// Without the reconstruction the St ≈ 0.1 dust, over-damped (h/H ≈ 0.8 ≫ St, the two-fluid
+/// resolution criterion of §2.5), drifts up to 29% too fast in 40–60 au (St ≈ 1 and 10 still
+/// within 0.11). With the gas particle's own density in the pair (`"pair"`, Laibe & Price
+/// 2012a, Phantom) the drift of St ≈ 1 and 10 is 15–40% too slow, and no better at 16,000 or
+/// 32,000 particles within one orbit's noise: the pair weights are then the gas *masses*, and
+/// in a radial density gradient the mass-weighted mean gas velocity over the kernel is that of
+/// the inner, faster-rotating side (`drag::GasDensity`); with constant t_s, where the weights
+/// are volumes, the drift of St ≈ 1 is within +0.07–0.27 of NSH with the same gas.
+#[test]
+fn dust_drifts_at_the_nsh_speed() {
+    let cfg = config(
+        SetupName::Disc,
+        &[
+        "setup.n_gas=8000",
+        "setup.n_dust=3000",
+        "setup.R_in=30.0",
+        "setup.accretion_radius=1.0",
+        "setup.star=\"potential\"",
+        "gravity.self_gravity=false",
+        "viscosity.all_pairs=true",
+        "viscosity.alpha=0.3",
+        "setup.dust_to_gas=0.003",
+        "setup.dust_height_ratio=0.1",
+        "setup.dust_velocity=\"nsh\"",
+        "dust.gas_density=\"dust_site\"",
+        "dust.reconstruct=true",
+        "dust.species=[{grain_size=\"0.9 mm\", grain_density=\"2.4 g/cm^3\"}, {grain_size=\"9 mm\", grain_density=\"2.4 g/cm^3\"}, {grain_size=\"9 cm\", grain_density=\"2.4 g/cm^3\"}]",
+        ],
+    );
+    let mut sim = simulation(&cfg);
+    let edges = [40.0, 50.0, 60.0, 70.0, 80.0];
+    let orbit = 2.0 * std::f64::consts::PI * 60f64.powf(1.5);
+    let samples = 10;
+    let mut sums = vec![vec![[0.0; 6]; edges.len() - 1]; 3];
+    for s in 0..=samples {
+        run_to(&mut sim, orbit * s as f64 / samples as f64);
+        for (k, sum) in sums.iter_mut().enumerate() {
+            for (a, v) in drift_sample(&sim, &cfg, k, &edges).iter().enumerate() {
+                for c in 0..6 {
+                    sum[a][c] += v[c] / (samples + 1) as f64;
+                }
+            }
+        }
+    }
+    eprintln!("{} updates", sim.updates);
+    let (mut worst, mut worst_model): (f64, f64) = (0.0, 0.0);
+    for (k, sum) in sums.iter().enumerate() {
+        for (a, v) in sum.iter().enumerate() {
+            let (rel, rel_gas, rel_model) = (v[0] - v[1], v[2] - v[1], v[3] - v[1]);
+            let (err, err_model) = (rel / rel_gas - 1.0, rel / rel_model - 1.0);
+            eprintln!(
+                "species {k} R [{}, {}): St {:.3}: v_R,d - v_R,g {rel:+.3e}; NSH with the gas {rel_gas:+.3e} (error {err:+.3}), with the model's eta {rel_model:+.3e} (error {err_model:+.3}); gas headwind / model {:.3}",
+                edges[a], edges[a + 1], v[4], v[5]
+            );
+            worst = worst.max(err.abs());
+            worst_model = worst_model.max(err_model.abs());
+        }
+    }
+    assert!(worst < 0.15, "the drift relative to the gas is off by up to {worst:.3} of the NSH prediction");
+    assert!(worst_model < 0.2, "the drift is off by up to {worst_model:.3} of NSH with the model's eta");
+}

@@ -266,12 +266,14 @@ pub(super) struct DragSide<'a> {
     pub v_ref: &'a [Vec3],
     /// Mid-step velocities (implicit heating).
     pub v_mid: &'a [Vec3],
+    /// Gas density at each particle (dust, with `dust.gas_density = "dust_site"`) or empty.
+    pub rho_gas_site: &'a [f64],
 }
 
 impl<'a> DragSide<'a> {
     /// A side whose velocity fields are all the particles' own.
-    pub fn new(particles: &'a Particles, tree: &'a Tree, c_iso: &'a [f64]) -> Self {
-        DragSide { particles, tree, c_iso, v: &particles.v, v_ref: &particles.v, v_mid: &particles.v }
+    pub fn new(particles: &'a Particles, tree: &'a Tree, c_iso: &'a [f64], rho_gas_site: &'a [f64]) -> Self {
+        DragSide { particles, tree, c_iso, v: &particles.v, v_ref: &particles.v, v_mid: &particles.v, rho_gas_site }
     }
 
     fn view(&self, i: usize) -> DragView {
@@ -287,6 +289,7 @@ impl<'a> DragSide<'a> {
             v_ref: self.v_ref[i],
             v_mid: self.v_mid[i],
             grad_v: p.grad_v.get(i).copied().unwrap_or_default(),
+            rho_gas_site: self.rho_gas_site.get(i).copied().unwrap_or(0.0),
         }
     }
 }
@@ -297,6 +300,7 @@ impl<'a> DragSide<'a> {
 fn over_drag_partners<K: Kernel, T: Clone + Send>(
     targets: &DragSide,
     sources: &DragSide,
+    all: bool,
     domain: &Domain,
     empty: T,
     f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &DragView)>) -> T + Sync,
@@ -313,7 +317,7 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
         |(cand, soa, nb), (&group, chunk)| {
             let node = tree.nodes[group as usize];
-            if !any_active(&tp.active, node.start, node.end) {
+            if !all && !any_active(&tp.active, node.start, node.end) {
                 return;
             }
             let reach = Reach::Symmetric { support: K::SUPPORT };
@@ -332,7 +336,7 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
             nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                if !tp.active[a] {
+                if !all && !tp.active[a] {
                     continue;
                 }
                 let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
@@ -355,8 +359,21 @@ pub(super) fn drag_pass<K: Kernel>(
     scheme: DragScheme,
 ) -> Vec<DragSums> {
     let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
-    over_drag_partners::<K, _>(targets, sources, domain, empty, |a, partners| {
+    over_drag_partners::<K, _>(targets, sources, false, domain, empty, |a, partners| {
         drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
+    })
+}
+
+/// The gas density at every particle of `dust`, `Σ_j m_j W(r_aj, max(h_a, h_j))` over its
+/// drag partners in `gas` (`dust.gas_density = "dust_site"`), active or not.
+pub(super) fn gas_density_at<K: Kernel>(dust: &DragSide, gas: &DragSide, domain: &Domain) -> Vec<f64> {
+    over_drag_partners::<K, _>(dust, gas, true, domain, 0.0, |a, partners| {
+        partners
+            .map(|(_, b)| {
+                let h = a.h.max(b.h);
+                b.m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, b.x)), h)
+            })
+            .sum()
     })
 }
 
@@ -370,7 +387,7 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
 ) -> (Vec<Vec<DragPair>>, Vec<Vec<PairState>>) {
-    over_drag_partners::<K, _>(targets, sources, domain, (Vec::new(), Vec::new()), |a, partners| {
+    over_drag_partners::<K, _>(targets, sources, false, domain, (Vec::new(), Vec::new()), |a, partners| {
         let (mut pairs, mut state) = (Vec::new(), Vec::new());
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state);
         (pairs, state)

@@ -161,6 +161,8 @@ pub struct DustSpecies {
     pub particles: Particles,
     /// Smallest pair stopping time of each particle at the last force evaluation [time].
     pub t_s: Vec<f64>,
+    /// Gas density at each particle (`dust.gas_density = "dust_site"`; else empty) [density].
+    pub rho_gas_site: Vec<f64>,
     tree: Tree,
 }
 
@@ -397,7 +399,7 @@ impl Simulation {
                 }
                 next_id += particles.len() as u64;
                 let t_s = vec![f64::INFINITY; particles.len()];
-                DustSpecies { grain, particles, t_s, tree: Tree::default() }
+                DustSpecies { grain, particles, t_s, rho_gas_site: Vec::new(), tree: Tree::default() }
             })
             .collect();
         let mut sim = Simulation {
@@ -684,16 +686,22 @@ impl Simulation {
         v_ref: &'a Field,
         v_mid: &'a Field,
     ) -> (DragSide<'a>, Vec<DragSide<'a>>) {
-        let side = |particles, tree, c_iso, k: usize| DragSide {
+        let side = |particles, tree, c_iso, rho_gas_site, k: usize| DragSide {
             particles,
             tree,
             c_iso,
             v: &v[k],
             v_ref: &v_ref[k],
             v_mid: &v_mid[k],
+            rho_gas_site,
         };
-        let gas = side(&self.particles, &self.tree, c_iso, 0);
-        let dust = self.dust.iter().enumerate().map(|(k, d)| side(&d.particles, &d.tree, &[], k + 1)).collect();
+        let gas = side(&self.particles, &self.tree, c_iso, &[], 0);
+        let dust = self
+            .dust
+            .iter()
+            .enumerate()
+            .map(|(k, d)| side(&d.particles, &d.tree, &[], &d.rho_gas_site[..], k + 1))
+            .collect();
         (gas, dust)
     }
 
@@ -761,6 +769,7 @@ impl Simulation {
                 }
             });
         }
+        self.update_gas_density_at_dust();
         self.timings.density += t1.elapsed();
         self.timings.evaluations += 1;
         let t2 = Instant::now();
@@ -772,6 +781,24 @@ impl Simulation {
         self.timings.gravity += t2.elapsed();
         self.forces(correct);
         Ok(())
+    }
+
+    /// The gas density at every dust particle, for `dust.gas_density = "dust_site"`.
+    fn update_gas_density_at_dust(&mut self) {
+        if self.drag.gas_density != crate::drag::GasDensity::DustSite || !self.has_drag() {
+            return;
+        }
+        let gas = DragSide::new(&self.particles, &self.tree, &[], &[]);
+        let domain = self.domain;
+        let sites: Vec<Vec<f64>> = crate::with_kernel!(self.cfg.sph.kernel, K => {
+            self.dust
+                .iter()
+                .map(|d| loops::gas_density_at::<K>(&DragSide::new(&d.particles, &d.tree, &[], &[]), &gas, &domain))
+                .collect()
+        });
+        for (d, s) in self.dust.iter_mut().zip(sites) {
+            d.rho_gas_site = s;
+        }
     }
 
     /// Steps 4–7 at fixed positions and densities.
@@ -811,11 +838,11 @@ impl Simulation {
             return (Vec::new(), Vec::new());
         }
         let c_iso = self.gas_c_iso();
-        let gas = DragSide::new(&self.particles, &self.tree, &c_iso);
+        let gas = DragSide::new(&self.particles, &self.tree, &c_iso, &[]);
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for d in &self.dust {
-                let dust = DragSide::new(&d.particles, &d.tree, &[]);
+                let dust = DragSide::new(&d.particles, &d.tree, &[], &d.rho_gas_site);
                 on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme));
                 on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
             }

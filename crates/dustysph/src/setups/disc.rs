@@ -60,6 +60,8 @@ pub fn defaults(cfg: &mut Config) {
     cfg.gravity.softening = SofteningChoice::Length(au);
     cfg.dust.drag = DragLaw::EpsteinStokes;
     cfg.dust.integration = DragIntegration::Implicit;
+    // unbiased by the disc's radial density gradient (`drag::GasDensity`; tests/disc.rs)
+    cfg.dust.gas_density = crate::drag::GasDensity::DustSite;
     cfg.dust.species = vec![SpeciesConfig {
         grain_size: 1.0 / units.cgs_per_code(Dim::LENGTH),
         grain_density: Some(2.4 / units.cgs_per_code(Dim::DENSITY)),
@@ -175,6 +177,27 @@ impl DiscModel {
         hr * hr * (self.p + 1.5 + self.q)
     }
 
+    /// `η` at height z, `-(R/ρ) ∂P/∂R / v_c²` with the local circular speed `v_c` of
+    /// [`DiscModel::circular_speed`]: the relative headwind `1 - v_φ,g²/v_c²` of the gas there
+    /// (the midplane value is [`DiscModel::eta`] for a thin disc).
+    pub fn eta_at(&self, r: f64, z: f64, self_gravity: bool) -> f64 {
+        let (cs, h) = (self.sound_speed(r), self.scale_height(r));
+        cs * cs * ((self.p + 1.5 + self.q) - (1.5 - self.q) * z * z / (h * h)) / self.kepler_v2(r, z, self_gravity)
+    }
+
+    /// The circular speed at (R, z) without pressure: `√(R g_R)` of the star (and the enclosed
+    /// disc with self-gravity).
+    pub fn circular_speed(&self, r: f64, z: f64, self_gravity: bool) -> f64 {
+        self.kepler_v2(r, z, self_gravity).sqrt()
+    }
+
+    /// Local dust-to-gas ratio at height z of dust with the mass ratio `d` and the scale height
+    /// `ratio H` (Gaussian layers of both).
+    pub fn dust_to_gas_at(&self, r: f64, z: f64, d: f64, ratio: f64) -> f64 {
+        let h = self.scale_height(r);
+        d / ratio * (-0.5 * z * z / (h * h) * (1.0 / (ratio * ratio) - 1.0)).exp()
+    }
+
     /// Gas rotation speed at (R, z) in hydrostatic balance (star + pressure + enclosed disc).
     pub fn gas_v_phi(&self, r: f64, z: f64, self_gravity: bool) -> f64 {
         let v2 = self.kepler_v2(r, z, self_gravity);
@@ -208,6 +231,17 @@ impl Equilibrium {
         cylindrical_velocity(x, 0.0, self.model.gas_v_phi(r, x[2], self.self_gravity))
     }
 
+    /// The circular speed at x without pressure (star and, with self-gravity, enclosed disc).
+    pub fn circular_speed(&self, x: [f64; 3]) -> f64 {
+        let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
+        self.model.circular_speed(r, x[2], self.self_gravity)
+    }
+
+    /// The gas scale height at cylindrical radius r.
+    pub fn scale_height(&self, r: f64) -> f64 {
+        self.model.scale_height(r)
+    }
+
     /// The gas isothermal sound speed at x.
     pub fn sound_speed(&self, x: [f64; 3]) -> f64 {
         self.model.sound_speed((x[0] * x[0] + x[1] * x[1]).sqrt())
@@ -229,13 +263,13 @@ pub fn nsh_velocities(st: f64, d: f64, eta: f64, v_k: f64) -> [f64; 4] {
 
 /// Positions of `n` particles distributed like the gas (low-noise sequences; `base` of the
 /// vertical sequence, `phase` of the azimuthal one).
-fn place(model: &DiscModel, n: usize, base: u64, phase: f64) -> Vec<[f64; 3]> {
+fn place(model: &DiscModel, n: usize, base: u64, phase: f64, height_ratio: f64) -> Vec<[f64; 3]> {
     let golden = PI * (3.0 - 5f64.sqrt());
     (0..n)
         .map(|i| {
             let r = model.radius_of_fraction((i as f64 + 0.5) / n as f64);
             let phi = (i as f64 * golden + phase) % (2.0 * PI);
-            let z = model.scale_height(r) * normal_quantile(van_der_corput(i as u64, base));
+            let z = height_ratio * model.scale_height(r) * normal_quantile(van_der_corput(i as u64, base));
             [r * phi.cos(), r * phi.sin(), z]
         })
         .collect()
@@ -275,12 +309,13 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         t_s * model.omega(r)
     };
     let mut gas = Particles::default();
-    for x in place(&model, s.n_gas, 2, 0.0) {
+    for x in place(&model, s.n_gas, 2, 0.0, 1.0) {
         let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
         let v_phi = model.gas_v_phi(r, x[2], sg);
         let v = if nsh {
-            let v_k = model.kepler_v2(r, x[2], sg).sqrt();
-            let w = nsh_velocities(st_of(x, 0), d_ratio, model.eta(r), v_k);
+            let v_k = model.circular_speed(r, x[2], sg);
+            let d = model.dust_to_gas_at(r, x[2], d_ratio, s.dust_height_ratio);
+            let w = nsh_velocities(st_of(x, 0), d, model.eta_at(r, x[2], sg), v_k);
             cylindrical_velocity(x, w[2], v_k + w[3])
         } else {
             cylindrical_velocity(x, 0.0, v_phi)
@@ -297,16 +332,19 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             }
             let m = d_ratio * s.disc_mass / n_species / s.n_dust as f64;
             let phase = 0.5 + k as f64 * 0.37;
-            for x in place(&model, s.n_dust, 3, phase) {
+            let ratio = s.dust_height_ratio;
+            for x in place(&model, s.n_dust, 3, phase, ratio) {
                 let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
-                let v_k = model.kepler_v2(r, x[2], sg).sqrt();
+                let v_k = model.circular_speed(r, x[2], sg);
                 let v = if nsh {
-                    let w = nsh_velocities(st_of(x, k), d_ratio, model.eta(r), v_k);
+                    let d = model.dust_to_gas_at(r, x[2], d_ratio, ratio);
+                    let w = nsh_velocities(st_of(x, k), d, model.eta_at(r, x[2], sg), v_k);
                     cylindrical_velocity(x, w[0], v_k + w[1])
                 } else {
                     cylindrical_velocity(x, 0.0, v_k)
                 };
-                let h = cfg.sph.hfact * (m / (d_ratio / n_species * model.density(r, x[2]))).cbrt();
+                let rho_d = d_ratio / n_species / ratio * model.density(r, x[2] / ratio);
+                let h = cfg.sph.hfact * (m / rho_d).cbrt();
                 p.push(NewParticle { x, v, m, h, u: 0.0, fixed: false });
             }
             p
