@@ -122,10 +122,8 @@ pub fn run(which: StudyKind, a: &StudyArgs) -> Result<(), Failure> {
         return Err(bad_input(format!("--sizes = \"{}\": give at least one grain size, e.g. \"1 cm, 1 mm\"", a.sizes)));
     }
     let species = |list: &[String]| {
-        let items: Vec<String> = list
-            .iter()
-            .map(|s| format!("{{grain_size=\"{s}\", grain_density=\"{}\"}}", a.grain_density))
-            .collect();
+        let items: Vec<String> =
+            list.iter().map(|s| format!("{{grain_size=\"{s}\", grain_density=\"{}\"}}", a.grain_density)).collect();
         format!("dust.species=[{}]", items.join(", "))
     };
     let mut base = vec![format!("setup.n_gas={}", a.n_gas), format!("setup.n_dust={}", a.n_dust.unwrap_or(a.n_gas))];

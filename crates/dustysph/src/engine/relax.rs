@@ -130,13 +130,12 @@ impl Simulation {
         let groups = RotationGroups::new(&self.particles, eq);
         let p = &mut self.particles;
         for (g, members) in groups.members.iter().enumerate() {
-            let ratio = groups.support_ratio[g];
+            let correction = groups.correction[g];
             for &i in members {
                 let x = p.x[i];
-                let v_c2 = eq.circular_speed(x).powi(2);
                 let v_model = eq.velocity(x);
                 let v_model2 = v_model[0] * v_model[0] + v_model[1] * v_model[1];
-                let v_phi = (v_c2 - ratio * (v_c2 - v_model2)).max(0.0).sqrt();
+                let v_phi = (v_model2 - correction).max(0.0).sqrt();
                 let d = departures.get(&p.id[i]).copied().unwrap_or([0.0; 3]);
                 p.v[i] = from_cylindrical(x, [d[0], v_phi + d[1], d[2]]);
             }
@@ -148,8 +147,9 @@ impl Simulation {
 }
 
 /// Groups of gas particles of neighbouring radius (equal-count radial bins) and height (equal
-/// count in |z|/H within each bin), with the ratio of the pressure support their SPH forces
-/// give to the model's, `(v_c² - v_model² + R ⟨res_R⟩) / (v_c² - v_model²)`.
+/// count in |z|/H within each bin), with the mean `⟨R res_R⟩` of their radial residuals under
+/// the model's rotation (the correction to v_φ²) and the ratio of the pressure support their
+/// SPH forces give to the model's, `⟨v_c² - v_model² + R res_R⟩ / ⟨v_c² - v_model²⟩`.
 struct RotationGroups {
     /// Outer radius of each radial bin.
     r_edges: Vec<f64>,
@@ -157,7 +157,9 @@ struct RotationGroups {
     z_edges: Vec<Vec<f64>>,
     /// Particle indices of each group (bin-major).
     members: Vec<Vec<usize>>,
-    /// Support ratio of each group.
+    /// `⟨R res_R⟩` of each group.
+    correction: Vec<f64>,
+    /// Support ratio of each group (for the dust's drift).
     support_ratio: Vec<f64>,
 }
 
@@ -167,11 +169,18 @@ impl RotationGroups {
         live.sort_by(|a, b| a.0.total_cmp(&b.0));
         let per_bin = (GROUP * 4).min(live.len().max(1));
         let n_bins = (live.len() / per_bin).max(1);
-        let mut out = RotationGroups { r_edges: Vec::new(), z_edges: Vec::new(), members: Vec::new(), support_ratio: Vec::new() };
+        let mut out = RotationGroups {
+            r_edges: Vec::new(),
+            z_edges: Vec::new(),
+            members: Vec::new(),
+            correction: Vec::new(),
+            support_ratio: Vec::new(),
+        };
         for b in 0..n_bins {
             let (lo, hi) = (b * live.len() / n_bins, (b + 1) * live.len() / n_bins);
             out.r_edges.push(if b + 1 == n_bins { f64::INFINITY } else { live[hi].0 });
-            let mut bin: Vec<(f64, usize)> = live[lo..hi].iter().map(|&(r, i)| (p.x[i][2].abs() / eq.scale_height(r), i)).collect();
+            let mut bin: Vec<(f64, usize)> =
+                live[lo..hi].iter().map(|&(r, i)| (p.x[i][2].abs() / eq.scale_height(r), i)).collect();
             bin.sort_by(|a, b| a.0.total_cmp(&b.0));
             let n_z = (bin.len() / GROUP).max(1);
             let mut z_edges = Vec::new();
@@ -179,7 +188,9 @@ impl RotationGroups {
                 let (a, c) = (g * bin.len() / n_z, (g + 1) * bin.len() / n_z);
                 z_edges.push(if g + 1 == n_z { f64::INFINITY } else { bin[c].0 });
                 let members: Vec<usize> = bin[a..c].iter().map(|&(_, i)| i).collect();
-                out.support_ratio.push(support_ratio(p, eq, &members));
+                let (correction, ratio) = group_balance(p, eq, &members);
+                out.correction.push(correction);
+                out.support_ratio.push(ratio);
                 out.members.push(members);
             }
             out.z_edges.push(z_edges);
@@ -198,10 +209,11 @@ impl RotationGroups {
     }
 }
 
-/// `(v_c² - v_model² + R ⟨res_R⟩) / (v_c² - v_model²)` over a group: its SPH pressure support
-/// relative to the model's (1 where the model holds).
-fn support_ratio(p: &Particles, eq: &Equilibrium, members: &[usize]) -> f64 {
-    let (mut have, mut model) = (0.0, 0.0);
+/// `⟨R res_R⟩` over a group, and its SPH pressure support relative to the model's,
+/// `⟨v_c² - v_model² + R res_R⟩ / ⟨v_c² - v_model²⟩` (1 where the model holds; kept within
+/// [1/4, 4], as the dust's drift scales with it).
+fn group_balance(p: &Particles, eq: &Equilibrium, members: &[usize]) -> (f64, f64) {
+    let (mut res, mut model) = (0.0, 0.0);
     for &i in members {
         let x = p.x[i];
         let r = radius(x);
@@ -209,15 +221,12 @@ fn support_ratio(p: &Particles, eq: &Equilibrium, members: &[usize]) -> f64 {
         let v = eq.velocity(x);
         let v_model2 = v[0] * v[0] + v[1] * v[1];
         let a_r = ((p.a[i][0] + p.a_ext[i][0]) * x[0] + (p.a[i][1] + p.a_ext[i][1]) * x[1]) / r;
-        let res_r = a_r + v_model2 / r;
-        have += v_c2 - v_model2 + r * res_r;
+        res += r * a_r + v_model2;
         model += v_c2 - v_model2;
     }
-    if model.abs() > 0.0 {
-        have / model
-    } else {
-        1.0
-    }
+    let n = members.len().max(1) as f64;
+    let ratio = if model > 0.0 { ((model + res) / model).clamp(0.25, 4.0) } else { 1.0 };
+    (res / n, ratio)
 }
 
 /// Scale every live dust particle's departure from circular motion by `ratio(x)`.
