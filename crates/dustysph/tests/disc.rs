@@ -286,3 +286,86 @@ fn dust_drifts_at_the_nsh_speed() {
     assert!(worst < 0.15, "the drift relative to the gas is off by up to {worst:.3} of the NSH prediction");
     assert!(worst_model < 0.2, "the drift is off by up to {worst_model:.3} of NSH with the model's eta");
 }
+
+/// Height after time `t` of a single grain released at rest at height `z0` and radius `r` in
+/// the model's gas (star's vertical gravity, Epstein/Stokes drag in ρ(R, z); RK4 with 200 steps
+/// per stopping time or per 1/Ω, whichever is shorter).
+fn settled_height(cfg: &dustysph::config::Config, k: usize, r: f64, z0: f64, t: f64) -> f64 {
+    use dustysph::drag::stopping_time;
+    let model = DiscModel::from_config(cfg);
+    let (prm, grain) = (cfg.drag_params(), cfg.grains()[k]);
+    let d = cfg.setup.dust_to_gas / cfg.dust.species.len() as f64;
+    let t_s_at = |z: f64, v: f64| {
+        let rho = model.density(r, z);
+        stopping_time(&prm, &grain, rho, d * rho, model.sound_speed(r), v.abs()).0 * (1.0 + d)
+    };
+    let rhs = |z: f64, v: f64| (v, -model.m_star * z / (r * r + z * z).powf(1.5) - v / t_s_at(z, v));
+    let dt = (t_s_at(0.0, 0.0).min(1.0 / model.omega(r))) / 200.0;
+    let n = (t / dt).ceil() as usize;
+    let dt = t / n as f64;
+    let (mut z, mut v) = (z0, 0.0);
+    for _ in 0..n {
+        let (k1z, k1v) = rhs(z, v);
+        let (k2z, k2v) = rhs(z + 0.5 * dt * k1z, v + 0.5 * dt * k1v);
+        let (k3z, k3v) = rhs(z + 0.5 * dt * k2z, v + 0.5 * dt * k2v);
+        let (k4z, k4v) = rhs(z + dt * k3z, v + dt * k3v);
+        z += dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z);
+        v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+    }
+    z
+}
+
+/// The dust layer of the disc thins as single grains settle (PHYSICS.md §8.4, §9.3): 1 cm grains
+/// overlaid on the gas (St ≈ 0.3 at 10 au to 2.7 at 100 au; settling e-folding times 20–480 yr),
+/// 6000 gas + 3000 dust particles, star as a potential, no self-gravity, the original's
+/// viscosity. In annuli 20–35 / 35–55 / 55–80 au (by the particles' initial radius), the rms
+/// height of the dust against the rms of each particle's single-grain settling height from its
+/// own start (RK4 in the model's gas, `settled_height`), in units of H at the annulus centre.
+/// Measured (dust / single grains, start 1.01 H):
+/// 100 yr: 0.167 / 0.086, 0.147 / 0.128, 0.523 / 0.532;
+/// 200 yr: 0.123 / 0.004, 0.232 / 0.218, 0.224 / 0.194;
+/// 400 yr: 0.141 / 0.000, 0.088 / 0.051, 0.219 / 0.262 —
+/// the St > 1 grains of 35–55 au overshoot the midplane and come back as single grains do.
+/// Bound 0.06 H where the vertical structure is resolved; at 20–35 au (h ≈ 1.3 H) the layer
+/// stops at 0.12–0.17 H, the floor that the gas's particle noise stirs it to at this
+/// resolution (asserted: below 0.2 of the start).
+#[test]
+fn dust_layer_thins_as_single_grains_settle() {
+    let cfg = config(
+        SetupName::Disc,
+        &["setup.n_gas=6000", "setup.n_dust=3000", "setup.star=\"potential\"", "gravity.self_gravity=false"],
+    );
+    let mut sim = simulation(&cfg);
+    let model = DiscModel::from_config(&cfg);
+    let d = &sim.dust[0].particles;
+    let start: std::collections::HashMap<u64, (f64, f64)> =
+        (0..d.len()).map(|i| (d.id[i], ((d.x[i][0].powi(2) + d.x[i][1].powi(2)).sqrt(), d.x[i][2]))).collect();
+    let edges = [20.0, 35.0, 55.0, 80.0];
+    for years in [100.0, 200.0, 400.0] {
+        let t = years * 2.0 * std::f64::consts::PI;
+        run_to(&mut sim, t);
+        let mut sums = vec![[0.0f64; 4]; edges.len() - 1];
+        let d = &sim.dust[0].particles;
+        for i in 0..d.len() {
+            let Some(&(r0, z0)) = start.get(&d.id[i]) else { continue };
+            let Some(a) = (0..edges.len() - 1).find(|&a| r0 >= edges[a] && r0 < edges[a + 1]) else { continue };
+            let z_ref = settled_height(&cfg, 0, r0, z0, t);
+            sums[a] =
+                [sums[a][0] + d.x[i][2].powi(2), sums[a][1] + z_ref * z_ref, sums[a][2] + z0 * z0, sums[a][3] + 1.0];
+        }
+        for (a, s) in sums.iter().enumerate() {
+            let h = model.scale_height(0.5 * (edges[a] + edges[a + 1]));
+            let (rms, rms_ref, rms0) = ((s[0] / s[3]).sqrt() / h, (s[1] / s[3]).sqrt() / h, (s[2] / s[3]).sqrt() / h);
+            eprintln!("t {years} yr R0 in [{}, {}): {} grains, rms z {rms:.3} H (start {rms0:.3} H), single grains {rms_ref:.3} H", edges[a], edges[a + 1], s[3]);
+            if a == 0 {
+                // h ≈ 1.3 H here: the layer settles onto the resolution's floor
+                assert!(rms < 0.2 * rms0, "t = {years} yr, annulus {a}: {rms:.3} H, not settled");
+            } else {
+                assert!(
+                    (rms - rms_ref).abs() < 0.06,
+                    "t = {years} yr, annulus {a}: dust layer {rms:.3} H vs single grains {rms_ref:.3} H"
+                );
+            }
+        }
+    }
+}
