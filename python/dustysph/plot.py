@@ -252,7 +252,7 @@ def plot_sigma(directory, out):
 
     curves = []  # (grain size, label, R, Σ0, Σ1, t1)
     for d, (first, last) in run_snapshots(directory).items():
-        s0, s1 = Snapshot(first), Snapshot(last)
+        s0, s1 = read(first), read(last)
         if not s0.dust:
             continue
         r_all = np.hypot(*s0.centred(s0.gas)[:, :2].T)
@@ -319,6 +319,14 @@ def plot_column(snap, out, extent=None):
     save(fig, out)
 
 
+def read(path):
+    """A Snapshot, or exit with an error naming the file."""
+    try:
+        return Snapshot(path)
+    except (OSError, KeyError, ValueError, IndexError) as e:
+        raise SystemExit(f"error: {path}: cannot read it as a dustysph snapshot: {e}")
+
+
 def save(fig, out):
     import matplotlib.pyplot as plt
 
@@ -351,10 +359,7 @@ def main(argv=None):
         return
     if os.path.isdir(a.path):
         raise SystemExit(f"error: plot {a.kind} needs a snapshot file (*.h5), not the directory {a.path}")
-    try:
-        snap = Snapshot(a.path)
-    except (OSError, KeyError, ValueError) as e:
-        raise SystemExit(f"error: {a.path}: cannot read it as a dustysph snapshot: {e}")
+    snap = read(a.path)
     stem = os.path.splitext(a.path)[0]
     out = a.out or f"{stem}_{a.kind}.{a.format}"
     if a.kind == "rz":

@@ -70,6 +70,10 @@ def test_plot_bad_input_names_the_problem(tmp_path):
     r = subprocess.run([BIN, "plot", "rz", str(bogus)], env=ENV, capture_output=True, text=True)
     assert r.returncode != 0 and "bogus.h5" in (r.stderr + r.stdout)
     r = subprocess.run([BIN, "plot", "sigma", str(tmp_path)], env=ENV, capture_output=True, text=True)
+    assert r.returncode != 0 and "bogus.h5: cannot read" in (r.stderr + r.stdout)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    r = subprocess.run([BIN, "plot", "sigma", str(empty)], env=ENV, capture_output=True, text=True)
     assert r.returncode != 0 and "no HDF5 snapshots" in (r.stderr + r.stdout)
     r = subprocess.run([BIN, "study", "grain-sizes", "--sizes", "1 parsec-ish", "--out", str(tmp_path / "s")],
                        env=ENV, capture_output=True, text=True)
