@@ -253,6 +253,11 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
         rayon::current_num_threads()
     );
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
+    if let Some((t, updates)) = sim.spun_down {
+        println!(
+            "spun the gas spheroid down for t = {t} ({updates} particle updates), then added the dust; t = 0 from here"
+        );
+    }
     if let Some((before, after)) = sim.relaxation {
         println!("relaxed the initial gas: median residual force {before:.3} -> {after:.3} (units of c_s^2/h)");
     }

@@ -319,6 +319,17 @@ pub enum DustVelocity {
     Nsh,
 }
 
+/// How a disc starts (`setup.relax`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DiscStart {
+    /// The equilibrium disc itself, relaxed toward force balance.
+    Direct,
+    /// The original study's start: a rotating prolate spheroid of gas that collapses and spins
+    /// down to a disc, then the dust is added on it.
+    Spheroid,
+}
+
 /// The built-in setups.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -393,6 +404,7 @@ enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
 enum_config_value!(GasDensity, [GasDensity::Pair, GasDensity::DustSite]);
 enum_config_value!(StarKind, [StarKind::Sink, StarKind::Potential]);
 enum_config_value!(DustVelocity, [DustVelocity::Keplerian, DustVelocity::Nsh]);
+enum_config_value!(DiscStart, [DiscStart::Direct, DiscStart::Spheroid]);
 enum_config_value!(AnalyticForm, [AnalyticForm::Auto, AnalyticForm::Pair, AnalyticForm::Operator]);
 enum_config_value!(DragIntegration, [DragIntegration::Explicit, DragIntegration::Implicit, DragIntegration::Analytic]);
 
@@ -779,6 +791,21 @@ config_section! {
         /// (disc) initial dust scale height as a fraction of the gas's (1: the dust overlaid on
         /// the gas, as the original; below 1: an already settled Gaussian layer).
         dust_height_ratio: f64 = 1.0, "", Dim::NONE, Range::within(1e-3, 1.0);
+        /// (disc) the start: direct (the equilibrium disc, relaxed) or spheroid (the original's:
+        /// a rotating prolate spheroid of gas around the star, each particle with the angular
+        /// momentum of a circular orbit at its cylindrical radius, collapses and spins down for
+        /// setup.spheroid_time, then the dust is added on the gas).
+        relax: DiscStart = DiscStart::Direct, "", Dim::NONE, Range::ANY;
+        /// (disc, spheroid start) vertical over radial semi-axis of the spheroid (> 1: prolate).
+        spheroid_axis_ratio: f64 = 1.5, "", Dim::NONE, Range::within(0.05, 10.0);
+        /// (disc, spheroid start) how long the gas spins down before the dust is added; unset:
+        /// two orbits at setup.R_out.
+        spheroid_time: Option<f64> = None, "code time", Dim::TIME, Range::gt(0.0);
+        /// (disc, spheroid start) viscosity α and β during the spin-down only (the collapse's
+        /// shocks need shock-capturing values; the run then has viscosity.alpha and .beta).
+        spheroid_alpha: f64 = 1.0, "", Dim::NONE, Range::within(0.0, 10.0);
+        /// (disc, spheroid start) see setup.spheroid_alpha.
+        spheroid_beta: f64 = 2.0, "", Dim::NONE, Range::within(0.0, 10.0);
     }
 }
 

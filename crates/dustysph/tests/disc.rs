@@ -369,3 +369,78 @@ fn dust_layer_thins_as_single_grains_settle() {
         }
     }
 }
+
+/// Mass fraction, rms height / H and rms vertical velocity / c_s in annuli of the gas, and the
+/// mass-weighted mean radius of species 0 of the dust relative to the gas's.
+fn disc_profile(sim: &dustysph::Simulation, model: &DiscModel, edges: &[f64]) -> Vec<[f64; 3]> {
+    let p = &sim.particles;
+    let total: f64 = p.m.iter().sum();
+    let mut out = vec![[0.0; 4]; edges.len() - 1];
+    for i in 0..p.len() {
+        let (r, _, z) = cylindrical(p, i);
+        if let Some(a) = (0..edges.len() - 1).find(|&a| r >= edges[a] && r < edges[a + 1]) {
+            out[a][0] += p.m[i];
+            out[a][1] += (z / model.scale_height(r)).powi(2);
+            out[a][2] += (p.v[i][2] / model.sound_speed(r)).powi(2);
+            out[a][3] += 1.0;
+        }
+    }
+    out.iter().map(|o| [o[0] / total, (o[1] / o[3].max(1.0)).sqrt(), (o[2] / o[3].max(1.0)).sqrt()]).collect()
+}
+
+/// The original study's start (`setup.relax = "spheroid"`): a rotating prolate spheroid of gas
+/// (axis ratio 1.5, the disc's radial mass profile, each particle with the angular momentum of a
+/// circular orbit at its cylindrical radius) around the star collapses and spins down for two
+/// orbits at 100 au (α = 1, β = 2 for the collapse's shocks; with the original's α = 0.1 the
+/// remnant stays 4 H thick with vertical dispersions of 2.5–2.9 c_s), then the dust is added on
+/// it. 3000 gas particles, star as a sink, self-gravity on. How close it ends to the direct
+/// setup, in annuli 10–20 / 20–40 / 40–60 / 60–90 / > 90 au — gas mass fraction 0.002 / 0.029
+/// / 0.122 / 0.279 / 0.336 (direct 0.111 / 0.222 / 0.222 / 0.333 / 0.111), thickness 0.78 /
+/// 0.78 / 1.11 / 1.20 / 2.99 H (direct 0.65 / 0.83 / 0.90 / 0.93 / 1.01), vertical dispersion
+/// 0.34 / 0.43 / 0.51 / 0.52 / 2.8 c_s; 10% of the gas accreted by the star. The gas that
+/// starts high above the inner disc falls nearly radially, passes inside the accretion radius
+/// or shocks at the midplane and splashes outward: the spheroid start leaves the inner disc
+/// nearly empty and a hot third of the gas beyond R_out, where the direct start keeps the
+/// set-up Σ ∝ 1/R exactly. Asserted: the run starts at t = 0 with its dust and the original's
+/// viscosity; star + gas mass conserved to 1e-12; 40–90 au spun down (dispersion < 0.6 c_s,
+/// thickness within 35% of the direct disc's).
+#[test]
+fn spheroid_spins_down_to_a_disc() {
+    let sets = ["setup.n_gas=3000", "setup.n_dust=1000"];
+    let spheroid_cfg = config(SetupName::Disc, &[sets[0], sets[1], "setup.relax=\"spheroid\""]);
+    let direct_cfg = config(SetupName::Disc, &sets);
+    let spheroid = simulation(&spheroid_cfg);
+    let direct = simulation(&direct_cfg);
+    let model = DiscModel::from_config(&direct_cfg);
+    let edges = [10.0, 20.0, 40.0, 60.0, 90.0, 1000.0];
+    let (s, d) = (disc_profile(&spheroid, &model, &edges), disc_profile(&direct, &model, &edges));
+    for a in 0..edges.len() - 1 {
+        eprintln!(
+            "R in [{}, {}): mass fraction {:.3} (direct {:.3}), thickness {:.3} H (direct {:.3}), vertical dispersion {:.3} c_s (direct {:.3})",
+            edges[a], edges[a + 1], s[a][0], d[a][0], s[a][1], d[a][1], s[a][2], d[a][2]
+        );
+    }
+    let (n_dust, t0) = (spheroid.dust[0].particles.len(), spheroid.t);
+    let star = spheroid.sinks.m[0];
+    let gas: f64 = spheroid.particles.m.iter().sum();
+    eprintln!("spun down: {:?}; {n_dust} dust particles at t = {t0}; star {star}, gas {gas}", spheroid.spun_down);
+    assert_eq!(
+        (t0, n_dust, spheroid.cfg.viscosity.alpha),
+        (0.0, 1000, 0.1),
+        "the run starts at t = 0 with its dust and the original's viscosity"
+    );
+    // what the star took is what the gas lost
+    assert!((star + gas - 1.01).abs() < 1e-12, "mass: star {star} + gas {gas}");
+    for a in 2..4 {
+        assert!(s[a][2] < 0.6, "annulus {a}: vertical dispersion {:.3} c_s: not spun down", s[a][2]);
+        assert!(
+            (s[a][1] / d[a][1] - 1.0).abs() < 0.35,
+            "annulus {a}: thickness {:.3} H vs direct {:.3} H",
+            s[a][1],
+            d[a][1]
+        );
+    }
+    // the dust lies on the gas, with 1% of its mass
+    let dust: f64 = spheroid.dust[0].particles.m.iter().sum();
+    assert!((dust / gas - 0.01).abs() < 1e-12);
+}

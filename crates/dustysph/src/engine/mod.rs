@@ -222,6 +222,8 @@ pub struct Simulation {
     /// The median residual acceleration (units of c_s²/h) at the first and last iteration of
     /// the relaxation of the initial gas, if there was one.
     pub relaxation: Option<(f64, f64)>,
+    /// The spheroid start's spin-down, if there was one: its duration and particle updates.
+    pub spun_down: Option<(f64, u64)>,
     softening_table: SofteningTable,
     /// Largest orbital frequency about a point mass at the last fast-force evaluation [1/time].
     omega_max: f64,
@@ -372,6 +374,9 @@ fn first_non_finite(p: &Particles) -> Option<(u64, &'static str)> {
 impl Simulation {
     /// Set up from initial conditions and compute the forces at t = 0.
     pub fn new(mut cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+        if let Some(sd) = ic.equilibrium.and_then(|e| e.spin_down) {
+            return Self::after_spin_down(cfg, ic, sd);
+        }
         // the setup's star joins the configuration (and so the snapshots' /Parameters)
         cfg.sinks.extend(ic.sinks.iter().cloned());
         if let Some((m, r_acc)) = ic.external {
@@ -428,6 +433,7 @@ impl Simulation {
             updates: 0,
             block_substeps: 0,
             relaxation: None,
+            spun_down: None,
             h_capped: 0,
             softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
             omega_max: 0.0,

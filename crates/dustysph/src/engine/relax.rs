@@ -24,9 +24,11 @@
 //! drift equilibrium is in the equilibrium with the gas it actually has.
 
 use super::{EngineError, Simulation};
+use crate::config::{Config, SinkConfig};
 use crate::drag::DragLaw;
-use crate::particles::Particles;
-use crate::setups::disc::Equilibrium;
+use crate::particles::{NewParticle, Particles};
+use crate::setups::disc::{Equilibrium, SpinDown};
+use crate::setups::InitialConditions;
 use crate::vec3::Vec3;
 
 /// Gas particles per group of the rotation correction.
@@ -38,6 +40,48 @@ const SHIFT: f64 = 0.1;
 const MAX_SHIFT: f64 = 0.2;
 
 impl Simulation {
+    /// The spheroid start (`setup.relax = "spheroid"`): run the gas alone for `sd.duration`
+    /// (with the shock viscosity `setup.spheroid_alpha`, `setup.spheroid_beta`), then start afresh at t = 0 from the spun-down gas, the sinks as they are then, and the
+    /// dust placed on the gas (`SpinDown::dust_on_gas`).
+    pub(super) fn after_spin_down(
+        mut cfg: Config,
+        mut ic: InitialConditions,
+        sd: SpinDown,
+    ) -> Result<Self, EngineError> {
+        let eq = ic.equilibrium.take().expect("a spin-down comes with its disc");
+        let mut pre_cfg = cfg.clone();
+        pre_cfg.viscosity.alpha = cfg.setup.spheroid_alpha;
+        pre_cfg.viscosity.beta = cfg.setup.spheroid_beta;
+        let mut pre = Simulation::new(pre_cfg, ic.clone())?;
+        while pre.t < sd.duration {
+            let dt = pre.dt_next.min(sd.duration - pre.t);
+            pre.step(dt)?;
+        }
+        let g = &pre.particles;
+        let mut gas = Particles::default();
+        for i in g.order_by_id() {
+            gas.push(NewParticle { x: g.x[i], v: g.v[i], m: g.m[i], h: g.h[i], u: g.u[i], fixed: g.fixed[i] });
+        }
+        ic.dust = sd.dust_on_gas(&gas, |x| eq.circular_speed(x));
+        ic.particles = gas;
+        let s = &pre.sinks;
+        // every sink as it is now: the configured ones too, so none is doubled
+        ic.sinks = (0..s.len())
+            .map(|k| SinkConfig {
+                mass: s.m[k],
+                position: s.x[k],
+                velocity: s.v[k],
+                accretion_radius: s.r_acc[k],
+                softening: s.softening[k],
+                spin: s.spin[k],
+            })
+            .collect();
+        cfg.sinks.clear();
+        let mut sim = Simulation::new(cfg, ic)?;
+        sim.spun_down = Some((sd.duration, pre.updates));
+        Ok(sim)
+    }
+
     /// Give every live gas particle the equilibrium velocity.
     fn set_equilibrium_velocities(&mut self, eq: &Equilibrium) {
         let p = &mut self.particles;

@@ -22,7 +22,7 @@
 //! vertical profile without Poisson noise.
 
 use super::InitialConditions;
-use crate::config::{Config, ConfigError, DustVelocity, EosKind, SinkConfig, SofteningChoice, StarKind};
+use crate::config::{Config, ConfigError, DiscStart, DustVelocity, EosKind, SinkConfig, SofteningChoice, StarKind};
 use crate::config::{DragIntegration, SpeciesConfig};
 use crate::domain::Domain;
 use crate::drag::{stopping_time, DragLaw};
@@ -222,6 +222,85 @@ pub struct Equilibrium {
     pub self_gravity: bool,
     /// Relaxation iterations (`setup.relax_iterations`).
     pub iterations: usize,
+    /// The spheroid start: spin the gas down first, then add the dust (`setup.relax = "spheroid"`).
+    pub spin_down: Option<SpinDown>,
+}
+
+/// The spheroid start's plan: how long the gas spins down, and the dust to add on it then.
+#[derive(Clone, Copy, Debug)]
+pub struct SpinDown {
+    /// Duration of the gas-only spin-down [time].
+    pub duration: f64,
+    /// Dust particles of each species.
+    pub n_dust: usize,
+    /// Dust species.
+    pub n_species: usize,
+    /// Dust-to-gas mass ratio (all species).
+    pub dust_to_gas: f64,
+    /// Smoothing-length factor.
+    pub hfact: f64,
+}
+
+impl SpinDown {
+    /// The dust of every species on the spun-down gas `gas` (live particles): each species
+    /// takes `n_dust` gas particles evenly spread in id order, at the gas particle's position
+    /// shifted by 0.3 h (so that no pair coincides), Keplerian about the star (circular speed
+    /// `v_c` from `circular` at its position), with `dust_to_gas/n_species` of the gas mass.
+    pub fn dust_on_gas(&self, gas: &Particles, circular: impl Fn([f64; 3]) -> f64) -> Vec<Particles> {
+        let order = gas.order_by_id();
+        let live: Vec<usize> = order.into_iter().filter(|&i| !gas.fixed[i]).collect();
+        let m_gas: f64 = live.iter().map(|&i| gas.m[i]).sum();
+        let golden = PI * (3.0 - 5f64.sqrt());
+        (0..self.n_species)
+            .map(|k| {
+                let mut p = Particles::default();
+                if live.is_empty() || self.n_dust == 0 {
+                    return p;
+                }
+                let m = self.dust_to_gas * m_gas / self.n_species as f64 / self.n_dust as f64;
+                for n in 0..self.n_dust {
+                    let i = live[(n * live.len() / self.n_dust + k) % live.len()];
+                    let (theta, phi) = ((1.0 - 2.0 * van_der_corput(n as u64, 3)).acos(), n as f64 * golden);
+                    let d = 0.3 * gas.h[i];
+                    let x = [
+                        gas.x[i][0] + d * theta.sin() * phi.cos(),
+                        gas.x[i][1] + d * theta.sin() * phi.sin(),
+                        gas.x[i][2] + d * theta.cos(),
+                    ];
+                    let v = cylindrical_velocity(x, 0.0, circular(x));
+                    let h = self.hfact
+                        * (m * gas.h[i].powi(3)
+                            / (self.hfact.powi(3) * gas.m[i] * self.dust_to_gas / self.n_species as f64))
+                            .cbrt();
+                    p.push(NewParticle { x, v, m, h, u: 0.0, fixed: false });
+                }
+                p
+            })
+            .collect()
+    }
+}
+
+/// The spheroid start's gas: the disc's radial mass profile (mass coordinate in R), golden angle
+/// in φ, z uniform within the prolate spheroid `(R/a)² + (z/c)² ≤ 1` (a = R_out, c = ratio a),
+/// each particle rotating with the circular speed at its cylindrical radius in the midplane
+/// (star and, with self-gravity, enclosed disc mass), so that it settles at that radius.
+fn spheroid_gas(model: &DiscModel, n: usize, ratio: f64, self_gravity: bool, hfact: f64) -> Particles {
+    let golden = PI * (3.0 - 5f64.sqrt());
+    let (a, c) = (model.r_out * 1.000001, ratio * model.r_out);
+    let m = model.m_disc / n as f64;
+    let mut gas = Particles::default();
+    for i in 0..n {
+        let r = model.radius_of_fraction((i as f64 + 0.5) / n as f64);
+        let phi = (i as f64 * golden) % (2.0 * PI);
+        let z_max = c * (1.0 - (r / a).powi(2)).max(0.0).sqrt();
+        let z = z_max * (2.0 * van_der_corput(i as u64, 2) - 1.0);
+        let x = [r * phi.cos(), r * phi.sin(), z];
+        let v = cylindrical_velocity(x, 0.0, model.kepler_v2(r, 0.0, self_gravity).sqrt());
+        // density of a uniform column of height 2 z_max over the ring's surface density
+        let rho = model.sigma(r) / (2.0 * z_max.max(1e-3 * r));
+        gas.push(NewParticle { x, v, m, h: hfact * (m / rho).cbrt(), u: 0.0, fixed: false });
+    }
+    gas
 }
 
 impl Equilibrium {
@@ -308,8 +387,12 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let (t_s, _) = stopping_time(&prm, &grains[k], model.density(r, x[2]), 0.0, model.sound_speed(r), 0.0);
         t_s * model.omega(r)
     };
+    let spheroid = s.relax == DiscStart::Spheroid;
     let mut gas = Particles::default();
-    for x in place(&model, s.n_gas, 2, 0.0, 1.0) {
+    if spheroid {
+        gas = spheroid_gas(&model, s.n_gas, s.spheroid_axis_ratio, sg, cfg.sph.hfact);
+    }
+    for x in place(&model, if spheroid { 0 } else { s.n_gas }, 2, 0.0, 1.0) {
         let r = (x[0] * x[0] + x[1] * x[1]).sqrt();
         let v_phi = model.gas_v_phi(r, x[2], sg);
         let v = if nsh {
@@ -327,7 +410,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     let dust = (0..grains.len())
         .map(|k| {
             let mut p = Particles::default();
-            if s.n_dust == 0 {
+            if s.n_dust == 0 || spheroid {
                 return p;
             }
             let m = d_ratio * s.disc_mass / n_species / s.n_dust as f64;
@@ -366,8 +449,20 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         StarKind::Potential => (Vec::new(), Some((s.M_star, r_acc))),
     };
     let l = 2.0 * s.R_out;
-    let equilibrium =
-        (s.relax_iterations > 0).then_some(Equilibrium { model, self_gravity: sg, iterations: s.relax_iterations });
+    let spin_down = spheroid.then(|| SpinDown {
+        duration: s.spheroid_time.unwrap_or(2.0 * 2.0 * PI * (s.R_out.powi(3) / s.M_star).sqrt()),
+        n_dust: s.n_dust,
+        n_species: grains.len(),
+        dust_to_gas: d_ratio,
+        hfact: cfg.sph.hfact,
+    });
+    let iterations = if spheroid { 0 } else { s.relax_iterations };
+    let equilibrium = (iterations > 0 || spin_down.is_some()).then_some(Equilibrium {
+        model,
+        self_gravity: sg,
+        iterations,
+        spin_down,
+    });
     Ok(InitialConditions {
         particles: gas,
         dust,
