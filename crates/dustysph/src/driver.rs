@@ -89,13 +89,14 @@ pub fn report_resolution(sim: &Simulation) {
     }
     for (k, f) in fractions.iter().enumerate() {
         if *f > OVERDAMPED_WARNING {
+            let udist = sim.cfg.unit_system().map(|u| u.udist).unwrap_or(f64::NAN);
             eprintln!(
-                "warning: t = {}: dust species {k} (grain size {:.3e} code length): {:.0}% of gas particles have h > c_s t_s, \
+                "warning: t = {}: dust species {k} (grain size {:.3e} cm): {:.0}% of gas particles have h > c_s t_s, \
                  so the gas-dust relative motion is over-damped at this resolution (Laibe & Price 2012a); \
                  set dust.reconstruct = true (Price & Laibe 2020), raise the resolution until h < c_s t_s, \
                  or treat these tightly coupled grains with a one-fluid method",
                 sim.t,
-                sim.dust[k].grain.size,
+                sim.dust[k].grain.size * udist,
                 100.0 * f
             );
         }

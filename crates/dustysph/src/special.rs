@@ -1,5 +1,6 @@
-//! Special functions the setups and tests need: the error function and the inverse of the
-//! normal distribution function.
+//! Special functions and numerics the setups and tests need: the error function, the inverse
+//! of the normal distribution function, and a fourth-order Runge–Kutta step for the
+//! single-grain reference trajectories.
 
 use std::f64::consts::PI;
 
@@ -67,6 +68,23 @@ pub fn erf_inv(x: f64) -> f64 {
     normal_quantile(0.5 * (x + 1.0)) / std::f64::consts::SQRT_2
 }
 
+/// Integrate `y'' = f(y, y')` (as `rhs(y, v) = (v, a)`) from `(y0, v0)` over time `t` in `n`
+/// classical Runge–Kutta steps; returns `(y, v)` at the end (the single-grain settling
+/// references of the dust tests).
+pub fn rk4(rhs: impl Fn(f64, f64) -> (f64, f64), y0: f64, v0: f64, t: f64, n: usize) -> (f64, f64) {
+    let dt = t / n.max(1) as f64;
+    let (mut y, mut v) = (y0, v0);
+    for _ in 0..n.max(1) {
+        let (k1y, k1v) = rhs(y, v);
+        let (k2y, k2v) = rhs(y + 0.5 * dt * k1y, v + 0.5 * dt * k1v);
+        let (k3y, k3v) = rhs(y + 0.5 * dt * k2y, v + 0.5 * dt * k2v);
+        let (k4y, k4v) = rhs(y + dt * k3y, v + dt * k3v);
+        y += dt / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y);
+        v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+    }
+    (y, v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,5 +98,13 @@ mod tests {
             assert!((normal_quantile(p) - z).abs() < 1e-8, "{p}");
         }
         assert!((erf(erf_inv(0.7)) - 0.7).abs() < 1e-8);
+    }
+
+    #[test]
+    fn rk4_integrates_the_harmonic_oscillator() {
+        // y'' = -y from (1, 0): y(t) = cos t; the error falls 16-fold when the step halves
+        let err = |n| (rk4(|y, v| (v, -y), 1.0, 0.0, 10.0, n).0 - 10f64.cos()).abs();
+        let (coarse, fine) = (err(500), err(1000));
+        assert!(fine < 2e-9 && (coarse / fine - 16.0).abs() < 1.0, "{coarse} {fine}");
     }
 }

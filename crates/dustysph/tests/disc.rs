@@ -301,18 +301,7 @@ fn settled_height(cfg: &dustysph::config::Config, k: usize, r: f64, z0: f64, t: 
     };
     let rhs = |z: f64, v: f64| (v, -model.m_star * z / (r * r + z * z).powf(1.5) - v / t_s_at(z, v));
     let dt = (t_s_at(0.0, 0.0).min(1.0 / model.omega(r))) / 200.0;
-    let n = (t / dt).ceil() as usize;
-    let dt = t / n as f64;
-    let (mut z, mut v) = (z0, 0.0);
-    for _ in 0..n {
-        let (k1z, k1v) = rhs(z, v);
-        let (k2z, k2v) = rhs(z + 0.5 * dt * k1z, v + 0.5 * dt * k1v);
-        let (k3z, k3v) = rhs(z + 0.5 * dt * k2z, v + 0.5 * dt * k2v);
-        let (k4z, k4v) = rhs(z + dt * k3z, v + dt * k3v);
-        z += dt / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z);
-        v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
-    }
-    z
+    dustysph::special::rk4(rhs, z0, 0.0, t, (t / dt).ceil() as usize).0
 }
 
 /// The dust layer of the disc thins as single grains settle (PHYSICS.md §8.4, §9.3): 1 cm grains

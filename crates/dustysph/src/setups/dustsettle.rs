@@ -158,18 +158,7 @@ pub fn single_grain_height(cfg: &Config, grain: &Grain, prm: &DragParams, y0: f6
     };
     let (t_s0, _) = stopping_time(prm, grain, rho0, d * rho0, cs, 0.0);
     let dt = (t_s0 * (1.0 + d)).min(1.0 / omega) / 100.0;
-    let n = (t / dt).ceil() as usize;
-    let dt = t / n as f64;
-    let (mut y, mut v) = (y0, 0.0);
-    for _ in 0..n {
-        let (k1y, k1v) = rhs(y, v);
-        let (k2y, k2v) = rhs(y + 0.5 * dt * k1y, v + 0.5 * dt * k1v);
-        let (k3y, k3v) = rhs(y + 0.5 * dt * k2y, v + 0.5 * dt * k2v);
-        let (k4y, k4v) = rhs(y + dt * k3y, v + dt * k3v);
-        y += dt / 6.0 * (k1y + 2.0 * k2y + 2.0 * k3y + k4y);
-        v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
-    }
-    y
+    crate::special::rk4(rhs, y0, 0.0, t, (t / dt).ceil() as usize).0
 }
 
 #[cfg(test)]
