@@ -177,6 +177,16 @@ def _support_scale(snap):
 
 # --- the figures ----------------------------------------------------------------------------
 
+def plot_extent(snap):
+    """Outer radius of the maps [au]: the gas's 95th percentile or all of the dust, whichever larger."""
+    rg = np.hypot(*snap.centred(snap.gas)[:, :2].T)
+    extent = 1.1 * float(np.percentile(rg, 95.0))
+    for d in snap.dust:
+        if len(d["m"]):
+            extent = max(extent, 1.2 * float(np.percentile(np.hypot(*snap.centred(d)[:, :2].T), 99.5)))
+    return extent
+
+
 def rz_density(snap, part, r_edges, z_edges):
     """Azimuthally averaged volume density on the (R, z) pixel centres [g/cm^3]."""
     x = snap.centred(part)
@@ -200,12 +210,13 @@ def plot_rz(snap, out, r_max=None, z_max=None, levels=RZ_LEVELS):
 
     xg = snap.centred(snap.gas)
     rg = np.hypot(xg[:, 0], xg[:, 1])
-    r_max = r_max or float(np.percentile(rg, 99.5)) * 1.1
+    r_max = r_max or plot_extent(snap)
     z_max = z_max or 0.35 * r_max
     fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
     ax.scatter(rg, xg[:, 2], s=0.3, c="0.55", alpha=0.6, linewidths=0, rasterized=True)
-    r_edges = np.linspace(0.0, r_max, 241)
-    z_edges = np.linspace(-z_max, z_max, 161)
+    # fine pixels: a settled dust layer is a fraction of H thick
+    r_edges = np.linspace(0.0, r_max, 601)
+    z_edges = np.linspace(-z_max, z_max, 421)
     handles = [Line2D([], [], ls="", marker=".", color="0.55", label="gas particles")]
     colours = plt.cm.viridis(np.linspace(0.0, 0.9, max(1, len(snap.dust))))
     styles = ["solid", "dashed", "dashdot", "dotted"]
@@ -297,7 +308,7 @@ def plot_column(snap, out, extent=None):
     from matplotlib.colors import LogNorm
 
     xg = snap.centred(snap.gas)
-    extent = extent or float(np.percentile(np.hypot(xg[:, 0], xg[:, 1]), 99.5)) * 1.1
+    extent = extent or plot_extent(snap)
     rows = [("gas", snap.gas)] + [(f"dust {grain_label(s)}", d) for s, d in zip(snap.grain_sizes_cm, snap.dust)]
     fig, axs = plt.subplots(len(rows), 2, figsize=(10, 4.2 * len(rows)), constrained_layout=True, squeeze=False)
     for row, (label, part) in enumerate(rows):
