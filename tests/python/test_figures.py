@@ -102,3 +102,20 @@ def test_maps_conserve_mass(study):
     q = np.linspace(0.0, 2.0, 2001)
     assert trapezoid(2.0 * np.pi * q * plot.column_kernel(q), q) == pytest.approx(1.0, rel=2e-3)
     assert trapezoid(2.0 * np.pi * q * plot.cubic_2d(q), q) == pytest.approx(1.0, rel=1e-3)
+
+
+def test_study_species_mode_runs_one_disc_with_every_size(tmp_path):
+    out = tmp_path / "species"
+    r = subprocess.run(
+        [BIN, "study", "grain-sizes", "--mode", "species", "--n-gas", "600", "--n-dust", "300", "--t-end", "50 yr",
+         "--sizes", "1 cm, 1 mm, 10 um", "--out", str(out), "--quiet", "--threads", "2", "--no-figures"],
+        env=ENV, capture_output=True, text=True,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert [p.name for p in out.iterdir() if p.is_dir()] == ["species"]
+    snap = plot.Snapshot(str(out / "species" / "disc_00000.h5"))
+    assert [round(s, 6) for s in snap.grain_sizes_cm] == [1.0, 0.1, 0.001]
+    assert [len(d["m"]) for d in snap.dust] == [300, 300, 300]
+    rows = [l.split()[0] + " " + l.split()[1] for l in (out / "summary.txt").read_text().splitlines()[3:]]
+    assert rows == ["1 cm", "1 mm", "10 um"]
+    assert not list(out.glob("*.png")), "--no-figures draws nothing"
