@@ -31,6 +31,7 @@
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
 use crate::drag::{DragLaw, DragPair, DragScheme, PairState};
+use crate::particles::Particles;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
@@ -52,6 +53,31 @@ pub(super) struct Operator {
     /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
     gas_state: Vec<Vec<Vec<PairState>>>,
     dust_state: Vec<Vec<Vec<PairState>>>,
+}
+
+/// For every active particle of `from` (its pair lists, their states, the particles), append
+/// the reverse of each of its pairs with an inactive partner to that partner's lists in `to`
+/// (`complete_inactive_lists`).
+#[allow(clippy::type_complexity)]
+fn reverse_into_inactive(
+    from: (&[Vec<DragPair>], &[Vec<PairState>], &Particles),
+    to: (&mut [Vec<DragPair>], &mut [Vec<PairState>], &Particles),
+) {
+    let (pairs, states, p) = from;
+    let (to_pairs, to_states, q) = to;
+    for a in 0..p.len() {
+        if !p.active[a] {
+            continue;
+        }
+        for (pair, st) in pairs[a].iter().zip(&states[a]) {
+            let j = pair.j as usize;
+            if !q.active[j] {
+                let (rp, rs) = pair.reversed(st, a as u32, p.m[a], q.m[j]);
+                to_pairs[j].push(rp);
+                to_states[j].push(rs);
+            }
+        }
+    }
 }
 
 /// `Σ c S r̂` over a particle's pairs: the constant part of the reconstructed drag
@@ -125,34 +151,9 @@ impl Simulation {
         let gas = &self.particles;
         for k in 0..self.dust.len() {
             let dust = &self.dust[k].particles;
-            for a in 0..gas.len() {
-                if !gas.active[a] {
-                    continue;
-                }
-                for i in 0..op.gas[k][a].len() {
-                    let (p, st) = (op.gas[k][a][i], op.gas_state[k][a][i]);
-                    let j = p.j as usize;
-                    if !dust.active[j] {
-                        let (rp, rs) = p.reversed(&st, a as u32, gas.m[a], dust.m[j]);
-                        op.dust[k][j].push(rp);
-                        op.dust_state[k][j].push(rs);
-                    }
-                }
-            }
-            for j in 0..dust.len() {
-                if !dust.active[j] {
-                    continue;
-                }
-                for i in 0..op.dust[k][j].len() {
-                    let (p, st) = (op.dust[k][j][i], op.dust_state[k][j][i]);
-                    let a = p.j as usize;
-                    if !gas.active[a] {
-                        let (rp, rs) = p.reversed(&st, j as u32, dust.m[j], gas.m[a]);
-                        op.gas[k][a].push(rp);
-                        op.gas_state[k][a].push(rs);
-                    }
-                }
-            }
+            // gas -> dust first: the dust -> gas pass then sees only the dust's own pairs
+            reverse_into_inactive((&op.gas[k], &op.gas_state[k], gas), (&mut op.dust[k], &mut op.dust_state[k], dust));
+            reverse_into_inactive((&op.dust[k], &op.dust_state[k], dust), (&mut op.gas[k], &mut op.gas_state[k], gas));
         }
     }
 
