@@ -227,15 +227,7 @@ fn gas_and_dust_collapse_together() {
         dust.push(NewParticle { x: xd, v: [0.0; 3], m, h: 1.2 * vol.cbrt(), u: 0.0, fixed: false });
     }
     let domain = dustysph::domain::Domain::open([-1.0; 3], [1.0; 3]);
-    let ic = InitialConditions {
-        particles: gas,
-        dust: vec![dust],
-        domain,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    };
+    let ic = InitialConditions::new(gas, vec![dust], domain);
     let mut sim = Simulation::new(cfg, ic).unwrap();
     let centre = sim.totals().com;
     let r_of = |p: &Particles| lagrangian_radii(&p.x, &p.m, centre, &[0.5])[0];

@@ -22,15 +22,7 @@ fn random_cloud(n: usize, seed: u64) -> InitialConditions {
             particles.push(NewParticle { x, v, m, h: 0.1, u: 1.0 + rng.uniform(), fixed: false });
         }
     }
-    InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::open([-1.0; 3], [1.0; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    }
+    InitialConditions::new(particles, Vec::new(), Domain::open([-1.0; 3], [1.0; 3]))
 }
 
 fn check_pair_sums(visc: &str) {

@@ -34,15 +34,7 @@ fn clouds() -> InitialConditions {
     let mut rng = SplitMix::new(11);
     let gas = cloud(2000, &mut rng, 1.0);
     let dust = vec![cloud(300, &mut rng, 0.0), cloud(500, &mut rng, 0.0)];
-    InitialConditions {
-        particles: gas,
-        dust,
-        domain: Domain::open([-1.0; 3], [1.0; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    }
+    InitialConditions::new(gas, dust, Domain::open([-1.0; 3], [1.0; 3]))
 }
 
 fn check(law: &str) {

@@ -70,15 +70,7 @@ fn accretion_conserves_mass_and_momentum() {
     }
     let n0 = particles.len();
     let domain = dustysph::domain::Domain::open([-3.0; 3], [3.0; 3]);
-    let ic = InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    };
+    let ic = InitialConditions::new(particles, Vec::new(), domain);
     let mut sim = Simulation::new(cfg, ic).unwrap();
     let t0 = sim.totals();
     let p_scale = t0.mass * 1.0;

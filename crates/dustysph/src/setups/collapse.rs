@@ -130,15 +130,7 @@ fn sphere(cfg: &Config, stretch: impl Fn(Vec3) -> Vec3, u: f64) -> InitialCondit
             fixed: false,
         });
     }
-    InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::open([-1.0; 3], [1.0; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    }
+    InitialConditions::new(particles, Vec::new(), Domain::open([-1.0; 3], [1.0; 3]))
 }
 
 /// Build the cold collapse: unit mass, unit radius, at rest.

@@ -464,13 +464,10 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         spin_down,
     });
     Ok(InitialConditions {
-        particles: gas,
-        dust,
-        domain: Domain::open([-l; 3], [l; 3]),
-        flow: None,
         sinks,
         external,
         equilibrium,
+        ..InitialConditions::new(gas, dust, Domain::open([-l; 3], [l; 3]))
     })
 }
 

@@ -130,15 +130,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     let dust = cfg.dust.species.iter().map(|_| phase(0.5, s.dust_to_gas * s.rho0 / n_species).0).collect();
     let mut domain = Domain::periodic([-half[0], -half[1], -half[2]], [half[0], half[1], half[2]]);
     domain.periodic[1] = false;
-    Ok(InitialConditions {
-        particles: gas,
-        dust,
-        domain,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(gas, dust, domain))
 }
 
 /// Height after time `t` of a single grain released at rest at `y0` in the initial gas column

@@ -84,15 +84,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
             p
         })
         .collect();
-    Ok(InitialConditions {
-        particles: gas,
-        dust,
-        domain: d,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(gas, dust, d))
 }
 
 /// The drag coefficient K of one species.

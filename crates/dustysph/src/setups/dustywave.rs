@@ -206,15 +206,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         }
         p
     };
-    Ok(InitialConditions {
-        particles: phase(rho_g * vol),
-        dust: vec![phase(rho_d * vol)],
-        domain,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(phase(rho_g * vol), vec![phase(rho_d * vol)], domain))
 }
 
 /// L2 errors of (v_g, v_d) against the exact solution at the simulation's time, relative to A.

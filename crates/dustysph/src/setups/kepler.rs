@@ -96,13 +96,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         }
     }
     let l = 2.0 * s.R_out;
-    Ok(InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::open([-l; 3], [l; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(particles, Vec::new(), Domain::open([-l; 3], [l; 3])))
 }

@@ -42,6 +42,14 @@ pub struct InitialConditions {
     pub equilibrium: Option<disc::Equilibrium>,
 }
 
+impl InitialConditions {
+    /// Gas and dust in a box, with no flow boundary, no sinks or external mass and no
+    /// equilibrium to relax into (set those fields where a setup has them).
+    pub fn new(particles: Particles, dust: Vec<Particles>, domain: Domain) -> Self {
+        InitialConditions { particles, dust, domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None }
+    }
+}
+
 /// One registered setup.
 pub struct SetupEntry {
     /// Which setup.

@@ -98,13 +98,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let rho = 3.0 * m_tot / (4.0 * PI * a * a * a) * (1.0 + r2 / (a * a)).powf(-2.5);
         particles.push(NewParticle { x, v, m, h: cfg.sph.hfact * (m / rho).cbrt(), u: 0.0, fixed: false });
     }
-    Ok(InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::open([-R_MAX; 3], [R_MAX; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(particles, Vec::new(), Domain::open([-R_MAX; 3], [R_MAX; 3])))
 }

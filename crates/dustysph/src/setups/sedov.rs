@@ -62,15 +62,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let u = if norm(x) < r_blast { u_blast } else { s.u_ambient };
         particles.push(NewParticle { x, v: [0.0; 3], m, h: cfg.sph.hfact * dx, u, fixed: false });
     }
-    Ok(InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::periodic([-0.5; 3], [0.5; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(particles, Vec::new(), Domain::periodic([-0.5; 3], [0.5; 3])))
 }
 
 /// Radius of the peak of the mass-weighted radial density profile (bins of width `dr`).

@@ -74,15 +74,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     add_side(x_lo, 0.0, s.nx + nb, s.rho_left, s.p_left);
     add_side(0.0, x_hi, n_r + nb, s.rho_right, s.p_right);
     let domain = Domain { lo: [x_lo, 0.0, 0.0], hi: [x_hi, width, width], periodic: [false, true, true] };
-    Ok(InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain,
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(particles, Vec::new(), domain))
 }
 
 /// L1 norm of the density error against the exact solution at time `t`, over live particles

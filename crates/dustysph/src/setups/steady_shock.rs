@@ -305,15 +305,7 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         p
     };
     let domain = Domain { lo: [x_lo, 0.0, 0.0], hi: [x_hi, width, width], periodic: [false, true, true] };
-    Ok(InitialConditions {
-        particles: phase(0, m_g),
-        dust: vec![phase(1, m_d)],
-        domain,
-        flow: Some(flow),
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions { flow: Some(flow), ..InitialConditions::new(phase(0, m_g), vec![phase(1, m_d)], domain) })
 }
 
 /// Relative L1 errors `Σ|q - q_exact| / Σ|q_exact|` of (ρ_g, ρ_d, v_g, v_d) over live

@@ -57,13 +57,5 @@ pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
         let v = [s.v_rms * rng.normal(), s.v_rms * rng.normal(), s.v_rms * rng.normal()];
         particles.push(NewParticle { x, v, m, h: cfg.sph.hfact * vol.cbrt(), u, fixed: false });
     }
-    Ok(InitialConditions {
-        particles,
-        dust: Vec::new(),
-        domain: Domain::periodic([-0.5 * l; 3], [0.5 * l; 3]),
-        flow: None,
-        sinks: Vec::new(),
-        external: None,
-        equilibrium: None,
-    })
+    Ok(InitialConditions::new(particles, Vec::new(), Domain::periodic([-0.5 * l; 3], [0.5 * l; 3])))
 }
