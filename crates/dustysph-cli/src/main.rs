@@ -8,6 +8,8 @@ use dustysph::{driver, setups, Simulation};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, AtomicUsize};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 mod figures;
@@ -38,6 +40,15 @@ enum Command {
         /// No progress bar; only the start and end lines.
         #[arg(long)]
         quiet: bool,
+        /// Continue the run in DIR from its newest checkpoint (bit for bit as if it had never
+        /// stopped); `--set` may change run.t_end, run.dt_output, run.max_steps,
+        /// run.wallclock_limit and output.* only.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["target", "from"])]
+        restart: Option<PathBuf>,
+        /// Start from a Phantom full dump (Phantom's own or dustysph's): particles, sinks,
+        /// time, units, grains and EOS from the dump; everything else from TARGET and --set.
+        #[arg(long, value_name = "DUMP")]
+        from: Option<PathBuf>,
     },
     /// List the built-in setups.
     Setups,
@@ -128,8 +139,12 @@ pub(crate) fn bad_input(message: String) -> Failure {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { target, out, set, threads, quiet } => {
-            set_threads(threads).and_then(|_| run(target.as_deref(), &out, &set, quiet))
+        Command::Run { target, out, set, threads, quiet, restart, from } => {
+            set_threads(threads).and_then(|_| match (restart, from) {
+                (Some(dir), _) => restart_run(&dir, &set, quiet),
+                (None, Some(dump)) => run_from_dump(target.as_deref(), &dump, &out, &set, quiet),
+                (None, None) => run(target.as_deref(), &out, &set, quiet),
+            })
         }
         Command::Setups => {
             for e in &setups::REGISTRY {
@@ -149,7 +164,9 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            eprintln!("error: {}", f.message);
+            if !f.message.is_empty() {
+                eprintln!("error: {}", f.message);
+            }
             ExitCode::from(f.status)
         }
     }
@@ -238,20 +255,94 @@ fn plot(kind: PlotKind, path: &Path, out: Option<&Path>, format: &str) -> Result
     figures::plot(&args).map_err(|message| Failure { message, status: 1 })
 }
 
+/// `dustysph run --from DUMP`: initial conditions from a Phantom full dump.
+fn run_from_dump(target: Option<&str>, dump: &Path, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
+    let mut cfg = resolve(target, sets)?;
+    let d = dustysph::io::phantom::read(dump).map_err(|e| bad_input(e.to_string()))?;
+    let from =
+        dustysph::io::phantom_sim::initial_conditions(&d, &mut cfg, &dump.display().to_string()).map_err(bad_input)?;
+    cfg.validate()?;
+    println!("from {}: {}", dump.display(), from.taken.join("; "));
+    if from.time >= cfg.run.t_end {
+        return Err(bad_input(format!(
+            "run.t_end = {} is not after the dump's time {}: set a later run.t_end",
+            cfg.run.t_end, from.time
+        )));
+    }
+    announce(&cfg, from.ic.particles.len(), from.ic.dust.iter().map(|d| d.len()).sum(), out);
+    let mut sim = Simulation::new(cfg, from.ic).map_err(engine_failure)?;
+    sim.t = from.time;
+    run_simulation(&mut sim, out, quiet, None)
+}
+
+/// The keys `--set` may change on a restart (they steer the loop, not the physics).
+const RESTART_KEYS: [&str; 5] = ["run.t_end", "run.dt_output", "run.max_steps", "run.wallclock_limit", "output."];
+
+/// `dustysph run --restart DIR`: continue from the newest checkpoint in DIR.
+fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
+    let (mut sim, resume) = driver::resume(dir).map_err(bad_input)?;
+    for skipped in &resume.skipped {
+        eprintln!("warning: skipped a damaged checkpoint: {skipped}");
+    }
+    if !sets.is_empty() {
+        let mut table = toml::Table::new();
+        for s in sets {
+            let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k.trim());
+            if !RESTART_KEYS.iter().any(|k| key == *k || (k.ends_with('.') && key.starts_with(k))) {
+                return Err(bad_input(format!(
+                    "--set {key}: a restart continues the stored physics; only {} may change",
+                    RESTART_KEYS.map(|k| if k.ends_with('.') { format!("{k}*") } else { k.to_string() }).join(", ")
+                )));
+            }
+            apply_override(&mut table, s)?;
+        }
+        sim.cfg.apply_table(&table)?;
+    }
+    println!(
+        "dustysph {}: restart of `{}` from {} at t = {}, step {}, t_end = {}, {} threads",
+        env!("CARGO_PKG_VERSION"),
+        sim.cfg.run.name,
+        resume.path.display(),
+        sim.t,
+        sim.step,
+        sim.cfg.run.t_end,
+        rayon::current_num_threads()
+    );
+    run_simulation(&mut sim, dir, quiet, Some(&resume))
+}
+
+fn announce(cfg: &Config, n: usize, n_dust: usize, out: &Path) {
+    println!(
+        "dustysph {}: run `{}` ({:?}), {n} gas + {n_dust} dust particles, t_end = {}, output in {}, {} threads",
+        env!("CARGO_PKG_VERSION"),
+        cfg.run.name,
+        cfg.setup.name,
+        cfg.run.t_end,
+        out.display(),
+        rayon::current_num_threads()
+    );
+}
+
+/// A stop flag raised by SIGINT and SIGTERM (to the signal's number); a second signal ends the
+/// process at once.
+fn stop_flag() -> Option<Arc<AtomicUsize>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let which = Arc::new(AtomicUsize::new(0));
+    let again = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig as i32, Arc::clone(&again)).ok()?;
+        signal_hook::flag::register(sig, Arc::clone(&again)).ok()?;
+        signal_hook::flag::register_usize(sig, Arc::clone(&which), sig as usize).ok()?;
+    }
+    Some(which)
+}
+
 /// Run a resolved configuration into `out`; the simulation at its end.
 pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulation, Failure> {
     let ic = setups::build(&cfg)?;
     let n = ic.particles.len();
     let n_dust: usize = ic.dust.iter().map(|d| d.len()).sum();
-    let name = cfg.run.name.clone();
-    let t_end = cfg.run.t_end;
-    println!(
-        "dustysph {}: run `{name}` ({:?}), {n} gas + {n_dust} dust particles, t_end = {t_end}, output in {}, {} threads",
-        env!("CARGO_PKG_VERSION"),
-        cfg.setup.name,
-        out.display(),
-        rayon::current_num_threads()
-    );
+    announce(&cfg, n, n_dust, out);
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     if let Some((t, updates)) = sim.spun_down {
         println!(
@@ -261,6 +352,17 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
     if let Some((before, after)) = sim.relaxation {
         println!("relaxed the initial gas: median residual force {before:.3} -> {after:.3} (units of c_s^2/h)");
     }
+    run_simulation(&mut sim, out, quiet, None)?;
+    Ok(sim)
+}
+
+/// The run loop with progress, checkpoints on signals, and the closing report.
+fn run_simulation(
+    sim: &mut Simulation,
+    out: &Path,
+    quiet: bool,
+    resume: Option<&driver::Resume>,
+) -> Result<(), Failure> {
     let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
         let b = indicatif::ProgressBar::new(1000);
         b.set_style(
@@ -286,7 +388,8 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
             None => {}
         }
     };
-    let result = driver::run(&mut sim, out, report);
+    let control = driver::RunControl { stop: stop_flag() };
+    let result = driver::run_with(sim, out, &control, resume, report);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -300,6 +403,22 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
         summary.snapshots.last().map(|p| p.display().to_string()).unwrap_or_default()
     );
     let t = sim.timings;
+    let status = print_timings(sim, &t);
+    if let Some(why) = summary.stopped {
+        let cp = summary.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+        eprintln!(
+            "stopped at t = {}: {why}; checkpoint {cp}; continue with `dustysph run --restart {}`",
+            sim.t,
+            out.display()
+        );
+        if let driver::Stop::Signal(n) = why {
+            return Err(Failure { message: String::new(), status: 128 + n as u8 });
+        }
+    }
+    status
+}
+
+fn print_timings(sim: &Simulation, t: &dustysph::engine::LoopTimings) -> Result<(), Failure> {
     println!(
         "time in: tree builds {:.2} s, density {:.2} s, self-gravity {:.2} s, hydro forces {:.2} s, drag {:.2} s, drifts and point-mass substeps {:.2} s, block-step bins {:.2} s; {} point-mass substeps, {} step ends",
         t.tree.as_secs_f64(),
@@ -312,7 +431,7 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
         sim.substeps,
         sim.block_substeps
     );
-    Ok(sim)
+    Ok(())
 }
 
 fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Result<(), Failure> {

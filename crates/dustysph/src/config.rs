@@ -714,8 +714,11 @@ config_section! {
         t_end: f64 = 0.2, "code time (or a string with units, e.g. \"1000 yr\")", Dim::TIME, Range::gt(0.0);
         /// Interval between snapshots (snapshots land exactly on multiples of it and on t_end).
         dt_output: f64 = 0.05, "code time", Dim::TIME, Range::gt(0.0);
-        /// Stop after this many steps (0: no limit).
+        /// Stop after this many steps (0: no limit); a checkpoint is written at the stop.
         max_steps: usize = 0, "", Dim::NONE, Range::ANY;
+        /// Wall-clock budget of this process, e.g. "23.5 h" or "90 min": before a step would
+        /// overrun it (judged by the longest step so far), write a checkpoint and exit cleanly.
+        wallclock_limit: WallClock = WallClock(None), "wall-clock time", Dim::NONE, Range::ANY;
     }
 }
 
@@ -943,6 +946,146 @@ config_section! {
     }
 }
 
+config_section! {
+    /// What is written: snapshot formats and checkpoints for restarts.
+    OutputConfig "output" {
+        /// Snapshot formats: "hdf5" (<name>_NNNNN.h5, SWIFT-flavoured) and "phantom" (<name>_NNNNN,
+        /// Phantom's native full dump, read by sarracen, splash, plonk and Phantom itself).
+        formats: Vec<OutputFormat> = vec![OutputFormat::Hdf5, OutputFormat::Phantom], "", Dim::NONE, Range::ANY;
+        /// Checkpoint interval: wall-clock time ("30 min", "2 h") or steps ("500 steps"); "none"
+        /// writes checkpoints only on a signal, a stop or the wall-clock limit.
+        checkpoint_every: Interval = Interval::Wall(1800.0), "wall-clock time or steps", Dim::NONE, Range::ANY;
+        /// Checkpoints kept (the oldest is deleted once a newer one is complete).
+        checkpoints_kept: usize = 2, "", Dim::NONE, Range::within(1.0, 1000.0);
+        /// Write /Header/Code = "SWIFT" so that yt's SWIFT frontend opens the HDF5 snapshots.
+        swift_compat: bool = false, "", Dim::NONE, Range::ANY;
+    }
+}
+
+/// A snapshot format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputFormat {
+    /// SWIFT-flavoured HDF5 (`io::snapshot`).
+    Hdf5,
+    /// Phantom's native full dump (`io::phantom`).
+    Phantom,
+}
+
+enum_config_value!(OutputFormat, [OutputFormat::Hdf5, OutputFormat::Phantom]);
+
+impl ConfigValue for Vec<OutputFormat> {
+    fn from_toml(v: &toml::Value, dim: Dim, units: &UnitSystem) -> Result<Self, String> {
+        let arr = v.as_array().ok_or("expected an array such as [\"hdf5\", \"phantom\"]")?;
+        let mut out: Vec<OutputFormat> = Vec::new();
+        for x in arr {
+            let f = OutputFormat::from_toml(x, dim, units)?;
+            if !out.contains(&f) {
+                out.push(f);
+            }
+        }
+        Ok(out)
+    }
+    fn to_toml(&self) -> Option<String> {
+        let items: Vec<String> = self.iter().filter_map(|f| f.to_toml()).collect();
+        Some(format!("[{}]", items.join(", ")))
+    }
+    fn kind() -> String {
+        format!("array of {}", OutputFormat::kind())
+    }
+}
+
+/// Seconds in a wall-clock duration such as "30 min", "2 h", "3600 s", "1 d" (a bare number is
+/// seconds).
+pub fn parse_wall_seconds(text: &str) -> Result<f64, String> {
+    let t = text.trim();
+    let (num, unit) = match t.find(|c: char| c.is_alphabetic()) {
+        Some(i) => (t[..i].trim(), t[i..].trim()),
+        None => (t, "s"),
+    };
+    let x: f64 = num.parse().map_err(|_| format!("`{t}` is not a duration such as \"30 min\" or \"2 h\""))?;
+    let scale = match unit {
+        "s" | "sec" | "second" | "seconds" => 1.0,
+        "min" | "minute" | "minutes" => 60.0,
+        "h" | "hr" | "hour" | "hours" => 3600.0,
+        "d" | "day" | "days" => 86_400.0,
+        other => return Err(format!("unknown wall-clock unit `{other}` (s, min, h, d)")),
+    };
+    if !(x > 0.0 && x.is_finite()) {
+        return Err(format!("`{t}`: a duration must be > 0"));
+    }
+    Ok(x * scale)
+}
+
+/// When checkpoints are written.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Interval {
+    /// Only on a signal, a stop or the wall-clock limit.
+    Never,
+    /// Every this many wall-clock seconds.
+    Wall(f64),
+    /// Every this many steps.
+    Steps(u64),
+}
+
+impl ConfigValue for Interval {
+    fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+        match v {
+            toml::Value::String(s) if matches!(s.trim(), "none" | "never" | "") => Ok(Interval::Never),
+            toml::Value::String(s) if s.trim().ends_with("steps") || s.trim().ends_with("step") => {
+                let n = s.trim().trim_end_matches("steps").trim_end_matches("step").trim();
+                match n.parse::<u64>() {
+                    Ok(k) if k > 0 => Ok(Interval::Steps(k)),
+                    _ => Err(format!("`{s}`: expected a positive whole number of steps, e.g. \"500 steps\"")),
+                }
+            }
+            toml::Value::String(s) => parse_wall_seconds(s).map(Interval::Wall),
+            toml::Value::Integer(_) | toml::Value::Float(_) => {
+                let x = v.as_float().unwrap_or_else(|| v.as_integer().unwrap_or(0) as f64);
+                parse_wall_seconds(&x.to_string()).map(Interval::Wall)
+            }
+            other => Err(format!("expected a duration or \"N steps\", got {}", other.type_str())),
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(match self {
+            Interval::Never => "\"none\"".into(),
+            Interval::Wall(s) => format!("\"{} s\"", float_text(*s)),
+            Interval::Steps(k) => format!("\"{k} steps\""),
+        })
+    }
+    fn kind() -> String {
+        "wall-clock duration (\"30 min\", \"2 h\"), \"N steps\" or \"none\"".into()
+    }
+}
+
+/// A wall-clock budget (None: unlimited).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WallClock(pub Option<f64>);
+
+impl ConfigValue for WallClock {
+    fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
+        match v {
+            toml::Value::String(s) if matches!(s.trim(), "none" | "") => Ok(WallClock(None)),
+            toml::Value::String(s) => parse_wall_seconds(s).map(|x| WallClock(Some(x))),
+            toml::Value::Integer(_) | toml::Value::Float(_) => {
+                let x = v.as_float().unwrap_or_else(|| v.as_integer().unwrap_or(0) as f64);
+                parse_wall_seconds(&x.to_string()).map(|x| WallClock(Some(x)))
+            }
+            other => Err(format!("expected a duration such as \"23.5 h\" or \"none\", got {}", other.type_str())),
+        }
+    }
+    fn to_toml(&self) -> Option<String> {
+        Some(match self.0 {
+            None => "\"none\"".into(),
+            Some(s) => format!("\"{} s\"", float_text(s)),
+        })
+    }
+    fn kind() -> String {
+        "wall-clock duration (\"23.5 h\", \"90 min\") or \"none\"".into()
+    }
+}
+
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct Config {
@@ -964,6 +1107,8 @@ pub struct Config {
     pub dust: DustConfig,
     /// `[gravity]`.
     pub gravity: GravityConfig,
+    /// `[output]`.
+    pub output: OutputConfig,
     /// `[[sinks]]`.
     pub sinks: Vec<SinkConfig>,
 }
@@ -980,11 +1125,13 @@ macro_rules! for_each_section {
         $f(&$cfg.timestep);
         $f(&$cfg.dust);
         $f(&$cfg.gravity);
+        $f(&$cfg.output);
     }};
 }
 
 /// Names of all sections.
-pub const SECTIONS: [&str; 9] = ["units", "run", "setup", "sph", "viscosity", "eos", "timestep", "dust", "gravity"];
+pub const SECTIONS: [&str; 10] =
+    ["units", "run", "setup", "sph", "viscosity", "eos", "timestep", "dust", "gravity", "output"];
 
 /// The top-level array of tables holding the sinks.
 pub const SINKS_KEY: &str = "sinks";
@@ -1035,6 +1182,7 @@ impl Config {
         collect(fields_of(&cfg.timestep));
         collect(fields_of(&cfg.dust));
         collect(fields_of(&cfg.gravity));
+        collect(fields_of(&cfg.output));
         keys
     }
 
@@ -1106,6 +1254,7 @@ impl Config {
         apply_section(&mut self.timestep, sub("timestep"), &units, &all)?;
         apply_section(&mut self.dust, sub("dust"), &units, &all)?;
         apply_section(&mut self.gravity, sub("gravity"), &units, &all)?;
+        apply_section(&mut self.output, sub("output"), &units, &all)?;
         if let Some(v) = table.get(SINKS_KEY) {
             self.sinks = parse_sinks(v, &units)?;
         }
@@ -1251,6 +1400,7 @@ impl Config {
         write(&self.timestep, &defaults.timestep);
         write(&self.dust, &defaults.dust);
         write(&self.gravity, &defaults.gravity);
+        write(&self.output, &defaults.output);
         out.push_str(&format!(
             "\n# Sink particles (Bate, Bonnell & Price 1995), one [[{SINKS_KEY}]] table each: mass [code mass], \
              position [code length], velocity [code velocity], accretion_radius [code length], \

@@ -1,9 +1,21 @@
-//! The run loop: time steps that land exactly on output times, snapshots, the `.ev` file,
-//! progress reports, and the final snapshot when a run fails.
+//! The run loop: time steps that land exactly on output times, snapshots (HDF5 and Phantom
+//! dumps), the `.ev` files, progress reports, checkpoints and restarts, and the final snapshot
+//! when a run fails.
+//!
+//! A checkpoint (`io::checkpoint`, `engine/state.rs`) is written every
+//! `output.checkpoint_every`, when `run.max_steps` or `run.wallclock_limit` stops the run, when
+//! the stop flag of [`RunControl`] is raised (the CLI raises it on SIGINT and SIGTERM), and at
+//! the end. [`resume`] continues from the newest one that reads back whole; the continued run is
+//! bit for bit the uninterrupted one, because the checkpoint holds the whole state and the
+//! loop's choice of step depends only on that state.
 
+use crate::config::{Interval, OutputFormat};
 use crate::engine::{EngineError, Simulation};
 use crate::io;
+use crate::io::checkpoint::{self, Checkpoint};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// What a progress report says.
@@ -62,6 +74,54 @@ pub struct RunSummary {
     pub wall_seconds: f64,
     /// Particle updates (force evaluations of live particles).
     pub updates: u64,
+    /// Why the run stopped before `run.t_end` (None: it reached it).
+    pub stopped: Option<Stop>,
+    /// The last checkpoint written.
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// Why a run stopped before its end time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    /// `run.max_steps` steps were taken.
+    MaxSteps,
+    /// The next step would have overrun `run.wallclock_limit`.
+    WallClock,
+    /// The stop flag was raised with this value (the CLI: the signal number).
+    Signal(usize),
+}
+
+impl std::fmt::Display for Stop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stop::MaxSteps => write!(f, "run.max_steps reached"),
+            Stop::WallClock => write!(f, "run.wallclock_limit reached"),
+            Stop::Signal(2) => write!(f, "interrupted (SIGINT)"),
+            Stop::Signal(15) => write!(f, "terminated (SIGTERM)"),
+            Stop::Signal(n) => write!(f, "stopped by signal {n}"),
+        }
+    }
+}
+
+/// How the loop checkpoints and stops, besides the configuration.
+#[derive(Clone, Debug, Default)]
+pub struct RunControl {
+    /// Raised (non-zero) from outside, e.g. by a signal handler: checkpoint and stop after the
+    /// present step.
+    pub stop: Option<Arc<AtomicUsize>>,
+}
+
+/// Where a run left off: read from its checkpoint by [`resume`].
+#[derive(Clone, Debug)]
+pub struct Resume {
+    /// Snapshots written before the checkpoint (the next one's index).
+    pub snapshots: usize,
+    /// The checkpoint's index (the next one gets index + 1).
+    pub checkpoint: u64,
+    /// The checkpoint resumed from.
+    pub path: PathBuf,
+    /// Newer checkpoints that were damaged and skipped, with the reason.
+    pub skipped: Vec<String>,
 }
 
 fn output_err(e: impl std::fmt::Display) -> RunError {
@@ -103,12 +163,29 @@ pub fn report_resolution(sim: &Simulation) {
     }
 }
 
-/// Write snapshot number `index` of `sim` into `dir`.
+/// Write snapshot number `index` of `sim` into `dir` in every format of `output.formats`; the
+/// HDF5 path if it is one of them, else the Phantom dump's.
 pub fn write_snapshot(sim: &Simulation, dir: &Path, index: usize) -> Result<PathBuf, RunError> {
-    let path = io::snapshot_path(dir, &sim.cfg.run.name, index);
-    #[cfg(feature = "hdf5")]
-    io::snapshot::write(&path, sim).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
-    Ok(path)
+    let name = &sim.cfg.run.name;
+    let formats = &sim.cfg.output.formats;
+    let mut first = None;
+    if formats.contains(&OutputFormat::Phantom) {
+        let path = io::dump_path(dir, name, index);
+        io::phantom_sim::write(&path, sim, index).map_err(output_err)?;
+        first = Some(path);
+    }
+    if formats.contains(&OutputFormat::Hdf5) {
+        let path = io::snapshot_path(dir, name, index);
+        #[cfg(feature = "hdf5")]
+        io::snapshot::write(&path, sim).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
+        #[cfg(not(feature = "hdf5"))]
+        return Err(output_err(format!("{}: this build has no HDF5 (feature `hdf5`)", path.display())));
+        #[allow(unreachable_code)]
+        {
+            first = Some(path);
+        }
+    }
+    first.ok_or_else(|| output_err("output.formats is empty: nothing to write"))
 }
 
 /// The output times: multiples of `dt_output` below `t_end`, then `t_end`.
@@ -127,14 +204,71 @@ pub fn output_times(dt_output: f64, t_end: f64) -> Vec<f64> {
     times
 }
 
+/// The simulation and loop state of the newest checkpoint in `dir` that reads back whole.
+pub fn resume(dir: &Path) -> Result<(Simulation, Resume), String> {
+    let (index, path, cp, skipped) = checkpoint::newest(dir)?;
+    let sim = Simulation::from_checkpoint(&cp).map_err(|e| format!("{}: {e}", path.display()))?;
+    let snapshots = cp.u64("driver.snapshots").map_err(|e| format!("{}: {e}", path.display()))? as usize;
+    Ok((sim, Resume { snapshots, checkpoint: index, path, skipped }))
+}
+
+/// Writes checkpoints and keeps the newest `output.checkpoints_kept`.
+struct Checkpointer {
+    next_index: u64,
+    last: Instant,
+    /// Longest wall time one checkpoint took [s].
+    cost: f64,
+}
+
+impl Checkpointer {
+    fn write(&mut self, sim: &Simulation, dir: &Path, snapshots: usize) -> Result<PathBuf, RunError> {
+        let t0 = Instant::now();
+        let mut cp: Checkpoint = sim.to_checkpoint();
+        cp.put_u64("driver.snapshots", vec![snapshots as u64]);
+        let path = checkpoint::checkpoint_path(dir, &sim.cfg.run.name, self.next_index);
+        cp.write(&path).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
+        self.next_index += 1;
+        let all = checkpoint::list(dir);
+        let keep = sim.cfg.output.checkpoints_kept.max(1);
+        for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {
+            let _ = std::fs::remove_file(old);
+        }
+        self.last = Instant::now();
+        self.cost = self.cost.max(t0.elapsed().as_secs_f64());
+        Ok(path)
+    }
+
+    fn due(&self, sim: &Simulation) -> bool {
+        match sim.cfg.output.checkpoint_every {
+            Interval::Never => false,
+            Interval::Wall(s) => self.last.elapsed().as_secs_f64() >= s,
+            Interval::Steps(k) => sim.step % k == 0,
+        }
+    }
+}
+
 /// Run `sim` to `run.t_end`, writing into `dir` and reporting progress to `report`.
-pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) -> Result<RunSummary, RunError> {
+pub fn run(sim: &mut Simulation, dir: &Path, report: impl FnMut(&Progress)) -> Result<RunSummary, RunError> {
+    run_with(sim, dir, &RunControl::default(), None, report)
+}
+
+/// Run `sim` (fresh, or continued from `resume`) to `run.t_end`, checkpointing and stopping as
+/// `control` and the configuration say.
+pub fn run_with(
+    sim: &mut Simulation,
+    dir: &Path,
+    control: &RunControl,
+    resume: Option<&Resume>,
+    mut report: impl FnMut(&Progress),
+) -> Result<RunSummary, RunError> {
     std::fs::create_dir_all(dir).map_err(|e| output_err(format!("{}: {e}", dir.display())))?;
     let start = Instant::now();
     let mut summary = RunSummary::default();
-    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &sim.cfg.run.name, 1), sim.dust.len()).map_err(output_err)?;
+    let name = sim.cfg.run.name.clone();
+    let ev_number = if resume.is_some() { io::next_ev_number(dir, &name) } else { 1 };
+    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &name, ev_number), sim.dust.len()).map_err(output_err)?;
     let mut sink_ev = (0..sim.sinks.len())
-        .map(|k| io::ev::SinkEvFile::create(&io::sink_ev_path(dir, &sim.cfg.run.name, k + 1)))
+        .map(|k| io::ev::SinkEvFile::create(&io::sink_ev_path(dir, &name, k + 1, ev_number)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(output_err)?;
     let mut write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
@@ -145,18 +279,45 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
         }
         Ok::<(), RunError>(())
     };
-    summary.snapshots.push(write_snapshot(sim, dir, 0)?);
-    report_resolution(sim);
+    let mut snapshots = match resume {
+        Some(r) => r.snapshots,
+        None => {
+            summary.snapshots.push(write_snapshot(sim, dir, 0)?);
+            report_resolution(sim);
+            1
+        }
+    };
     write_ev(&mut ev, sim, 0.0)?;
+    let mut ckpt = Checkpointer { next_index: resume.map_or(0, |r| r.checkpoint + 1), last: Instant::now(), cost: 0.0 };
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
+    let wall_limit = sim.cfg.run.wallclock_limit.0;
     let updates_start = sim.updates;
-    for t_out in output_times(sim.cfg.run.dt_output, t_end) {
+    let mut longest_step = 0.0f64;
+    let finish = |summary: &mut RunSummary, sim: &Simulation| {
+        summary.wall_seconds = start.elapsed().as_secs_f64();
+        summary.updates = sim.updates - updates_start;
+    };
+    let times: Vec<f64> = output_times(sim.cfg.run.dt_output, t_end).into_iter().filter(|&t| t > sim.t).collect();
+    for t_out in times {
         while sim.t < t_out {
-            if max_steps > 0 && summary.steps >= max_steps as u64 {
-                summary.wall_seconds = start.elapsed().as_secs_f64();
-                summary.updates = sim.updates - updates_start;
+            let stop = if max_steps > 0 && summary.steps >= max_steps as u64 {
+                Some(Stop::MaxSteps)
+            } else if let Some(n) = control.stop.as_ref().map(|s| s.load(Ordering::SeqCst)).filter(|&n| n != 0) {
+                Some(Stop::Signal(n))
+            } else if wall_limit
+                .is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step + 2.0 * ckpt.cost >= w)
+            {
+                Some(Stop::WallClock)
+            } else {
+                None
+            };
+            if let Some(why) = stop {
+                summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+                summary.stopped = Some(why);
+                finish(&mut summary, sim);
                 return Ok(summary);
             }
+            let step_start = Instant::now();
             let mut dt = sim.dt_next.min(t_out - sim.t);
             // land on t_out rather than leave a sliver of a step before it
             let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
@@ -164,8 +325,7 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
                 dt = t_out - sim.t;
             }
             if let Err(error) = sim.step(dt) {
-                let index = summary.snapshots.len();
-                let snapshot = write_snapshot(sim, dir, index).ok();
+                let snapshot = write_snapshot(sim, dir, snapshots).ok();
                 return Err(RunError::Engine { error, snapshot });
             }
             if landing {
@@ -183,11 +343,18 @@ pub fn run(sim: &mut Simulation, dir: &Path, mut report: impl FnMut(&Progress)) 
                 updates_per_second: updates / wall,
                 eta_seconds: wall * (t_end - sim.t) / sim.t.max(1e-300),
             });
+            if landing {
+                summary.snapshots.push(write_snapshot(sim, dir, snapshots)?);
+                snapshots += 1;
+                report_resolution(sim);
+            }
+            longest_step = longest_step.max(step_start.elapsed().as_secs_f64());
+            if ckpt.due(sim) && sim.t < t_end {
+                summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+            }
         }
-        summary.snapshots.push(write_snapshot(sim, dir, summary.snapshots.len())?);
-        report_resolution(sim);
     }
-    summary.wall_seconds = start.elapsed().as_secs_f64();
-    summary.updates = sim.updates - updates_start;
+    summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+    finish(&mut summary, sim);
     Ok(summary)
 }

@@ -35,6 +35,7 @@ mod implicit;
 mod loops;
 mod relax;
 mod splitting;
+mod state;
 
 use crate::config::{AnalyticForm, Config, DragIntegration};
 use crate::domain::{Domain, FlowBoundary};
@@ -392,17 +393,21 @@ impl Simulation {
             )));
         }
         let n = ic.particles.len();
-        let mut next_id = n as u64;
+        let mut next_id = if ic.keep_ids { ic.particles.id.iter().copied().max().unwrap_or(0) } else { n as u64 };
         let dust = ic
             .dust
             .into_iter()
             .zip(grains)
             .map(|(mut particles, grain)| {
-                // ids are unique over all phases: dust continues after the gas
-                for id in particles.id.iter_mut() {
-                    *id += next_id;
+                if ic.keep_ids {
+                    next_id = next_id.max(particles.id.iter().copied().max().unwrap_or(0));
+                } else {
+                    // ids are unique over all phases: dust continues after the gas
+                    for id in particles.id.iter_mut() {
+                        *id += next_id;
+                    }
+                    next_id += particles.len() as u64;
                 }
-                next_id += particles.len() as u64;
                 let t_s = vec![f64::INFINITY; particles.len()];
                 DustSpecies { grain, particles, t_s, rho_gas_site: Vec::new(), tree: Tree::default() }
             })

@@ -1,10 +1,14 @@
-//! Output: SWIFT-flavoured HDF5 snapshots, Phantom-format `.ev` diagnostics, atomic writes.
+//! Output: SWIFT-flavoured HDF5 snapshots, Phantom native dumps, Phantom-format `.ev`
+//! diagnostics, checkpoints, atomic writes.
 //!
 //! Every file that replaces an earlier one is written to a temporary file in the same directory
 //! and renamed into place, so an interrupted run never leaves a truncated snapshot and never
 //! damages an earlier one.
 
+pub mod checkpoint;
 pub mod ev;
+pub mod phantom;
+pub mod phantom_sim;
 #[cfg(feature = "hdf5")]
 pub mod snapshot;
 
@@ -33,14 +37,36 @@ pub fn snapshot_path(dir: &Path, name: &str, index: usize) -> PathBuf {
     dir.join(format!("{name}_{index:05}.h5"))
 }
 
+/// `DIR/<name>_NNNNN`: the Phantom full dump next to the HDF5 snapshot.
+pub fn dump_path(dir: &Path, name: &str, index: usize) -> PathBuf {
+    dir.join(format!("{name}_{index:05}"))
+}
+
 /// `DIR/<name>NN.ev` (NN = 01 for a fresh run, +1 per restart).
 pub fn ev_path(dir: &Path, name: &str, number: usize) -> PathBuf {
     dir.join(format!("{name}{number:02}.ev"))
 }
 
-/// The `.ev` file of sink `k` (1-based) of run `name`: `DIR/<name>Sink<kkkk>N01.ev`, Phantom's name.
-pub fn sink_ev_path(dir: &Path, name: &str, k: usize) -> PathBuf {
-    dir.join(format!("{name}Sink{k:04}N01.ev"))
+/// The `.ev` file of sink `k` (1-based) of run `name` in its `number`-th part (01 for a fresh
+/// run, +1 per restart): `DIR/<name>Sink<kkkk>N<nn>.ev`, Phantom's name.
+pub fn sink_ev_path(dir: &Path, name: &str, k: usize, number: usize) -> PathBuf {
+    dir.join(format!("{name}Sink{k:04}N{number:02}.ev"))
+}
+
+/// The number of the next `.ev` file of run `name` in `dir`: one more than the highest there.
+pub fn next_ev_number(dir: &Path, name: &str) -> usize {
+    let highest = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let f = e.file_name().to_str()?.to_owned();
+            let num = f.strip_prefix(name)?.strip_suffix(".ev")?;
+            (num.len() == 2).then(|| num.parse::<usize>().ok()).flatten()
+        })
+        .max()
+        .unwrap_or(0);
+    highest + 1
 }
 
 #[cfg(test)]

@@ -40,13 +40,25 @@ pub struct InitialConditions {
     pub external: Option<(f64, f64)>,
     /// The rotating equilibrium the gas is relaxed into before the run (the disc).
     pub equilibrium: Option<disc::Equilibrium>,
+    /// Keep the particles' ids as given (a dump read back): false numbers each phase from 1 and
+    /// the engine makes them unique by continuing each phase after the last.
+    pub keep_ids: bool,
 }
 
 impl InitialConditions {
     /// Gas and dust in a box, with no flow boundary, no sinks or external mass and no
     /// equilibrium to relax into (set those fields where a setup has them).
     pub fn new(particles: Particles, dust: Vec<Particles>, domain: Domain) -> Self {
-        InitialConditions { particles, dust, domain, flow: None, sinks: Vec::new(), external: None, equilibrium: None }
+        InitialConditions {
+            particles,
+            dust,
+            domain,
+            flow: None,
+            sinks: Vec::new(),
+            external: None,
+            equilibrium: None,
+            keep_ids: false,
+        }
     }
 }
 
