@@ -321,3 +321,189 @@ fn bad_sinks_and_periodic_gravity_fail_with_clear_errors() {
     assert!(stderr(&o).contains("dust.integration"), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The gas arrays of an HDF5 snapshot that a restart must reproduce to the bit.
+fn gas_state(path: &Path) -> Vec<Vec<u64>> {
+    let f = hdf5::File::open(path).unwrap();
+    ["Coordinates", "Velocities", "InternalEnergies", "PhantomSmoothingLengths", "Accelerations"]
+        .iter()
+        .map(|n| {
+            let v: Vec<f64> = f.dataset(&format!("PartType0/{n}")).unwrap().read_raw().unwrap();
+            v.iter().map(|x| x.to_bits()).collect()
+        })
+        .collect()
+}
+
+const SOD_LONG: [&str; 8] =
+    ["--set", "setup.nx=40", "--set", "run.t_end=0.2", "--set", "run.dt_output=0.05", "--set", "run.name=\"long\""];
+
+fn sod_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec!["run", "sod", "--out", out, "--quiet", "--threads", "1"];
+    a.extend(SOD_LONG);
+    a.extend(extra);
+    a
+}
+
+fn wait_for(path: &Path, child: &mut std::process::Child) {
+    let start = std::time::Instant::now();
+    while !path.exists() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before {} appeared", path.display());
+        assert!(start.elapsed().as_secs() < 120, "{} never appeared", path.display());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sigterm_checkpoints_and_restart_continues_bit_for_bit() {
+    let straight = scratch("sig-straight");
+    let o = dustysph(&sod_args(straight.to_str().unwrap(), &[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want = gas_state(&straight.join("long_00004.h5"));
+
+    let out = scratch("sig");
+    let args = sod_args(out.to_str().unwrap(), &["--set", "output.checkpoint_every=\"none\""]);
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    wait_for(&out.join("long_00001.h5"), &mut child);
+    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(143), "SIGTERM: checkpoint, then exit 128 + 15; {}", stderr(&o));
+    assert!(stderr(&o).contains("--restart"), "{}", stderr(&o));
+    assert!(!out.join("long_00004.h5").exists(), "stopped before the end");
+    let o = dustysph(&["run", "--restart", out.to_str().unwrap(), "--quiet", "--threads", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(gas_state(&out.join("long_00004.h5")), want, "restarted run differs from the uninterrupted one");
+    assert!(out.join("long02.ev").exists());
+    // a restart may extend the run, but not change its physics
+    let o = dustysph(&["run", "--restart", out.to_str().unwrap(), "--set", "viscosity.alpha=0.5"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("viscosity.alpha"), "{}", stderr(&o));
+    let o = dustysph(&["run", "--restart", out.to_str().unwrap(), "--quiet", "--set", "run.t_end=0.25"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!((header_time(&out.join("long_00005.h5")) - 0.25).abs() < 1e-14);
+    let _ = std::fs::remove_dir_all(&straight);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn kill_9_at_any_moment_never_corrupts_a_file_and_the_run_still_ends_bit_for_bit() {
+    let straight = scratch("k9-straight");
+    let o = dustysph(&sod_args(straight.to_str().unwrap(), &[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let want = gas_state(&straight.join("long_00004.h5"));
+
+    let out = scratch("k9");
+    let dir = out.to_str().unwrap();
+    let first = sod_args(dir, &["--set", "output.checkpoint_every=\"1 steps\""]);
+    let restart = ["run", "--restart", dir, "--quiet", "--threads", "1"];
+    let mut kills = 0;
+    for round in 0..40u64 {
+        let args: Vec<&str> = if round == 0 { first.clone() } else { restart.to_vec() };
+        let mut child = Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).spawn().unwrap();
+        // a different moment each round: during steps, snapshot and checkpoint writes
+        std::thread::sleep(std::time::Duration::from_millis(150 + 37 * (round % 7)));
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        kills += 1;
+        for (_, p) in dustysph::io::checkpoint::list(&out) {
+            dustysph::io::checkpoint::Checkpoint::read(&p).expect("every checkpoint reads back whole");
+        }
+        for e in std::fs::read_dir(&out).unwrap().flatten() {
+            let p = e.path();
+            let name = p.file_name().unwrap().to_str().unwrap().to_owned();
+            if name.starts_with("long_") && p.extension().is_none() {
+                dustysph::io::phantom::read(&p).expect("every dump reads back whole");
+            }
+            if name.ends_with(".h5") {
+                hdf5::File::open(&p).expect("every snapshot opens");
+            }
+        }
+    }
+    assert!(kills >= 2, "the run was killed only {kills} times");
+    if !out.join("long_00004.h5").exists() {
+        let o = dustysph(&restart);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert_eq!(gas_state(&out.join("long_00004.h5")), want, "killed-and-restarted run differs");
+    let _ = std::fs::remove_dir_all(&straight);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn wallclock_limit_checkpoints_and_exits_cleanly() {
+    let out = scratch("wall");
+    let o = dustysph(&sod_args(out.to_str().unwrap(), &["--set", "run.wallclock_limit=\"0.3 s\""]));
+    assert!(o.status.success(), "a wall-clock stop is a clean exit: {}", stderr(&o));
+    assert!(stderr(&o).contains("run.wallclock_limit reached"), "{}", stderr(&o));
+    assert!(!out.join("long_00004.h5").exists());
+    // each batch job gets the same budget: restart until the run is done
+    let mut jobs = 1;
+    while !out.join("long_00004.h5").exists() {
+        let o = dustysph(&["run", "--restart", out.to_str().unwrap(), "--quiet"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        jobs += 1;
+        assert!(jobs < 100);
+    }
+    assert!(jobs >= 3, "a 1.8 s run in 0.3 s jobs took only {jobs} jobs");
+    let o = dustysph(&["run", "sod", "--set", "run.wallclock_limit=\"3 weeks\""]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("run.wallclock_limit"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_run_starts_from_a_phantom_dump_and_bad_dumps_are_refused() {
+    let first = scratch("from-a");
+    let o = dustysph(&[
+        "run",
+        "disc",
+        "--out",
+        first.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "setup.n_gas=600",
+        "--set",
+        "setup.n_dust=200",
+        "--set",
+        "run.t_end=\"2 yr\"",
+        "--set",
+        "run.dt_output=\"1 yr\"",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dump = first.join("disc_00002");
+    let second = scratch("from-b");
+    let o = dustysph(&[
+        "run",
+        "disc",
+        "--from",
+        dump.to_str().unwrap(),
+        "--out",
+        second.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "run.t_end=\"3 yr\"",
+        "--set",
+        "run.dt_output=\"1 yr\"",
+        "--set",
+        "run.name=\"cont\"",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t_dump = header_time(&first.join("disc_00002.h5"));
+    assert_eq!(header_time(&second.join("cont_00000.h5")), t_dump, "the run starts at the dump's time");
+    assert!(second.join("cont_00001.h5").exists());
+    let bad = second.join("truncated");
+    let bytes = std::fs::read(&dump).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    for (file, want) in [(bad.clone(), "record"), (first.join("disc_00002.h5"), "record 1")] {
+        let o = dustysph(&["run", "disc", "--from", file.to_str().unwrap(), "--out", second.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(file.to_str().unwrap()) && e.contains(want), "{e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&first);
+    let _ = std::fs::remove_dir_all(&second);
+}

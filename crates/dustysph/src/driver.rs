@@ -206,6 +206,7 @@ pub fn output_times(dt_output: f64, t_end: f64) -> Vec<f64> {
 
 /// The simulation and loop state of the newest checkpoint in `dir` that reads back whole.
 pub fn resume(dir: &Path) -> Result<(Simulation, Resume), String> {
+    io::remove_stale_temporaries(dir);
     let (index, path, cp, skipped) = checkpoint::newest(dir)?;
     let sim = Simulation::from_checkpoint(&cp).map_err(|e| format!("{}: {e}", path.display()))?;
     let snapshots = cp.u64("driver.snapshots").map_err(|e| format!("{}: {e}", path.display()))? as usize;
@@ -289,6 +290,10 @@ pub fn run_with(
     };
     write_ev(&mut ev, sim, 0.0)?;
     let mut ckpt = Checkpointer { next_index: resume.map_or(0, |r| r.checkpoint + 1), last: Instant::now(), cost: 0.0 };
+    if resume.is_none() && sim.cfg.output.checkpoint_every != Interval::Never {
+        // a run killed in its first interval restarts from its start
+        ckpt.write(sim, dir, snapshots)?;
+    }
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let wall_limit = sim.cfg.run.wallclock_limit.0;
     let updates_start = sim.updates;

@@ -32,6 +32,21 @@ pub fn write_atomically<E: From<io::Error>>(path: &Path, write: impl FnOnce(&Pat
     }
 }
 
+/// The name of the temporary file that [`write_atomically`] fills for `name`: `.<name>.tmp<pid>`.
+fn is_temporary(name: &str) -> bool {
+    name.starts_with('.')
+        && name.rsplit_once(".tmp").is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Delete the temporary files that a killed process left in `dir` (never a finished file).
+pub fn remove_stale_temporaries(dir: &Path) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        if e.file_name().to_str().is_some_and(is_temporary) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// `DIR/<name>_NNNNN.h5`.
 pub fn snapshot_path(dir: &Path, name: &str, index: usize) -> PathBuf {
     dir.join(format!("{name}_{index:05}.h5"))
