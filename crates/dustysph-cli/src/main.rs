@@ -2,8 +2,7 @@
 //! and hands over to the library's setups, engine and driver.
 
 use clap::{Parser, Subcommand};
-use dustysph::config::{apply_override, closest, Config, ConfigError, ConfigValue, SetupName};
-use dustysph::units::{Dim, UnitSystem};
+use dustysph::config::{apply_override, closest, Config, ConfigError};
 use dustysph::{driver, setups, Simulation};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -218,18 +217,7 @@ fn input_table(target: Option<&str>, sets: &[String]) -> Result<toml::Table, Fai
 
 /// The fully resolved configuration: setup defaults, then the file, then `--set`.
 pub(crate) fn resolve(target: Option<&str>, sets: &[String]) -> Result<Config, Failure> {
-    let table = input_table(target, sets)?;
-    let name = match table.get("setup").and_then(|s| s.get("name")) {
-        Some(v) => SetupName::from_toml(v, Dim::NONE, &UnitSystem::default()).map_err(|m| ConfigError {
-            key: "setup.name".into(),
-            value: v.to_string(),
-            message: m,
-        })?,
-        None => SetupName::Disc,
-    };
-    let mut cfg = setups::default_config(name);
-    cfg.apply_table(&table)?;
-    Ok(cfg)
+    Ok(setups::resolve(&input_table(target, sets)?)?)
 }
 
 fn run(target: Option<&str>, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {

@@ -1,6 +1,6 @@
 //! HDF5 snapshots in the SWIFT-flavoured layout of ECOSYSTEM.md §2.4, which swiftsimio, yt's
-//! SWIFT frontend (with `Code = "SWIFT"` compatibility left for later), splash's gadget_hdf5
-//! reader and plain h5py open.
+//! SWIFT frontend (with `output.swift_compat = true`, which writes `Code = "SWIFT"`), splash's
+//! gadget_hdf5 reader and plain h5py open.
 //!
 //! * `/Header`: scalars as 1-element arrays (swiftsimio indexes `[0]`), `BoxSize`, `Shift`
 //!   (the offset added to every coordinate so that they lie in `[0, BoxSize)`), particle counts
@@ -12,13 +12,18 @@
 //! * `/PartType0`: datasets with the nine SWIFT unit attributes plus `Description` and `Units`.
 //!
 //! Smoothing lengths are stored in SWIFT's convention, `h_SWIFT = R_kern h / γ_K` (so that
-//! `γ_K h_SWIFT` is the kernel support); `PhantomSmoothingLengths` keeps Phantom's h exactly.
+//! `γ_K h_SWIFT` is the kernel support); `PhantomSmoothingLengths` keeps Phantom's h exactly,
+//! and `PhantomCoordinates` the unshifted positions exactly.
 
 use crate::engine::Simulation;
 use crate::units::{Dim, UnitSystem};
 use hdf5::types::VarLenUnicode;
 use hdf5::{Group, H5Type, Location};
 use std::path::Path;
+
+/// What `PhantomCoordinates` holds: `Coordinates` minus the shift, to the bit (a shifted and
+/// unshifted float differ in their last bits, and a round trip through the file must not).
+const UNSHIFTED: &str = "Positions in the simulation's frame (no shift), exactly as in the run and its Phantom dumps";
 
 /// SWIFT's kernel gamma (support radius over SWIFT h; Dehnen & Aly 2012 Table 1).
 pub fn swift_kernel_gamma(kernel: crate::kernel::KernelChoice) -> f64 {
@@ -111,7 +116,9 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     let (box_size, shift) = box_and_shift(sim);
 
     let h = f.create_group("Header")?;
-    attr_str(&h, "Code", "dustysph")?;
+    // yt recognises its SWIFT frontend by this string alone (output.swift_compat)
+    attr_str(&h, "Code", if sim.cfg.output.swift_compat { "SWIFT" } else { "dustysph" })?;
+    attr_str(&h, "WrittenBy", concat!("dustysph ", env!("CARGO_PKG_VERSION")))?;
     attr_str(&h, "CodeVersion", env!("CARGO_PKG_VERSION"))?;
     attr_str(&h, "RunName", &sim.cfg.run.name)?;
     attr_str(&h, "Units", "all header values in code units (see /Units; G = 1)")?;
@@ -192,6 +199,7 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
         "Positions, shifted by Header/Shift into [0, BoxSize)",
         ul,
     )?;
+    dataset(&g, "PhantomCoordinates", &flat3(&p.x, [0.0; 3]), 3, Dim::LENGTH, &units, UNSHIFTED, ul)?;
     dataset(&g, "Velocities", &flat3(&p.v, [0.0; 3]), 3, Dim::VELOCITY, &units, "Velocities", "code velocity")?;
     dataset(
         &g,
@@ -273,6 +281,7 @@ fn write_sinks(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Re
     };
     let ul = "code length (au by default)";
     dataset(&g, "Coordinates", &flat(&s.x, shift), 3, Dim::LENGTH, units, "Positions, shifted by Header/Shift", ul)?;
+    dataset(&g, "PhantomCoordinates", &flat(&s.x, [0.0; 3]), 3, Dim::LENGTH, units, UNSHIFTED, ul)?;
     dataset(&g, "Velocities", &flat(&s.v, [0.0; 3]), 3, Dim::VELOCITY, units, "Velocities", "code velocity")?;
     dataset(&g, "Masses", &s.m, 1, Dim::MASS, units, "Sink masses (accreted mass included)", "code mass")?;
     let spin_dim = crate::units::Dim { l: 2, m: 1, t: -1 };
@@ -337,6 +346,7 @@ fn write_dust(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Res
     let g = f.create_group("PartType2")?;
     let gamma_k = swift_kernel_gamma(sim.cfg.sph.kernel);
     let h_swift = sim.cfg.sph.kernel.support() / gamma_k;
+    let mut x0 = Vec::new();
     let (mut x, mut v, mut m, mut hs, mut hp, mut rho, mut ids, mut species, mut size, mut ts) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let (_, shift) = box_and_shift(sim);
@@ -344,6 +354,7 @@ fn write_dust(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Res
         let p = &d.particles;
         for i in p.order_by_id() {
             x.extend((0..3).map(|c| p.x[i][c] + shift[c]));
+            x0.extend(p.x[i]);
             v.extend(p.v[i]);
             m.push(p.m[i]);
             hs.push((p.h[i] * h_swift) as f32);
@@ -357,6 +368,7 @@ fn write_dust(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Res
     }
     let ul = "code length (au by default)";
     dataset(&g, "Coordinates", &x, 3, Dim::LENGTH, units, "Positions, shifted by Header/Shift into [0, BoxSize)", ul)?;
+    dataset(&g, "PhantomCoordinates", &x0, 3, Dim::LENGTH, units, UNSHIFTED, ul)?;
     dataset(&g, "Velocities", &v, 3, Dim::VELOCITY, units, "Velocities", "code velocity")?;
     dataset(&g, "Masses", &m, 1, Dim::MASS, units, "Particle masses", "code mass")?;
     dataset(

@@ -189,6 +189,20 @@ pub fn default_config(name: SetupName) -> Config {
     cfg
 }
 
+/// The fully resolved configuration of a TOML table (a file, `--set` overrides): the defaults of
+/// the setup it names (`setup.name`, else the science case's disc), then the table.
+pub fn resolve(table: &toml::Table) -> Result<Config, ConfigError> {
+    use crate::config::ConfigValue;
+    let name = match table.get("setup").and_then(|s| s.get("name")) {
+        Some(v) => SetupName::from_toml(v, crate::units::Dim::NONE, &crate::units::UnitSystem::default())
+            .map_err(|m| ConfigError { key: "setup.name".into(), value: v.to_string(), message: m })?,
+        None => SetupName::Disc,
+    };
+    let mut cfg = default_config(name);
+    cfg.apply_table(table)?;
+    Ok(cfg)
+}
+
 /// Build the initial conditions the config asks for.
 pub fn build(cfg: &Config) -> Result<InitialConditions, ConfigError> {
     (entry(cfg.setup.name).build)(cfg)
