@@ -51,6 +51,8 @@ def kind_of(path):
         return "phantom"
     if head.lstrip().startswith(b"#") and b"[01" in head:
         return "ev"
+    if head.startswith(b"DUSTYSPH-CKPT"):
+        return "checkpoint"
     return None
 
 
@@ -65,6 +67,9 @@ def read(path):
         return read_phantom(path)
     if kind == "ev":
         return read_ev(path)
+    if kind == "checkpoint":
+        raise ReadError(path, 0, "a dustysph checkpoint: continue it with dustysph.Simulation.load(path) or "
+                                 "`dustysph run --restart DIR`, or read the snapshot written with it")
     raise ReadError(path, 0, "neither a dustysph HDF5 snapshot, a Phantom dump nor a Phantom .ev file")
 
 
@@ -191,6 +196,9 @@ def read_phantom(path, ignore_inactive=True):
     fileid = r.next("the 100-character file id", 100).decode("ascii", "replace").rstrip()
     if fileid[1:2] != "T" or "Phantom" not in fileid:
         raise ReadError(path, 2, f"file id `{fileid}` is not a tagged Phantom dump")
+    if fileid[0] != "F":
+        raise ReadError(path, 2, f"file id `{fileid}`: a small dump (single precision, reduced arrays); "
+                                 "expected a full dump (id starting with FT)")
     items = _header(r)
     params = _params(items)
     params["fileident"] = fileid
@@ -278,7 +286,7 @@ def read_hdf5(path):
     try:
         with f:
             return _snapshot_from_hdf5(path, f)
-    except (KeyError, OSError, ValueError, TypeError) as e:
+    except (KeyError, OSError, ValueError, TypeError, RuntimeError, IndexError, AttributeError) as e:
         if isinstance(e, ReadError):
             raise
         raise ReadError(path, 0, f"not a readable dustysph snapshot: {e}") from None
@@ -311,7 +319,7 @@ def _snapshot_from_hdf5(path, f):
         cols = {"iorig": g["ParticleIDs"][:].astype(np.int64),
                 "x": x[:, 0], "y": x[:, 1], "z": x[:, 2], "vx": v[:, 0], "vy": v[:, 1], "vz": v[:, 2],
                 "mass": g["Masses"][:], "h": np.asarray(h, dtype=np.float64),
-                "rho": g["Densities"][:].astype(np.float64)}
+                "rho": g["DustDensities" if "DustDensities" in g else "Densities"][:].astype(np.float64)}
         for name, col in (("InternalEnergies", "u"), ("Pressures", "pressure"), ("Potentials", "poten"),
                           ("StoppingTimes", "t_s")):
             if name in g:

@@ -415,14 +415,16 @@ pub fn max_particles_per_block(dump: &Dump) -> usize {
     MAX_RECORD_BYTES / widest
 }
 
-/// Write `dump` to `path` atomically (temporary file, then rename), splitting it into blocks
-/// so that no record exceeds the Fortran limit.
-pub fn write(path: &Path, dump: &Dump) -> io::Result<()> {
+/// Write `dump` to `path` atomically (temporary file, then rename), splitting it into blocks of
+/// at most `max_per_block` particles (None: as few as keep every record under the Fortran limit).
+pub fn write(path: &Path, dump: &Dump, max_per_block: Option<usize>) -> io::Result<()> {
     check_consistent(dump)?;
+    let limit = max_particles_per_block(dump);
+    let per_block = max_per_block.map_or(limit, |m| m.clamp(1, limit));
     super::write_atomically(path, |tmp| {
         let f = std::fs::File::create(tmp)?;
         let mut w = io::BufWriter::with_capacity(1 << 20, f);
-        write_to(&mut w, dump, max_particles_per_block(dump))?;
+        write_to(&mut w, dump, per_block)?;
         w.into_inner().map_err(|e| e.into_error())?.sync_all()
     })
 }

@@ -355,7 +355,8 @@ fn header_of(
 /// Write `sim` as the full dump `path` (atomically).
 pub fn write(path: &std::path::Path, sim: &Simulation, index: usize) -> Result<(), String> {
     let dump = dump_of(sim, index)?;
-    super::phantom::write(path, &dump).map_err(|e| format!("{}: {e}", path.display()))
+    let per_block = Some(sim.cfg.output.phantom_max_block).filter(|&n| n > 0);
+    super::phantom::write(path, &dump, per_block).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// What a dump gives a run: its initial conditions (ids kept), its time, and the settings it

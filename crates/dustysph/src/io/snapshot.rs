@@ -47,6 +47,11 @@ fn attr_str(loc: &Location, name: &str, value: &str) -> hdf5::Result<()> {
     loc.new_attr::<VarLenUnicode>().create(name)?.write_scalar(&v)
 }
 
+fn attr_ascii(loc: &Location, name: &str, value: &str) -> hdf5::Result<()> {
+    let v = hdf5::types::FixedAscii::<32>::from_ascii(value).map_err(|e| hdf5::Error::from(format!("{e:?}")))?;
+    loc.new_attr::<hdf5::types::FixedAscii<32>>().create(name)?.write_scalar(&v)
+}
+
 /// Write one dataset with SWIFT's unit attributes.
 fn dataset<T: H5Type + Copy>(
     g: &Group,
@@ -116,8 +121,9 @@ fn write_file(path: &Path, sim: &Simulation) -> hdf5::Result<()> {
     let (box_size, shift) = box_and_shift(sim);
 
     let h = f.create_group("Header")?;
-    // yt recognises its SWIFT frontend by this string alone (output.swift_compat)
-    attr_str(&h, "Code", if sim.cfg.output.swift_compat { "SWIFT" } else { "dustysph" })?;
+    // yt recognises its SWIFT frontend by this string alone (output.swift_compat), and decodes it
+    // as bytes: a scalar fixed-length ASCII string, as SWIFT writes it
+    attr_ascii(&h, "Code", if sim.cfg.output.swift_compat { "SWIFT" } else { "dustysph" })?;
     attr_str(&h, "WrittenBy", concat!("dustysph ", env!("CARGO_PKG_VERSION")))?;
     attr_str(&h, "CodeVersion", env!("CARGO_PKG_VERSION"))?;
     attr_str(&h, "RunName", &sim.cfg.run.name)?;
@@ -382,9 +388,10 @@ fn write_dust(f: &hdf5::File, sim: &Simulation, units: &UnitSystem) -> hdf5::Res
         ul,
     )?;
     dataset(&g, "PhantomSmoothingLengths", &hp, 1, Dim::LENGTH, units, "Phantom smoothing lengths h", ul)?;
+    // not `Densities`: yt's SWIFT frontend takes every type with `Densities` for its gas fields
     dataset(
         &g,
-        "Densities",
+        "DustDensities",
         &rho,
         1,
         Dim::DENSITY,
