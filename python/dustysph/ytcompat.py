@@ -5,7 +5,7 @@ Two routes, checked with yt 4.4.3:
 * ``to_yt(frame)`` turns one particle species (a pandas DataFrame in code units) into a yt
   stream dataset with ``yt.load_particles``. This is the route that renders dust as well as gas.
 * ``load_swift(path)`` opens a snapshot written with ``output.swift_compat = true`` through yt's
-  SWIFT frontend and fixes its smoothing lengths (see below). That frontend SPH-renders only
+  SWIFT frontend and works around two of its quirks (see its docstring). It SPH-renders only
   ``PartType0`` (gas); dust (``PartType2``) and sinks (``PartType3``) are plain particle fields
   there (``yt.ParticleProjectionPlot`` works, ``yt.ProjectionPlot`` does not).
 
@@ -21,8 +21,9 @@ Conventions:
 * **Units.** Arrays are in code units; ``frame.attrs["units"]`` gives udist (cm), umass (g) and
   utime (s), and code velocity = udist / utime.
 * **Domain.** yt drops (SWIFT frontend) or refuses (stream) particles outside the domain, so the
-  default bbox is a cube around every particle's full kernel with a margin. Boundaries are
-  not periodic.
+  default bbox is a cube around every particle's full kernel with a margin. Its centre (the
+  default centre of yt's plots) is the middle of the particles, not the origin: pass
+  ``center=([0, 0, 0], "code_length")`` to centre a plot on the star. Boundaries are not periodic.
 * **Particle type.** The stream frontend SPH-renders any ptype name, provided exactly one ptype
   has both ``density`` and ``smoothing_length``. So gas is ptype ``"gas"`` and dust ``"dust"``,
   one dataset per species. yt also aliases the SPH fields to the ``"gas"`` field type, so
@@ -106,11 +107,18 @@ def to_yt(frame, *, bbox=None, n_ref=None):
 
 
 def load_swift(path):
-    """Open a ``swift_compat`` HDF5 snapshot with yt's SWIFT frontend, with smoothing_length = H.
+    """Open a ``swift_compat`` HDF5 snapshot with yt's SWIFT frontend, with two fixes.
 
-    yt reads ``PartType0/SmoothingLengths`` (SWIFT's h) as the support radius; this redefines
-    ``("PartType0", "smoothing_length")`` as "Kernel gamma" x SmoothingLengths = 2 h_Phantom,
-    the support our cubic kernel has. Only the gas is SPH-rendered by this frontend.
+    * yt reads ``PartType0/SmoothingLengths`` (SWIFT's h) as the support radius; here
+      ``("PartType0", "smoothing_length")`` and ``("gas", "smoothing_length")`` are
+      "Kernel gamma" x SmoothingLengths = 2 h_Phantom, the support our cubic kernel has.
+    * yt aliases the ``("gas", ...)`` fields to *every* particle type that has a density, and
+      the last one set up wins, in an order that changes from one Python process to the next
+      (hash randomisation). With ``PartType2/Densities`` in the file, ``("gas", "density")``,
+      ``("gas", "mass")`` etc. are then the dust's about half the time and ``ProjectionPlot``
+      raises NotImplementedError. Here every ``("gas", ...)`` field reads ``PartType0``.
+
+    Only the gas is SPH-rendered by this frontend; use ``to_yt`` for dust images.
     """
     yt = _import_yt()
     ds = yt.load(str(path))
@@ -121,4 +129,11 @@ def load_swift(path):
 
     ds.add_field(("PartType0", "smoothing_length"), _support, sampling_type="particle",
                  units="code_length", force_override=True)
+    fi = ds.field_info
+    gas = {k: fi[k].alias_name[1] for k in list(fi)
+           if k[0] == "gas" and fi[k].is_alias and fi[k].alias_name[0] != "PartType0"}
+    gas["gas", "smoothing_length"] = "smoothing_length"
+    for key, name in gas.items():
+        ds.add_field(key, lambda field, data, src=("PartType0", name): data[src],
+                     sampling_type="particle", units=fi[key].units, force_override=True)
     return ds

@@ -60,7 +60,8 @@ def test_gaussian_blob_projects_to_its_mass(kind):
 
 
 def lattice(kernel_support, n=13, dx=1.0, hfact=1.2, m=1e-5):
-    """Projection of a cubic lattice; returns (measured support / h, worst interior column error)."""
+    """Project a cubic lattice: (support radius yt used / h, worst relative error of the interior
+    column density, pixel size / h)."""
     g = (np.arange(n) - (n - 1) / 2) * dx
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     h = hfact * dx
@@ -87,36 +88,53 @@ def test_lattice_check_sees_a_wrong_kernel_size():
 
 
 BIN = os.environ.get("DUSTYSPH_BIN")
+needs_bin = pytest.mark.skipif(not BIN, reason="set DUSTYSPH_BIN to a dustysph binary")
 
 
-@pytest.mark.skipif(not BIN, reason="set DUSTYSPH_BIN to a dustysph binary")
-def test_swift_frontend_sees_every_gas_particle(tmp_path):
-    subprocess.run([BIN, "run", "disc", "--out", str(tmp_path), "--quiet", "--set", "setup.n_gas=1000",
+@pytest.fixture(scope="module")
+def swift_snapshot(tmp_path_factory):
+    out = tmp_path_factory.mktemp("disc")
+    subprocess.run([BIN, "run", "disc", "--out", str(out), "--quiet", "--set", "setup.n_gas=1000",
                     "--set", "setup.n_dust=500", "--set", 'run.t_end="10 yr"', "--set", 'run.dt_output="10 yr"',
                     "--set", "output.swift_compat=true"], check=True, capture_output=True)
-    path = tmp_path / "disc_00001.h5"
+    return out / "disc_00001.h5"
+
+
+def gas_from_h5(path):
     with h5py.File(path, "r") as f:
         code = f["Header"].attrs["Code"]
-        assert hasattr(code, "decode"), (
+        assert hasattr(code, "decode"), (  # yt.load() of any HDF5 file with a /Header dies otherwise
             "yt calls Header/Code.decode(): write Code as a scalar fixed-length ASCII string, "
             f"not a variable-length one (h5py gives {type(code).__name__})")
-        n_gas = int(f["Header"].attrs["NumPart_ThisFile"][0])
         g = f["PartType0"]
         gas = {k: g[k][:] for k in ("Coordinates", "Velocities", "Masses", "PhantomSmoothingLengths", "Densities")}
-        box = f["Header"].attrs["BoxSize"]
+        return gas, int(f["Header"].attrs["NumPart_ThisFile"][0]), f["Header"].attrs["BoxSize"][:]
 
-    ds = load_swift(path)
+
+@needs_bin
+def test_swift_frontend_sees_every_gas_particle(swift_snapshot):
+    gas, n_gas, _ = gas_from_h5(swift_snapshot)
+    ds = yt.load(str(swift_snapshot))
     ad = ds.all_data()
     assert ad["PartType0", "particle_mass"].size == n_gas
     assert ad["PartType0", "particle_mass"].sum().to("code_mass").d == pytest.approx(gas["Masses"].sum(), rel=1e-10)
-    h_yt = np.sort(ad["PartType0", "smoothing_length"].to("code_length").d)
+    # yt points ("gas", ...) at the last particle type with a density it sets up, in hash order
+    others = [p for p in ds.particle_types_raw if p != "PartType0" and (p, "density") in ds.field_info]
+    assert not others, f"{others} have a dataset yt calls 'density', so ('gas', 'density') may be theirs"
+
+
+@needs_bin
+def test_load_swift_renders_like_to_yt(swift_snapshot):
+    gas, n_gas, box = gas_from_h5(swift_snapshot)
+    ds = load_swift(swift_snapshot)
+    ad = ds.all_data()
+    assert ad["gas", "mass"].size == n_gas
+    h_yt = np.sort(ad["gas", "smoothing_length"].to("code_length").d)
     assert np.allclose(h_yt, np.sort(2 * gas["PhantomSmoothingLengths"]), rtol=1e-5)
 
-    # the same gas through to_yt renders the same image
     ref = to_yt(frame(gas["Coordinates"], gas["Masses"], gas["PhantomSmoothingLengths"], gas["Densities"],
                       vel=gas["Velocities"]), bbox=[[0.0, b] for b in box])
-    center = box / 2
-    a, pix = column(ds, ("gas", "density"), 0.6 * box[0], 300, center)
-    b, _ = column(ref, ("gas", "density"), 0.6 * box[0], 300, center)
+    a, pix = column(ds, ("gas", "density"), 0.6 * box[0], 300, box / 2)
+    b, _ = column(ref, ("gas", "density"), 0.6 * box[0], 300, box / 2)
     assert np.abs(a - b).sum() < 1e-3 * b.sum()
     assert b.sum() * pix**2 == pytest.approx(gas["Masses"].sum(), rel=0.03)
