@@ -10,8 +10,11 @@ names, and run simulations in-process on the Rust core.
 The readers and analysis are pure Python (numpy, pandas, h5py); ``Simulation`` needs the
 compiled core (``pip install .`` from the repository, see docs/python.md).
 """
+from . import disc, maps
 from .io import ReadError, read, read_ev, read_hdf5, read_phantom
+from .maps import render
 from .simulation import Simulation
 from .snapshot import Quantity, Snapshot
 
-__all__ = ["read", "read_ev", "read_hdf5", "read_phantom", "ReadError", "Snapshot", "Quantity", "Simulation"]
+__all__ = ["read", "read_ev", "read_hdf5", "read_phantom", "ReadError", "Snapshot", "Quantity", "Simulation",
+           "disc", "maps", "render"]

@@ -13,6 +13,7 @@ naming the file, the record and what was expected; nothing is read silently in p
 import os
 import re
 import struct
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -249,7 +250,15 @@ def _snapshot_from_dump(path, params, items, arrays, sink_arrays, ignore_inactiv
     common = dict(params=params, units=units, hfact=hfact, kernel_support=PHANTOM_SUPPORT, time=float(params.get("time", 0.0)))
     gas = frame(everything[np.isin(everything["itype"], [IGAS, IBOUNDARY])], "gas", **common)
     nd = int(params.get("ndustlarge", 0))
-    sizes, dens = _repeated(items, "grainsize"), _repeated(items, "graindens")
+    # Phantom writes grainsize(1:ndustsmall+ndustlarge), the one-fluid (small) species first
+    small = int(params.get("ndustsmall", 0))
+    sizes, dens = _repeated(items, "grainsize")[small:], _repeated(items, "graindens")[small:]
+    known = np.isin(everything["itype"], [IGAS, IBOUNDARY] + [IDUST + k for k in range(nd)] +
+                    [IDUSTBOUND + k for k in range(nd)])
+    if not known.all():
+        other = sorted(set(everything["itype"][~known].tolist()))
+        warnings.warn(f"{path}: {int((~known).sum())} particles of itype {other} (not gas or two-fluid dust) "
+                      "are skipped (dustysph reads gas and two-fluid dust)", stacklevel=3)
     dust = []
     udens = units["umass"] / units["udist"] ** 3
     for k in range(nd):

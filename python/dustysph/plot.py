@@ -2,82 +2,79 @@
 
 Run as ``dustysph plot rz|sigma|column PATH [--out FILE] [--format png|pdf]`` (the CLI runs
 this file with the Python it finds: $DUSTYSPH_PYTHON, the repository's .venv, or python3), or
-``python -m dustysph.plot ...``. Needs numpy, h5py and matplotlib.
+``python -m dustysph.plot ...``. Needs numpy, pandas, h5py, matplotlib and the dustysph
+package (this file's siblings): snapshots are read by :func:`dustysph.read` (a dustysph HDF5
+snapshot or a Phantom dump) and the maps are those of :mod:`dustysph.disc` and
+:mod:`dustysph.maps`, in code units, converted here to au and g/cm^n, centred on the star.
 
-Every map is an SPH interpolation with each particle's own smoothing length h (Phantom's h,
-``PhantomSmoothingLengths``) and the M4 cubic-spline shape scaled to the run's kernel support
-(exact for the cubic kernel, the default; the shape of the quintic or Wendland kernels
-differs by a few per cent within h):
+Every map is an SPH interpolation with each particle's own smoothing length h (Phantom's h)
+and the M4 cubic-spline shape scaled to the run's kernel support (exact for the cubic kernel,
+the default; the shape of the quintic or Wendland kernels differs by a few per cent within h):
 
 * ``rz``: the azimuthally averaged volume density ρ(R, z) = Σ_j m_j W_2D(R - R_j, z - z_j; h_j)
   / (2π R), every particle's mass spread over its ring (exact azimuthal average for h ≪ R);
-  gas as dots at (R_j, z_j), dust density contours at 1e-17 ... 1e-13 g/cm^3.
+  gas as dots at (R_j, z_j), dust density contours at 1e-17 ... 1e-13 g/cm^3
+  (:func:`dustysph.disc.rz_map`).
 * ``sigma``: dust surface density Σ_d(R) = mass in annulus / annulus area, log-spaced annuli,
-  at the first and last snapshot of each run (or species) in a directory.
+  at the first and last snapshot of each run (or species) in a directory
+  (:func:`dustysph.disc.surface_density`).
 * ``column``: Σ(x, y) = Σ_j m_j F(|x - x_j| / h_j) / h_j², F the cubic kernel integrated along
-  the line of sight (tabulated), face-on (x-y) and edge-on (x-z), gas and dust, g/cm^2.
+  the line of sight (tabulated), face-on (x-y) and edge-on (x-z), gas and dust, g/cm^2
+  (:func:`dustysph.maps.column_density_map`).
 """
 import argparse
 import glob
-import math
 import os
 import sys
 
-import h5py
 import numpy as np
 
+try:
+    from . import disc
+    from .io import read as read_file
+    from .maps import column_density_map, column_kernel, cubic_2d, cubic_3d, deposit  # noqa: F401 (re-exported)
+    from .snapshot import AU_CM, YEAR_S
+    from .snapshot import Snapshot as _Read
+except ImportError:  # run as a script: `python plot.py ...`, or `python -c` by the CLI
+    if "__file__" in globals():
+        sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from dustysph import disc
+    from dustysph.io import read as read_file
+    from dustysph.maps import column_density_map, column_kernel, cubic_2d, cubic_3d, deposit  # noqa: F401
+    from dustysph.snapshot import AU_CM, YEAR_S
+    from dustysph.snapshot import Snapshot as _Read
+
 RZ_LEVELS = [1e-17, 1e-16, 1e-15, 1e-14, 1e-13]
+AXES = "xyz"
 
 
-def _attr(group, name, default=None):
-    if name not in group.attrs:
-        return default
-    v = group.attrs[name]
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, str):
-        return v
-    return v[0] if np.ndim(v) else v
+def _legacy(part):
+    """A particle frame (code units) with ``m``, the old name of ``mass``, for older scripts."""
+    out = part.assign(m=part["mass"])
+    out.attrs = dict(part.attrs)
+    return out
 
 
 class Snapshot:
-    """The parts of a dustysph HDF5 snapshot the figures need, in cgs and code units."""
+    """A snapshot as the figures see it: :func:`dustysph.read` (``.data``), with the gas and
+    dust frames (code units; ``m`` an alias of ``mass``), the star (the first sink, code units)
+    the figures centre on, and the conversions to au, years and cgs."""
 
     def __init__(self, path):
         self.path = path
-        with h5py.File(path, "r") as f:
-            if "Header" not in f or "PartType0" not in f:
-                raise ValueError(f"{path}: not a dustysph HDF5 snapshot (no /Header or /PartType0)")
-            units = f["Units"]
-            self.udist = float(_attr(units, "Unit length in cgs (U_L)"))
-            self.umass = float(_attr(units, "Unit mass in cgs (U_M)"))
-            self.utime = float(_attr(units, "Unit time in cgs (U_t)"))
-            cgs = f["PhysicalConstants/CGS"]
-            self.au = float(_attr(cgs, "au"))
-            self.year = float(_attr(cgs, "year"))
-            self.time = float(_attr(f["Header"], "Time"))
-            shift = np.asarray(f["Header"].attrs["Shift"], dtype=float)
-            self.support = float(_attr(f["HydroScheme"], "Kernel support in units of Phantom h", 2.0))
-            self.name = _attr(f["Header"], "RunName", os.path.basename(path))
-            self.gas = self._part(f["PartType0"], shift)
-            self.dust = []
-            self.grain_sizes_cm = []
-            if "PartType2" in f and f["PartType2/Masses"].shape[0] > 0:
-                d = self._part(f["PartType2"], shift)
-                species = f["PartType2/DustSpecies"][:]
-                sizes = list(np.asarray(f["DustScheme"].attrs["GrainSizes_cgs"], dtype=float))
-                for k, s in enumerate(sizes):
-                    sel = species == k
-                    self.dust.append({key: val[sel] for key, val in d.items()})
-                    self.grain_sizes_cm.append(s)
-            self.star = None
-            if "PartType3" in f and f["PartType3/Masses"].shape[0] > 0:
-                self.star = f["PartType3/Coordinates"][0] - shift
-
-    @staticmethod
-    def _part(g, shift):
-        h = g["PhantomSmoothingLengths"][:] if "PhantomSmoothingLengths" in g else None
-        return {"x": g["Coordinates"][:] - shift, "m": g["Masses"][:], "h": h}
+        data = read_file(path)
+        if not isinstance(data, _Read):
+            raise ValueError(f"{path}: a .ev file, not a snapshot")
+        self.data = data
+        self.udist, self.umass, self.utime = (float(data.units[k]) for k in ("udist", "umass", "utime"))
+        self.au, self.year = AU_CM, YEAR_S
+        self.time = float(data.time)
+        self.support = float(data.gas.attrs["kernel_support"])
+        self.name = data.params.get("Header:RunName") or os.path.basename(path)
+        self.gas = _legacy(data.gas)
+        self.dust = [_legacy(d) for d in data.dust]
+        self.grain_sizes_cm = [float(d.attrs["grain_size_cm"]) for d in data.dust]
+        self.star = data.sinks[["x", "y", "z"]].to_numpy(dtype=float)[0] if len(data.sinks) else None
 
     @property
     def time_years(self):
@@ -88,10 +85,14 @@ class Snapshot:
         """Code length in au."""
         return self.udist / self.au
 
+    @property
+    def origin(self):
+        """The centre of the figures [code length]: the star, or (0, 0, 0)."""
+        return np.zeros(3) if self.star is None else self.star
+
     def centred(self, part):
         """Positions relative to the star (if any) in au."""
-        x = part["x"] - (self.star if self.star is not None else 0.0)
-        return x * self.length_au
+        return (part[["x", "y", "z"]].to_numpy(dtype=float) - self.origin) * self.length_au
 
     @property
     def density_cgs(self):
@@ -113,66 +114,11 @@ def grain_label(size_cm):
     return f"{size_cm * 1e4:.3g} µm"
 
 
-# --- kernels ------------------------------------------------------------------------------
-
-def cubic_2d(q):
-    """The M4 cubic spline in 2D with support q < 2 (normalised: ∫ W d²q = 1)."""
-    q = np.asarray(q)
-    w = np.where(q < 1.0, 1.0 - 1.5 * q**2 + 0.75 * q**3, np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
-    return w * 10.0 / (7.0 * math.pi)
-
-
-def cubic_3d(q):
-    q = np.asarray(q)
-    w = np.where(q < 1.0, 1.0 - 1.5 * q**2 + 0.75 * q**3, np.where(q < 2.0, 0.25 * (2.0 - q) ** 3, 0.0))
-    return w / math.pi
-
-
-def _column_table(n=400):
-    """F(q) = ∫ W_3D(√(q² + s²)) ds, the line-of-sight integral of the cubic spline (q < 2)."""
-    q = np.linspace(0.0, 2.0, n)
-    s = np.linspace(0.0, 2.0, 801)
-    r = np.sqrt(q[:, None] ** 2 + s[None, :] ** 2)
-    integrate = getattr(np, "trapezoid", None) or np.trapz
-    f = 2.0 * integrate(cubic_3d(r), s, axis=1)
-    return q, f
-
-
-_COLUMN_Q, _COLUMN_F = _column_table()
-
-
-def column_kernel(q):
-    return np.interp(q, _COLUMN_Q, _COLUMN_F, right=0.0)
-
-
-def deposit(xs, ys, m, h, grid_x, grid_y, kernel):
-    """Σ_j m_j kernel(|r - r_j| / h_j) / h_j² on the pixel centres grid_x × grid_y."""
-    out = np.zeros((len(grid_y), len(grid_x)))
-    dx, dy = grid_x[1] - grid_x[0], grid_y[1] - grid_y[0]
-    for xj, yj, mj, hj in zip(xs, ys, m, h):
-        # at least one pixel: particles smaller than a pixel deposit at its centre
-        r = 2.0 * hj
-        i0, i1 = np.searchsorted(grid_x, [xj - r, xj + r])
-        j0, j1 = np.searchsorted(grid_y, [yj - r, yj + r])
-        if i1 <= i0 or j1 <= j0:
-            i = int(round((xj - grid_x[0]) / dx))
-            j = int(round((yj - grid_y[0]) / dy))
-            if 0 <= i < len(grid_x) and 0 <= j < len(grid_y):
-                out[j, i] += mj / (dx * dy)
-            continue
-        gx, gy = grid_x[i0:i1], grid_y[j0:j1]
-        q = np.sqrt((gx[None, :] - xj) ** 2 + (gy[:, None] - yj) ** 2) / hj
-        w = kernel(q)
-        total = w.sum() * dx * dy / hj**2
-        # keep the mass exact where the kernel is barely resolved by the pixels
-        norm = 1.0 / total if total > 0.0 and hj < 2.0 * max(dx, dy) else 1.0
-        out[j0:j1, i0:i1] += mj * norm * w / hj**2
-    return out
-
-
-def _support_scale(snap):
-    """Factor turning Phantom h into the cubic spline's h of the same support."""
-    return snap.support / 2.0
+def _uniform(edges, what):
+    edges = np.asarray(edges, dtype=float)
+    if len(edges) < 3 or not np.allclose(np.diff(edges), edges[1] - edges[0], rtol=1e-9, atol=0.0):
+        raise ValueError(f"{what} edges must be uniform, at least 3 of them")
+    return edges
 
 
 # --- the figures ----------------------------------------------------------------------------
@@ -182,23 +128,22 @@ def plot_extent(snap):
     rg = np.hypot(*snap.centred(snap.gas)[:, :2].T)
     extent = 1.1 * float(np.percentile(rg, 95.0))
     for d in snap.dust:
-        if len(d["m"]):
+        if len(d):
             extent = max(extent, 1.2 * float(np.percentile(np.hypot(*snap.centred(d)[:, :2].T), 99.5)))
     return extent
 
 
 def rz_density(snap, part, r_edges, z_edges):
-    """Azimuthally averaged volume density on the (R, z) pixel centres [g/cm^3]."""
-    x = snap.centred(part)
-    rr = np.hypot(x[:, 0], x[:, 1])
-    h = part["h"] * snap.length_au * _support_scale(snap)
+    """Azimuthally averaged volume density on the (R, z) pixel centres [au, au, g/cm^3], for
+    uniform edges [au] (:func:`dustysph.disc.rz_map`)."""
+    r_edges, z_edges = _uniform(r_edges, "R"), _uniform(z_edges, "z")
+    to_code = 1.0 / snap.length_au
+    rho, _, _ = disc.rz_map(part, "rho", r_bins=len(r_edges) - 1, z_bins=len(z_edges) - 1,
+                            r_range=(r_edges[0] * to_code, r_edges[-1] * to_code),
+                            z_range=(z_edges[0] * to_code, z_edges[-1] * to_code), origin=snap.origin)
     rc = 0.5 * (r_edges[1:] + r_edges[:-1])
     zc = 0.5 * (z_edges[1:] + z_edges[:-1])
-    # mass per area of the (R, z) plane, then per ring volume 2πR
-    sigma_rz = deposit(rr, x[:, 2], part["m"], h, rc, zc, cubic_2d)
-    au_cm = snap.au
-    rho = sigma_rz / (2.0 * math.pi * rc[None, :]) * snap.umass / (au_cm**3)
-    return rc, zc, rho
+    return rc, zc, rho * snap.density_cgs
 
 
 def plot_rz(snap, out, r_max=None, z_max=None, levels=RZ_LEVELS):
@@ -237,12 +182,15 @@ def plot_rz(snap, out, r_max=None, z_max=None, levels=RZ_LEVELS):
 
 
 def surface_density(snap, part, edges_au):
-    """Σ(R) in annuli [g/cm^2]."""
-    x = snap.centred(part)
-    r = np.hypot(x[:, 0], x[:, 1])
-    mass, _ = np.histogram(r, bins=edges_au, weights=part["m"])
-    area = math.pi * (edges_au[1:] ** 2 - edges_au[:-1] ** 2)
-    return mass / area * snap.umass / snap.au**2
+    """Σ(R) in the annuli of log-spaced edges [au], about the star [g/cm^2]
+    (:func:`dustysph.disc.surface_density`)."""
+    edges = np.asarray(edges_au, dtype=float)
+    if len(edges) < 2 or not np.allclose(np.diff(np.log(edges)), np.log(edges[1] / edges[0]), rtol=1e-9):
+        raise ValueError("surface density edges must be log-spaced")
+    to_code = 1.0 / snap.length_au
+    sigma = disc.surface_density(part, r_in=edges[0] * to_code, r_out=edges[-1] * to_code, bins=len(edges) - 1,
+                                 log=True, origin=snap.origin)
+    return sigma * snap.column_cgs
 
 
 def run_snapshots(directory):
@@ -292,12 +240,15 @@ def plot_sigma(directory, out):
 
 
 def column_map(snap, part, axes, extent, n=300):
-    """Column density on an n × n grid over [-extent, extent]² in the plane `axes` [g/cm^2]."""
-    x = snap.centred(part)
-    h = part["h"] * snap.length_au * _support_scale(snap)
+    """Column density on n × n pixel centres g = linspace(-extent, extent, n) [au] in the plane
+    ``axes`` (0, 1: face-on; 0, 2: edge-on), centred on the star: (g, Σ [g/cm^2])
+    (:func:`dustysph.maps.column_density_map`)."""
     g = np.linspace(-extent, extent, n)
-    sigma = deposit(x[:, axes[0]], x[:, axes[1]], part["m"], h, g, g, column_kernel)
-    return g, sigma * snap.umass / snap.au**2
+    half = 0.5 * (g[1] - g[0])
+    box = np.array([g[0] - half, g[-1] + half]) / snap.length_au
+    sigma = column_density_map(part, x=AXES[axes[0]], y=AXES[axes[1]], extent=(*box, *box), pixels=(n, n),
+                               origin=snap.origin)
+    return g, sigma * snap.column_cgs
 
 
 def plot_column(snap, out, extent=None):
@@ -307,7 +258,6 @@ def plot_column(snap, out, extent=None):
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
-    xg = snap.centred(snap.gas)
     extent = extent or plot_extent(snap)
     rows = [("gas", snap.gas)] + [(f"dust {grain_label(s)}", d) for s, d in zip(snap.grain_sizes_cm, snap.dust)]
     fig, axs = plt.subplots(len(rows), 2, figsize=(10, 4.2 * len(rows)), constrained_layout=True, squeeze=False)
@@ -369,7 +319,8 @@ def main(argv=None):
         plot_sigma(a.path, out)
         return
     if os.path.isdir(a.path):
-        raise SystemExit(f"error: plot {a.kind} needs a snapshot file (*.h5), not the directory {a.path}")
+        raise SystemExit(f"error: plot {a.kind} needs a snapshot file (*.h5 or a Phantom dump), "
+                         f"not the directory {a.path}")
     snap = read(a.path)
     stem = os.path.splitext(a.path)[0]
     out = a.out or f"{stem}_{a.kind}.{a.format}"
