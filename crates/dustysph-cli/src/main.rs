@@ -318,7 +318,7 @@ fn stop_flag() -> Option<Arc<AtomicUsize>> {
     let which = Arc::new(AtomicUsize::new(0));
     let again = Arc::new(AtomicBool::new(false));
     for sig in [SIGINT, SIGTERM] {
-        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig as i32, Arc::clone(&again)).ok()?;
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&again)).ok()?;
         signal_hook::flag::register(sig, Arc::clone(&again)).ok()?;
         signal_hook::flag::register_usize(sig, Arc::clone(&which), sig as usize).ok()?;
     }

@@ -222,7 +222,7 @@ impl Core {
         let col = |v: &[f64]| PyArray1::from_vec(py, order.iter().map(|&i| v[i]).collect());
         let vec3 = |v: &[[f64; 3]]| -> PyResult<Bound<'py, PyArray2<f64>>> {
             let flat: Vec<f64> = order.iter().flat_map(|&i| v[i]).collect();
-            Ok(PyArray1::from_vec(py, flat).reshape([order.len(), 3])?)
+            PyArray1::from_vec(py, flat).reshape([order.len(), 3])
         };
         d.set_item("iorig", PyArray1::from_vec(py, order.iter().map(|&i| p.id[i] as i64).collect()))?;
         d.set_item("x", vec3(&p.x)?)?;
@@ -248,7 +248,7 @@ impl Core {
         let s = &self.sim.sinks;
         let d = PyDict::new(py);
         let vec3 = |v: &[[f64; 3]]| -> PyResult<Bound<'py, PyArray2<f64>>> {
-            Ok(PyArray1::from_vec(py, v.iter().flatten().copied().collect()).reshape([v.len(), 3])?)
+            PyArray1::from_vec(py, v.iter().flatten().copied().collect()).reshape([v.len(), 3])
         };
         d.set_item("x", vec3(&s.x)?)?;
         d.set_item("v", vec3(&s.v)?)?;

@@ -243,7 +243,7 @@ impl Checkpointer {
         match sim.cfg.output.checkpoint_every {
             Interval::Never => false,
             Interval::Wall(s) => self.last.elapsed().as_secs_f64() >= s,
-            Interval::Steps(k) => sim.step % k == 0,
+            Interval::Steps(k) => sim.step.is_multiple_of(k),
         }
     }
 }

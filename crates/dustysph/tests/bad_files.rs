@@ -100,7 +100,7 @@ proptest! {
         section in prop::sample::select(vec!["run", "sph", "eos", "dust", "gravity", "output", "timestep", "setup", "units", "nonsense"]),
         key in "[a-z_A-Z]{1,14}",
         value in prop_oneof![
-            any::<f64>().prop_map(|x| toml::Value::Float(x)),
+            any::<f64>().prop_map(toml::Value::Float),
             any::<i64>().prop_map(toml::Value::Integer),
             "[ -~]{0,20}".prop_map(toml::Value::String),
             any::<bool>().prop_map(toml::Value::Boolean),

@@ -19,7 +19,7 @@ fn flat3(v: &[Vec3]) -> Vec<f64> {
 }
 
 fn unflat3(v: &[f64], name: &str) -> Result<Vec<Vec3>, String> {
-    if v.len() % 3 != 0 {
+    if !v.len().is_multiple_of(3) {
         return Err(format!("entry `{name}`: {} values is not a whole number of vectors", v.len()));
     }
     Ok(v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())

@@ -643,12 +643,10 @@ fn read_block(r: &mut RecordReader, dump: &mut Dump, nlengths: usize) -> Result<
         }
         match j {
             0 => join(&mut dump.particles, &mut dump.n_particles, arrays, n, r)?,
-            1 if n > 0 => {
-                // every MPI rank repeats the sinks: keep the first copy
-                if dump.n_sinks == 0 {
-                    dump.sinks = arrays;
-                    dump.n_sinks = n;
-                }
+            // every MPI rank repeats the sinks: keep the first copy
+            1 if n > 0 && dump.n_sinks == 0 => {
+                dump.sinks = arrays;
+                dump.n_sinks = n;
             }
             _ => {}
         }

@@ -453,7 +453,7 @@ fn eos_from(hd: &Header, cfg: &mut Config, taken: &mut Vec<String>) -> Result<()
             return Err(format!("ieos = {other} is not supported (1 isothermal, 2 adiabatic, 3 locally isothermal)"))
         }
     }
-    if !(e.cs0 > 0.0) && e.r#type != EosKind::Adiabatic {
+    if e.cs0.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) && e.r#type != EosKind::Adiabatic {
         return Err(format!("ieos = {ieos}: the sound speed from RK2 = {polyk:e} x 1.5 must be > 0"));
     }
     taken.push(format!("eos: {:?} (ieos = {ieos})", e.r#type));
