@@ -196,3 +196,29 @@ def test_read_detects_each_kind(disc):
     assert ev["time"].iloc[-1] == pytest.approx(float(dustysph.read(str(disc / "disc_00001")).time), rel=1e-10)
     with open(disc / "disc_00001", "rb") as f:
         assert struct.unpack("<i", f.read(4))[0] == 24
+
+
+def test_accreted_particles_stay_in_the_dump_with_negative_h(tmp_path):
+    sarracen = pytest.importorskip("sarracen")
+    out = tmp_path / "acc"
+    run("run", "disc", "--out", str(out), "--quiet", "--set", "setup.n_gas=1000", "--set", "setup.n_dust=400",
+        "--set", 'setup.accretion_radius="14 au"', "--set", 'run.t_end="5 yr"', "--set", 'run.dt_output="5 yr"')
+    with h5py.File(out / "disc_00001.h5") as f:
+        n_acc = int(f["PartType3/NumberAccreted"][0])
+        n_live = int(f["Header"].attrs["NumPart_ThisFile"][0] + f["Header"].attrs["NumPart_ThisFile"][2])
+    assert n_acc > 10, "the test needs accretion"
+    everything = sarracen.read_phantom(str(out / "disc_00001"), separate_types=None, ignore_inactive=False)
+    assert (everything["h"] < 0).sum() == n_acc
+    assert len(everything) == n_live + n_acc + 1, "+1: the sink row"
+    live = sarracen.read_phantom(str(out / "disc_00001"), separate_types=None)
+    assert len(live) == n_live + 1, "sarracen drops them by default (+1: the sink row)"
+    ours = dustysph.read(str(out / "disc_00001"))
+    assert len(ours.gas) + len(ours.dust[0]) == n_live
+    # the accreted mass is in the sink, and the dump's accreted particles carry the same mass
+    dead = everything[everything["h"] < 0]
+    assert dead["mass"].sum() == pytest.approx(ours.sinks["maccreted"].iloc[0], rel=1e-12)
+    # and a run started from this dump starts with the live particles only
+    run("run", "disc", "--from", str(out / "disc_00001"), "--out", str(tmp_path / "c"), "--quiet",
+        "--set", 'run.t_end="6 yr"', "--set", 'run.dt_output="1 yr"')
+    first = dustysph.read(str(tmp_path / "c" / "disc_00000.h5"))
+    assert len(first.gas) + len(first.dust[0]) == n_live

@@ -113,3 +113,14 @@ def test_bad_input_names_the_key():
     sim = box()
     with pytest.raises(ValueError, match="only run"):
         sim._c.set(["viscosity.alpha=0.5"])
+
+
+def test_running_twice_into_one_directory_continues_it(tmp_path):
+    sim = box(run__dt_output=0.05)
+    sim.run(t_end=0.05, out=tmp_path / "o")
+    first = (tmp_path / "o" / "dustybox_00000.h5").read_bytes()
+    sim.run(t_end=0.1, out=tmp_path / "o")
+    assert (tmp_path / "o" / "dustybox_00000.h5").read_bytes() == first, "snapshot 0 was overwritten"
+    snap = dustysph.read(str(tmp_path / "o" / "dustybox_00002.h5"))
+    assert float(snap.time) == pytest.approx(0.1)
+    assert (tmp_path / "o" / "dustybox02.ev").exists()

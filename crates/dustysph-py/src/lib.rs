@@ -110,14 +110,21 @@ impl Core {
     }
 
     /// Run to `run.t_end` with the CLI's run loop (snapshots, .ev files, checkpoints) into `out`;
-    /// (steps, snapshot paths).
+    /// (steps, snapshot paths). A directory that already holds snapshots of this run is
+    /// continued (numbering goes on, nothing is overwritten).
     fn run(&mut self, py: Python<'_>, out: &str) -> PyResult<(u64, Vec<String>)> {
         let flag = Arc::new(AtomicUsize::new(0));
         let control = RunControl { stop: Some(Arc::clone(&flag)) };
-        let sim = &mut self.sim;
         let dir = Path::new(out);
+        let resume = io::next_snapshot_index(dir, &self.sim.cfg.run.name).map(|next| driver::Resume {
+            snapshots: next.max(self.snapshots),
+            checkpoint: io::checkpoint::list(dir).last().map_or(0, |(k, _)| *k),
+            path: dir.to_path_buf(),
+            skipped: Vec::new(),
+        });
+        let sim = &mut self.sim;
         let summary = py
-            .detach(|| driver::run_with(sim, dir, &control, None, |_| {}))
+            .detach(|| driver::run_with(sim, dir, &control, resume.as_ref(), |_| {}))
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         self.snapshots += summary.snapshots.len();
         Ok((summary.steps, summary.snapshots.iter().map(|p| p.display().to_string()).collect()))

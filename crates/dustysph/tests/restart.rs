@@ -47,8 +47,9 @@ fn assert_same_state(a: &Checkpoint, b: &Checkpoint) {
 }
 
 /// Run `cfg` uninterrupted, then stopped every `stop_every` steps and restarted until the end;
-/// the two final states must agree to the bit. Returns the number of restarts.
-fn restarted_matches_uninterrupted(cfg: &Config, name: &str, stop_every: usize) -> usize {
+/// the two final states must agree to the bit. Returns the number of restarts and of accreted
+/// particles.
+fn restarted_matches_uninterrupted(cfg: &Config, name: &str, stop_every: usize) -> (usize, usize) {
     let straight = scratch(&format!("{name}-straight"));
     let mut sim = simulation(cfg);
     let s = driver::run(&mut sim, &straight, |_| {}).unwrap();
@@ -72,7 +73,9 @@ fn restarted_matches_uninterrupted(cfg: &Config, name: &str, stop_every: usize) 
         }
         assert!(restarts < 1000);
     }
-    assert_same_state(&last_checkpoint(&straight), &last_checkpoint(&broken));
+    let end = last_checkpoint(&straight);
+    assert_same_state(&end, &last_checkpoint(&broken));
+    let accreted = end.u64s("accreted.id").unwrap().len();
     // the snapshots of both runs are the same files, bar the dump's time stamp
     let snaps = |d: &Path| {
         let mut v: Vec<PathBuf> = std::fs::read_dir(d)
@@ -94,7 +97,7 @@ fn restarted_matches_uninterrupted(cfg: &Config, name: &str, stop_every: usize) 
     assert!(broken.join(format!("{}02.ev", cfg.run.name)).exists(), "each restart starts the next .ev file");
     let _ = std::fs::remove_dir_all(&straight);
     let _ = std::fs::remove_dir_all(&broken);
-    restarts
+    (restarts, accreted)
 }
 
 #[test]
@@ -113,8 +116,9 @@ fn a_disc_with_block_steps_implicit_drag_self_gravity_and_a_sink_restarts_bit_fo
         ],
     );
     assert!(cfg.timestep.individual);
-    let restarts = restarted_matches_uninterrupted(&cfg, "disc", 2);
+    let (restarts, accreted) = restarted_matches_uninterrupted(&cfg, "disc", 2);
     assert!(restarts >= 2);
+    assert!(accreted > 0, "the sink accreted nothing: the test would not cover accretion");
 }
 
 #[test]

@@ -167,6 +167,24 @@ pub struct DustSpecies {
     tree: Tree,
 }
 
+/// A particle as it was when a sink or the external mass accreted it: Phantom keeps such
+/// particles in its dumps with h < 0, and so do dustysph's (`io::phantom_sim`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Accreted {
+    /// Its id.
+    pub id: u64,
+    /// Its phase: 0 gas, k + 1 dust species k.
+    pub phase: usize,
+    /// Position at accretion [length].
+    pub x: Vec3,
+    /// Velocity at accretion [length/time].
+    pub v: Vec3,
+    /// Mass [mass].
+    pub m: f64,
+    /// Smoothing length at accretion (> 0) [length].
+    pub h: f64,
+}
+
 /// The simulation state: configuration, particles, box, trees and time.
 pub struct Simulation {
     /// The resolved configuration.
@@ -211,6 +229,8 @@ pub struct Simulation {
     pub gravity: Option<GravityParams>,
     /// Mass removed by the external point mass's accretion radius [mass].
     pub external_accreted: f64,
+    /// Every particle accreted so far, in order of accretion.
+    pub accreted: Vec<Accreted>,
     /// Operator-split substeps of the point-mass gravity taken so far.
     pub substeps: u64,
     /// Particle updates (force evaluations of live particles, tolv repeats not counted) so far.
@@ -434,6 +454,7 @@ impl Simulation {
             sinks: Sinks::default(),
             gravity: None,
             external_accreted: 0.0,
+            accreted: Vec::new(),
             substeps: 0,
             updates: 0,
             block_substeps: 0,

@@ -12,7 +12,7 @@
 //! Accretion (`crate::sinks::capture`) is checked at the end of each step; accreted particles
 //! leave their phase and their mass, momentum and angular momentum go to the sink.
 
-use super::Simulation;
+use super::{Accreted, Simulation};
 use crate::sinks::{accrete, capture, point_mass_pair, Capture};
 use crate::vec3::{dot, Vec3};
 use rayon::prelude::*;
@@ -299,13 +299,16 @@ impl Simulation {
             let mut keep = vec![true; p.len()];
             // (mass, position, velocity, capturing sink; None: the external mass)
             let mut taken: Vec<(f64, Vec3, Vec3, Option<usize>)> = Vec::new();
+            let mut gone = Vec::new();
             for i in 0..p.len() {
                 if p.fixed[i] {
                     continue;
                 }
+                let record = Accreted { id: p.id[i], phase: k, x: p.x[i], v: p.v[i], m: p.m[i], h: p.h[i] };
                 if ext && dot(p.x[i], p.x[i]) < r_ext * r_ext {
                     keep[i] = false;
                     taken.push((p.m[i], p.x[i], p.v[i], None));
+                    gone.push(record);
                     continue;
                 }
                 let mut best: Option<(usize, f64)> = None;
@@ -329,12 +332,14 @@ impl Simulation {
                 if let Some((s, _)) = best {
                     keep[i] = false;
                     taken.push((p.m[i], p.x[i], p.v[i], Some(s)));
+                    gone.push(record);
                 }
             }
             if taken.is_empty() {
                 continue;
             }
             any = true;
+            self.accreted.extend(gone);
             for (m, x, v, sink) in taken {
                 match sink {
                     Some(s) => accrete(&mut self.sinks, s, m, x, v),

@@ -5,7 +5,7 @@
 //! from one force evaluation to the next. The trees are rebuilt on reading: the particles are
 //! stored in the Morton order of their present positions, so the rebuild reproduces them.
 
-use super::{DustSpecies, LoopTimings, Simulation};
+use super::{Accreted, DustSpecies, LoopTimings, Simulation};
 use crate::config::Config;
 use crate::domain::{Domain, FlowBoundary};
 use crate::io::checkpoint::Checkpoint;
@@ -131,6 +131,21 @@ fn get_sinks(c: &Checkpoint) -> Result<Sinks, String> {
     })
 }
 
+/// The accreted particles (none in checkpoints written before they were recorded).
+fn get_accreted(c: &Checkpoint) -> Result<Vec<Accreted>, String> {
+    if !c.entries.contains_key("accreted.id") {
+        return Ok(Vec::new());
+    }
+    let (id, phase, m, h) =
+        (c.u64s("accreted.id")?, c.u64s("accreted.phase")?, c.f64s("accreted.m")?, c.f64s("accreted.h")?);
+    let (x, v) = (unflat3(c.f64s("accreted.x")?, "accreted.x")?, unflat3(c.f64s("accreted.v")?, "accreted.v")?);
+    let n = id.len();
+    if [phase.len(), m.len(), h.len(), x.len(), v.len()].iter().any(|&l| l != n) {
+        return Err(format!("the accreted-particle arrays have different lengths ({n} ids)"));
+    }
+    Ok((0..n).map(|i| Accreted { id: id[i], phase: phase[i] as usize, x: x[i], v: v[i], m: m[i], h: h[i] }).collect())
+}
+
 /// An optional pair of numbers: empty when None.
 fn opt_pair(v: Option<(f64, f64)>) -> Vec<f64> {
     v.map(|(a, b)| vec![a, b]).unwrap_or_default()
@@ -168,6 +183,13 @@ impl Simulation {
         }
         put_sinks(&mut c, &self.sinks);
         c.put_f64("external_accreted", vec![self.external_accreted]);
+        let acc = &self.accreted;
+        c.put_u64("accreted.id", acc.iter().map(|a| a.id).collect());
+        c.put_u64("accreted.phase", acc.iter().map(|a| a.phase as u64).collect());
+        c.put_f64("accreted.x", acc.iter().flat_map(|a| a.x).collect());
+        c.put_f64("accreted.v", acc.iter().flat_map(|a| a.v).collect());
+        c.put_f64("accreted.m", acc.iter().map(|a| a.m).collect());
+        c.put_f64("accreted.h", acc.iter().map(|a| a.h).collect());
         c.put_u64("counters", vec![self.substeps, self.updates, self.block_substeps, self.h_capped as u64]);
         c.put_f64("relaxation", opt_pair(self.relaxation));
         c.put_f64("spun_down", opt_pair(self.spun_down.map(|(t, n)| (t, n as f64))));
@@ -259,6 +281,7 @@ impl Simulation {
             gas_t_s,
             sinks: get_sinks(c)?,
             external_accreted: c.f64("external_accreted")?,
+            accreted: get_accreted(c)?,
             substeps: counters[0],
             updates: counters[1],
             block_substeps: counters[2],

@@ -47,6 +47,23 @@ pub fn remove_stale_temporaries(dir: &Path) {
     }
 }
 
+/// One more than the highest snapshot index of run `name` in `dir` (HDF5 or Phantom dump);
+/// None if there is none.
+pub fn next_snapshot_index(dir: &Path, name: &str) -> Option<usize> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let f = e.file_name().to_str()?.to_owned();
+            let num = f.strip_prefix(name)?.strip_prefix('_')?;
+            let num = num.strip_suffix(".h5").unwrap_or(num);
+            (num.len() == 5).then(|| num.parse::<usize>().ok()).flatten()
+        })
+        .max()
+        .map(|k| k + 1)
+}
+
 /// `DIR/<name>_NNNNN.h5`.
 pub fn snapshot_path(dir: &Path, name: &str, index: usize) -> PathBuf {
     dir.join(format!("{name}_{index:05}.h5"))

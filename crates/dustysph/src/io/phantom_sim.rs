@@ -7,8 +7,9 @@
 //! (Phantom's `igas`, `iboundary`, `idust`, `idustbound`). Masses are per type (`massoftype`);
 //! a type whose particles do not all share one mass also gets a per-particle `pmass` array
 //! (read back by dustysph; other readers see `massoftype`, the first particle's mass).
-//! Accreted particles leave the simulation when accreted, so a dustysph dump holds none; a
-//! Phantom dump's accreted or dead particles (h < 0) are skipped on reading.
+//! Accreted particles leave the simulation's arrays when accreted; the dumps keep them, as
+//! Phantom does, with their state at accretion and h < 0 (after the live particles of their
+//! type). On reading, accreted or dead particles (h < 0) are skipped.
 //!
 //! Phantom has no tags for three dustysph settings; they travel as extra header entries, which
 //! Phantom and the other readers ignore: `iradius` (int*4: 1 when the locally isothermal
@@ -99,12 +100,46 @@ fn timestamp() -> String {
     format!("{day:02}/{month:02}/{year:04} {:02}:{:02}:{:02}.0", rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
-/// One phase's particles in id order, with their Phantom type.
-struct Typed<'a> {
-    p: &'a Particles,
-    order: Vec<usize>,
-    live_type: i64,
-    fixed_type: i64,
+/// One particle row of a dump: live particles by reference, accreted ones by their record.
+#[derive(Clone, Copy)]
+struct Row {
+    itype: i64,
+    id: u64,
+    x: [f64; 3],
+    v: [f64; 3],
+    m: f64,
+    /// Negative for accreted particles.
+    h: f64,
+    u: f64,
+    dt: f64,
+    poten: f64,
+}
+
+/// The dump's particle rows: each phase's live particles in id order, then its accreted ones
+/// (h < 0, Phantom's mark), gas first.
+fn rows(sim: &Simulation) -> Vec<Row> {
+    let mut out = Vec::new();
+    for (k, p) in sim.phases().enumerate() {
+        let (live, fixed) = if k == 0 { (IGAS, IBOUNDARY) } else { (IDUST + k as i64 - 1, IDUSTBOUND + k as i64 - 1) };
+        for i in p.order_by_id() {
+            out.push(Row {
+                itype: if p.fixed[i] { fixed } else { live },
+                id: p.id[i],
+                x: p.x[i],
+                v: p.v[i],
+                m: p.m[i],
+                h: p.h[i],
+                u: p.u[i],
+                dt: if p.dt_want[i].is_finite() { p.dt_want[i] } else { 0.0 },
+                poten: p.m[i] * p.phi[i],
+            });
+        }
+        for a in sim.accreted.iter().filter(|a| a.phase == k) {
+            let (x, v, m, h) = (a.x, a.v, a.m, -a.h.abs().max(f64::MIN_POSITIVE));
+            out.push(Row { itype: live, id: a.id, x, v, m, h, u: 0.0, dt: 0.0, poten: 0.0 });
+        }
+    }
+    out
 }
 
 /// The dump of `sim` as snapshot number `index`.
@@ -113,75 +148,56 @@ pub fn dump_of(sim: &Simulation, index: usize) -> Result<Dump, String> {
     if n_species > MAX_DUST {
         return Err(format!("{n_species} dust species; a Phantom dump holds at most {MAX_DUST}"));
     }
-    let mut phases =
-        vec![Typed { p: &sim.particles, order: sim.particles.order_by_id(), live_type: IGAS, fixed_type: IBOUNDARY }];
-    for (k, d) in sim.dust.iter().enumerate() {
-        let p = &d.particles;
-        phases.push(Typed {
-            p,
-            order: p.order_by_id(),
-            live_type: IDUST + k as i64,
-            fixed_type: IDUSTBOUND + k as i64,
-        });
-    }
-    let mut itype = Vec::new();
+    let rows = rows(sim);
     let mut count = [0i64; NTYPES];
     let mut mass = [0.0f64; NTYPES];
     let mut uniform = true;
-    let mut pmass = Vec::new();
-    for ph in &phases {
-        for &i in &ph.order {
-            let t = if ph.p.fixed[i] { ph.fixed_type } else { ph.live_type };
-            let slot = (t - 1) as usize;
-            if count[slot] == 0 {
-                mass[slot] = ph.p.m[i];
-            } else if ph.p.m[i] != mass[slot] {
-                uniform = false;
-            }
-            count[slot] += 1;
-            itype.push(t);
-            pmass.push(ph.p.m[i]);
+    for r in &rows {
+        let slot = (r.itype - 1) as usize;
+        if count[slot] == 0 {
+            mass[slot] = r.m;
+        } else if r.m != mass[slot] {
+            uniform = false;
         }
+        count[slot] += 1;
     }
-    let n = itype.len();
-    let column = |f: &dyn Fn(&Particles, usize) -> f64| -> Vec<f64> {
-        phases.iter().flat_map(|ph| ph.order.iter().map(move |&i| f(ph.p, i))).collect()
-    };
+    let n = rows.len();
+    let column = |f: &dyn Fn(&Row) -> f64| -> Vec<f64> { rows.iter().map(f).collect() };
     let real = |tag: &str, v: Vec<f64>| Tagged { tag: tag.into(), values: Values::Real(Kind::Real, v) };
     let real4 = |tag: &str, v: Vec<f64>| Tagged { tag: tag.into(), values: Values::Real(Kind::Real4, v) };
     let mut arrays = Vec::new();
-    if phases.len() > 1 || count[(IBOUNDARY - 1) as usize] > 0 {
-        arrays.push(Tagged { tag: "itype".into(), values: Values::Int(Kind::Int1, itype) });
+    if n_species > 0 || count[(IBOUNDARY - 1) as usize] > 0 {
+        arrays.push(Tagged {
+            tag: "itype".into(),
+            values: Values::Int(Kind::Int1, rows.iter().map(|r| r.itype).collect()),
+        });
     }
     arrays.push(Tagged {
         tag: "iorig".into(),
-        values: Values::Int(
-            Kind::Int8,
-            phases.iter().flat_map(|ph| ph.order.iter().map(|&i| ph.p.id[i] as i64)).collect(),
-        ),
+        values: Values::Int(Kind::Int8, rows.iter().map(|r| r.id as i64).collect()),
     });
     for (c, tag) in ["x", "y", "z"].iter().enumerate() {
-        arrays.push(real(tag, column(&|p, i| p.x[i][c])));
+        arrays.push(real(tag, column(&|r| r.x[c])));
     }
     for _ in 0..n_species {
         arrays.push(real("dustfrac", vec![0.0; n]));
     }
     for (c, tag) in ["vx", "vy", "vz"].iter().enumerate() {
-        arrays.push(real(tag, column(&|p, i| p.v[i][c])));
+        arrays.push(real(tag, column(&|r| r.v[c])));
     }
     if sim.cfg.eos.r#type == EosKind::Adiabatic {
-        arrays.push(real("u", column(&|p, i| p.u[i])));
+        arrays.push(real("u", column(&|r| r.u)));
     }
     if !uniform {
-        arrays.push(real("pmass", pmass));
+        arrays.push(real("pmass", column(&|r| r.m)));
     }
-    arrays.push(real4("h", column(&|p, i| p.h[i])));
+    arrays.push(real4("h", column(&|r| r.h)));
     arrays.push(real4("alpha", vec![sim.cfg.viscosity.alpha; n]));
     if sim.cfg.timestep.individual {
-        arrays.push(real4("dt", column(&|p, i| if p.dt_want[i].is_finite() { p.dt_want[i] } else { 0.0 })));
+        arrays.push(real4("dt", column(&|r| r.dt)));
     }
     if sim.gravity.is_some() {
-        arrays.push(real4("poten", column(&|p, i| p.m[i] * p.phi[i])));
+        arrays.push(real4("poten", column(&|r| r.poten)));
     }
     let sinks = sink_arrays(sim);
     let header = header_of(sim, index, &count, &mass, n)?;
