@@ -252,18 +252,9 @@ pub fn checkpoint_path(dir: &Path, name: &str, index: u64) -> PathBuf {
 
 /// The checkpoints in `dir`, oldest first, as (index, path).
 pub fn list(dir: &Path) -> Vec<(u64, PathBuf)> {
-    let mut out: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let p = e.path();
-            let name = p.file_name()?.to_str()?.to_owned();
-            let stem = name.strip_suffix(".checkpoint")?;
-            let (_, num) = stem.rsplit_once('_')?;
-            Some((num.parse().ok()?, p))
-        })
-        .collect();
+    let index = |name: &str| -> Option<u64> { name.strip_suffix(".checkpoint")?.rsplit_once('_')?.1.parse().ok() };
+    let mut out: Vec<(u64, PathBuf)> =
+        super::file_names(dir).iter().filter_map(|n| Some((index(n)?, dir.join(n)))).collect();
     out.sort();
     out
 }

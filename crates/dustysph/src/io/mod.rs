@@ -40,28 +40,30 @@ fn is_temporary(name: &str) -> bool {
 
 /// Delete the temporary files that a killed process left in `dir` (never a finished file).
 pub fn remove_stale_temporaries(dir: &Path) {
-    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        if e.file_name().to_str().is_some_and(is_temporary) {
-            let _ = std::fs::remove_file(e.path());
-        }
+    for name in file_names(dir).iter().filter(|n| is_temporary(n)) {
+        let _ = std::fs::remove_file(dir.join(name));
     }
+}
+
+/// The names of the files in `dir` (none if it cannot be read).
+pub fn file_names(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str().map(str::to_owned))
+        .collect()
 }
 
 /// One more than the highest snapshot index of run `name` in `dir` (HDF5 or Phantom dump);
 /// None if there is none.
 pub fn next_snapshot_index(dir: &Path, name: &str) -> Option<usize> {
-    std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let f = e.file_name().to_str()?.to_owned();
-            let num = f.strip_prefix(name)?.strip_prefix('_')?;
-            let num = num.strip_suffix(".h5").unwrap_or(num);
-            (num.len() == 5).then(|| num.parse::<usize>().ok()).flatten()
-        })
-        .max()
-        .map(|k| k + 1)
+    let index = |f: &str| -> Option<usize> {
+        let num = f.strip_prefix(name)?.strip_prefix('_')?;
+        let num = num.strip_suffix(".h5").unwrap_or(num);
+        (num.len() == 5).then(|| num.parse().ok()).flatten()
+    };
+    file_names(dir).iter().filter_map(|f| index(f)).max().map(|k| k + 1)
 }
 
 /// `DIR/<name>_NNNNN.h5`.
@@ -87,18 +89,11 @@ pub fn sink_ev_path(dir: &Path, name: &str, k: usize, number: usize) -> PathBuf 
 
 /// The number of the next `.ev` file of run `name` in `dir`: one more than the highest there.
 pub fn next_ev_number(dir: &Path, name: &str) -> usize {
-    let highest = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let f = e.file_name().to_str()?.to_owned();
-            let num = f.strip_prefix(name)?.strip_suffix(".ev")?;
-            (num.len() == 2).then(|| num.parse::<usize>().ok()).flatten()
-        })
-        .max()
-        .unwrap_or(0);
-    highest + 1
+    let number = |f: &str| -> Option<usize> {
+        let num = f.strip_prefix(name)?.strip_suffix(".ev")?;
+        (num.len() == 2).then(|| num.parse().ok()).flatten()
+    };
+    file_names(dir).iter().filter_map(|f| number(f)).max().unwrap_or(0) + 1
 }
 
 #[cfg(test)]
