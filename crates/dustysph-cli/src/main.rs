@@ -376,7 +376,7 @@ fn run_simulation(
             None => {}
         }
     };
-    let control = driver::RunControl { stop: stop_flag() };
+    let control = driver::RunControl { stop: stop_flag(), quiet };
     let result = driver::run_with(sim, out, &control, resume, report);
     if let Some(b) = &bar {
         b.finish_and_clear();

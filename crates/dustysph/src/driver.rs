@@ -109,6 +109,8 @@ pub struct RunControl {
     /// Raised (non-zero) from outside, e.g. by a signal handler: checkpoint and stop after the
     /// present step.
     pub stop: Option<Arc<AtomicUsize>>,
+    /// Print only warnings (no per-output information lines).
+    pub quiet: bool,
 }
 
 /// Where a run left off: read from its checkpoint by [`resume`].
@@ -132,8 +134,9 @@ fn output_err(e: impl std::fmt::Display) -> RunError {
 pub const OVERDAMPED_WARNING: f64 = 0.1;
 
 /// Warn (on standard error, also with --quiet) about dust species whose drag is over-damped at
-/// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a).
-pub fn report_resolution(sim: &Simulation) {
+/// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a); unless `quiet`,
+/// also print every species' fraction on standard output.
+pub fn report_resolution(sim: &Simulation, quiet: bool) {
     if sim.h_capped > 0 {
         eprintln!(
             "warning: t = {}: {} particles have fewer neighbours than the h-rho relation asks for within one periodic box \
@@ -142,7 +145,7 @@ pub fn report_resolution(sim: &Simulation) {
         );
     }
     let fractions = sim.overdamped_fraction();
-    if !fractions.is_empty() {
+    if !fractions.is_empty() && !quiet {
         let list: Vec<String> =
             fractions.iter().enumerate().map(|(k, f)| format!("species {k}: {:.1}%", 100.0 * f)).collect();
         println!("t = {}: gas particles with h > c_s t_s (Laibe & Price 2012a criterion): {}", sim.t, list.join(", "));
@@ -284,7 +287,7 @@ pub fn run_with(
         Some(r) => r.snapshots,
         None => {
             summary.snapshots.push(write_snapshot(sim, dir, 0)?);
-            report_resolution(sim);
+            report_resolution(sim, control.quiet);
             1
         }
     };
@@ -351,7 +354,7 @@ pub fn run_with(
             if landing {
                 summary.snapshots.push(write_snapshot(sim, dir, snapshots)?);
                 snapshots += 1;
-                report_resolution(sim);
+                report_resolution(sim, control.quiet);
             }
             longest_step = longest_step.max(step_start.elapsed().as_secs_f64());
             if ckpt.due(sim) && sim.t < t_end {
