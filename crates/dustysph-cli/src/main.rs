@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+mod bench;
 mod figures;
 mod study;
 
@@ -83,22 +84,11 @@ enum Command {
         #[command(flatten)]
         args: study::StudyArgs,
     },
-    /// Time the tree, density and force loops on the `uniform` setup.
+    /// Benchmarks: `disc` (the science case's disc against Phantom's figures, run for a fixed
+    /// simulated time), `uniform` or any setup (the tree, density and force loops).
     Bench {
-        /// Setup to benchmark (default: uniform).
-        target: Option<String>,
-        /// Number of particles (uniform: rounded to a close-packed lattice).
-        #[arg(long, default_value_t = 100_000)]
-        n: usize,
-        /// Force evaluations to time (after one warm-up).
-        #[arg(long, default_value_t = 3)]
-        steps: usize,
-        /// Number of threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Override a config key, as for `run`.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+        #[command(flatten)]
+        args: bench::BenchArgs,
     },
 }
 
@@ -126,7 +116,7 @@ impl From<ConfigError> for Failure {
 }
 
 /// Engine errors at start-up that come from the configuration are bad input (exit 2).
-fn engine_failure(e: dustysph::engine::EngineError) -> Failure {
+pub(crate) fn engine_failure(e: dustysph::engine::EngineError) -> Failure {
     let status = if matches!(e, dustysph::engine::EngineError::Setup(_)) { 2 } else { 1 };
     Failure { message: e.to_string(), status }
 }
@@ -156,9 +146,7 @@ fn main() -> ExitCode {
         }),
         Command::Plot { kind, path, out, format } => plot(kind, &path, out.as_deref(), &format),
         Command::Study { which, args } => set_threads(args.threads).and_then(|_| study::run(which, &args)),
-        Command::Bench { target, n, steps, threads, set } => {
-            set_threads(threads).and_then(|_| bench(target.as_deref(), n, steps, &set))
-        }
+        Command::Bench { args } => set_threads(args.threads).and_then(|_| bench::run(&args)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -419,44 +407,5 @@ fn print_timings(sim: &Simulation, t: &dustysph::engine::LoopTimings) -> Result<
         sim.substeps,
         sim.block_substeps
     );
-    Ok(())
-}
-
-fn bench(target: Option<&str>, n: usize, steps: usize, sets: &[String]) -> Result<(), Failure> {
-    let mut all = sets.to_vec();
-    let target = target.unwrap_or("uniform");
-    if target == "uniform" {
-        // close-packed: N = nx^3 / 2
-        let nx = ((2.0 * n as f64).cbrt() / 2.0).round() as usize * 2;
-        all.insert(0, format!("setup.nx={}", nx.max(4)));
-    }
-    let cfg = resolve(Some(target), &all)?;
-    let ic = setups::build(&cfg)?;
-    let n = ic.particles.len();
-    let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
-    sim.timings = Default::default();
-    let start = Instant::now();
-    for _ in 0..steps.max(1) {
-        let dt = sim.dt_next;
-        sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
-    }
-    let wall = start.elapsed().as_secs_f64() / steps.max(1) as f64;
-    let t = sim.timings;
-    let per = |d: Duration| d.as_secs_f64() / steps.max(1) as f64;
-    let (tree, dens, force, drag) = (per(t.tree), per(t.density), per(t.force), per(t.drag));
-    let n_all = sim.active();
-    let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
-    println!(
-        "bench {target}: N = {n} gas + {} dust, {} threads, kernel {}, ~{neighbours:.0} neighbours, {steps} steps, {} force re-evaluations",
-        n_all - n,
-        rayon::current_num_threads(),
-        sim.cfg.sph.kernel.name(),
-        sim.reevaluations
-    );
-    println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
-    for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
-        let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
-        println!("{name:<10} {s:>14.6} {rate:>18}");
-    }
     Ok(())
 }

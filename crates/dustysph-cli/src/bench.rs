@@ -1,0 +1,269 @@
+//! `dustysph bench`: fixed, documented problems timed end to end (docs/performance.md).
+//!
+//! * `bench disc`: the disc of Phantom's reference figures (issue 8): 12,500 gas + 12,500 dust
+//!   particles (1 cm grains of 2.4 g/cm³), R = 10–100 au, Σ ∝ R⁻¹, q = 0.375, H/R = 0.1 at
+//!   100 au, the star a sink with a 10 au accretion radius, self-gravity (opening angle 0.5),
+//!   individual time steps, locally isothermal, explicit Epstein/Stokes drag, α_AV = 0.1, β = 0,
+//!   the quintic kernel (`--kernel` to change it), for 200 yr (`--t-end`). The timed loop starts
+//!   after the setup (placement and relaxation, reported apart); steps land on multiples of
+//!   20 yr, and one snapshot (HDF5 and Phantom dump) is written at the end as the I/O phase.
+//! * `bench uniform` (or any setup): `--steps` steps of the tree, density and force loops.
+
+use crate::{engine_failure, resolve, Failure};
+use dustysph::config::ConfigValue;
+use dustysph::{driver, setups, Simulation};
+use std::time::{Duration, Instant};
+
+/// The arguments of `dustysph bench`.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// disc (the science case against Phantom's figures), uniform (default) or another setup.
+    pub target: Option<String>,
+    /// (uniform and other setups) number of particles (uniform: rounded to a close-packed lattice).
+    #[arg(long, default_value_t = 100_000)]
+    pub n: usize,
+    /// (uniform and other setups) steps to time.
+    #[arg(long, default_value_t = 3)]
+    pub steps: usize,
+    /// (disc) simulated time, code units or with units (default "200 yr").
+    #[arg(long)]
+    pub t_end: Option<String>,
+    /// SPH kernel (disc default: quintic, as Phantom's dust build).
+    #[arg(long)]
+    pub kernel: Option<String>,
+    /// Print one line of JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Number of threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Override a config key, as for `run` (e.g. setup.n_gas=125000 setup.n_dust=125000).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// Run the benchmark `args` names.
+pub fn run(args: &BenchArgs) -> Result<(), Failure> {
+    match args.target.as_deref() {
+        Some("disc") => disc(args),
+        other => loops(other.unwrap_or("uniform"), args),
+    }
+}
+
+/// Peak resident memory of this process [bytes] (Linux: VmHWM).
+fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The disc benchmark's configuration keys (before the user's `--set`).
+fn disc_keys(args: &BenchArgs) -> Vec<String> {
+    let kernel = args.kernel.clone().unwrap_or_else(|| "quintic".into());
+    let t_end = args.t_end.clone().unwrap_or_else(|| "200 yr".into());
+    let t_end = if t_end.parse::<f64>().is_ok() { t_end } else { format!("\"{t_end}\"") };
+    let mut keys: Vec<String> = [
+        "setup.n_gas=12500",
+        "setup.n_dust=12500",
+        "setup.R_in=\"10 au\"",
+        "setup.R_out=\"100 au\"",
+        "setup.p_index=1.0",
+        "eos.type=\"locally_isothermal\"",
+        "eos.q=0.375",
+        "dust.species=[{grain_size=\"1 cm\", grain_density=\"2.4 g/cm^3\"}]",
+        "dust.drag=\"epstein_stokes\"",
+        "dust.integration=\"explicit\"",
+        "gravity.self_gravity=true",
+        "gravity.opening_angle=0.5",
+        "timestep.individual=true",
+        "viscosity.alpha=0.1",
+        "viscosity.beta=0.0",
+        "run.name=\"bench\"",
+    ]
+    .map(String::from)
+    .to_vec();
+    keys.push(format!("sph.kernel=\"{kernel}\""));
+    keys.push(format!("run.t_end={t_end}"));
+    keys.push("run.dt_output=\"20 yr\"".into());
+    keys.extend(args.set.iter().cloned());
+    keys
+}
+
+/// Time per phase [s], in the order of the table.
+fn phases(t: &dustysph::engine::LoopTimings, io: f64, wall: f64) -> Vec<(&'static str, f64)> {
+    let listed = [
+        ("tree build", t.tree.as_secs_f64()),
+        ("density (with its neighbour search)", t.density.as_secs_f64()),
+        ("hydro force (with its neighbour search)", t.force.as_secs_f64()),
+        ("drag", t.drag.as_secs_f64()),
+        ("self-gravity", t.gravity.as_secs_f64()),
+        ("sink substeps, kicks and drifts", t.substeps.as_secs_f64()),
+        ("block-step bins", t.bins.as_secs_f64()),
+        ("I/O (one snapshot)", io),
+    ];
+    let rest = wall - listed.iter().map(|(_, s)| s).sum::<f64>();
+    listed.into_iter().chain([("other", rest.max(0.0))]).collect()
+}
+
+fn disc(args: &BenchArgs) -> Result<(), Failure> {
+    let cfg = resolve(Some("disc"), &disc_keys(args))?;
+    let t0 = Instant::now();
+    let ic = setups::build(&cfg)?;
+    let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
+    let setup_s = t0.elapsed().as_secs_f64();
+    sim.timings = Default::default();
+    let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
+    let start = Instant::now();
+    for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
+        while sim.t < t_out {
+            let mut dt = sim.dt_next.min(t_out - sim.t);
+            let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
+            if landing {
+                dt = t_out - sim.t;
+            }
+            sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+            if landing {
+                sim.t = t_out;
+            }
+        }
+    }
+    let compute = start.elapsed().as_secs_f64();
+    let dir = std::env::temp_dir().join(format!("dustysph-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| Failure { message: format!("{}: {e}", dir.display()), status: 1 })?;
+    let t_io = Instant::now();
+    let written = driver::write_snapshot(&sim, &dir, 1);
+    let io = t_io.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    written.map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    let wall = compute + io;
+    let updates = sim.updates - updates0;
+    let n_particles = sim.live_count() + sim.accreted.len() as u64;
+    let report = Report {
+        kernel: sim.cfg.sph.kernel.to_toml().unwrap_or_default().trim_matches('"').to_string(),
+        threads: rayon::current_num_threads(),
+        n_particles,
+        t_end_yr: sim.cfg.unit_system().map(|u| t_end * u.utime / u.constants.year).unwrap_or(f64::NAN),
+        wall_s: wall,
+        setup_s,
+        updates,
+        peak_rss_bytes: peak_rss_bytes().unwrap_or(0),
+        block_substeps: sim.block_substeps,
+        sink_substeps: sim.substeps,
+        phases: phases(&sim.timings, io, wall),
+    };
+    if args.json {
+        println!("{}", report.json());
+    } else {
+        report.print();
+    }
+    Ok(())
+}
+
+/// What `bench disc` measured.
+struct Report {
+    kernel: String,
+    threads: usize,
+    n_particles: u64,
+    t_end_yr: f64,
+    wall_s: f64,
+    setup_s: f64,
+    updates: u64,
+    peak_rss_bytes: u64,
+    block_substeps: u64,
+    sink_substeps: u64,
+    phases: Vec<(&'static str, f64)>,
+}
+
+impl Report {
+    fn rate(&self) -> f64 {
+        self.updates as f64 / self.wall_s.max(1e-12)
+    }
+
+    fn json(&self) -> String {
+        let phases: Vec<String> = self.phases.iter().map(|(k, v)| format!("\"{}\": {v:.6}", key_of(k))).collect();
+        format!(
+            "{{\"problem\": \"disc\", \"kernel\": \"{}\", \"threads\": {}, \"n_particles\": {}, \"t_end_yr\": {}, \
+             \"wall_s\": {:.6}, \"setup_s\": {:.6}, \"particle_updates\": {}, \"particle_updates_per_s\": {:.3}, \
+             \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"phases_s\": {{{}}}}}",
+            self.kernel,
+            self.threads,
+            self.n_particles,
+            self.t_end_yr,
+            self.wall_s,
+            self.setup_s,
+            self.updates,
+            self.rate(),
+            self.peak_rss_bytes,
+            self.block_substeps,
+            self.sink_substeps,
+            phases.join(", ")
+        )
+    }
+
+    fn print(&self) {
+        println!(
+            "bench disc: {} particles, kernel {}, {} threads, {} yr (setup and relaxation {:.2} s, not timed)",
+            self.n_particles, self.kernel, self.threads, self.t_end_yr, self.setup_s
+        );
+        println!("  wall time               {:>12.3} s", self.wall_s);
+        println!("  particle updates        {:>12}", self.updates);
+        println!("  updates per second      {:>12.0}", self.rate());
+        println!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
+        println!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
+        println!("  time per phase:");
+        for (name, s) in &self.phases {
+            println!("    {name:<42} {s:>9.3} s {:>6.1}%", 100.0 * s / self.wall_s.max(1e-12));
+        }
+    }
+}
+
+/// A phase's JSON key: its name up to the first parenthesis, lower-case snake_case.
+fn key_of(name: &str) -> String {
+    let head = name.split(" (").next().unwrap_or(name).to_lowercase();
+    let words: Vec<&str> = head.split(|c: char| !c.is_ascii_alphanumeric()).filter(|w| !w.is_empty()).collect();
+    words.join("_")
+}
+
+/// The tree, density and force loops of a setup, `--steps` steps.
+fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
+    let mut all = args.set.clone();
+    if target == "uniform" {
+        // close-packed: N = nx^3 / 2
+        let nx = ((2.0 * args.n as f64).cbrt() / 2.0).round() as usize * 2;
+        all.insert(0, format!("setup.nx={}", nx.max(4)));
+    }
+    if let Some(k) = &args.kernel {
+        all.push(format!("sph.kernel=\"{k}\""));
+    }
+    let cfg = resolve(Some(target), &all)?;
+    let ic = setups::build(&cfg)?;
+    let n = ic.particles.len();
+    let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
+    sim.timings = Default::default();
+    let steps = args.steps.max(1);
+    let start = Instant::now();
+    for _ in 0..steps {
+        let dt = sim.dt_next;
+        sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+    }
+    let wall = start.elapsed().as_secs_f64() / steps as f64;
+    let t = sim.timings;
+    let per = |d: Duration| d.as_secs_f64() / steps as f64;
+    let (tree, dens, force, drag) = (per(t.tree), per(t.density), per(t.force), per(t.drag));
+    let n_all = sim.active();
+    let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
+    println!(
+        "bench {target}: N = {n} gas + {} dust, {} threads, kernel {}, ~{neighbours:.0} neighbours, {steps} steps, {} force re-evaluations",
+        n_all - n,
+        rayon::current_num_threads(),
+        sim.cfg.sph.kernel.name(),
+        sim.reevaluations
+    );
+    println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
+    for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
+        let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
+        println!("{name:<10} {s:>14.6} {rate:>18}");
+    }
+    Ok(())
+}
