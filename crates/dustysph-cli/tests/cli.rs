@@ -507,3 +507,59 @@ fn a_run_starts_from_a_phantom_dump_and_bad_dumps_are_refused() {
     let _ = std::fs::remove_dir_all(&first);
     let _ = std::fs::remove_dir_all(&second);
 }
+
+#[test]
+fn bench_disc_prints_one_line_of_json_with_the_contract_keys() {
+    let o = dustysph(&[
+        "bench",
+        "disc",
+        "--json",
+        "--threads",
+        "1",
+        "--t-end",
+        "1 yr",
+        "--set",
+        "setup.n_gas=600",
+        "--set",
+        "setup.n_dust=300",
+        "--set",
+        "setup.relax_iterations=0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = out.lines().last().unwrap();
+    assert!(line.starts_with('{') && line.ends_with('}'), "{line}");
+    for key in [
+        "\"problem\": \"disc\"",
+        "\"kernel\": \"quintic\"",
+        "\"threads\": 1",
+        "\"n_particles\": 900",
+        "\"wall_s\"",
+        "\"particle_updates\"",
+        "\"particle_updates_per_s\"",
+        "\"peak_rss_bytes\"",
+        "\"t_end_yr\": 1",
+    ] {
+        assert!(line.contains(key), "{key} missing from {line}");
+    }
+    let o = dustysph(&[
+        "bench",
+        "disc",
+        "--t-end",
+        "1 yr",
+        "--kernel",
+        "cubic",
+        "--set",
+        "setup.n_gas=300",
+        "--set",
+        "setup.n_dust=300",
+        "--set",
+        "setup.relax_iterations=0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    for row in ["wall time", "particle updates", "updates per second", "peak memory", "self-gravity", "drag", "I/O"] {
+        assert!(table.contains(row), "{row} missing from the table:\n{table}");
+    }
+    assert!(table.contains("kernel cubic"), "{table}");
+}
