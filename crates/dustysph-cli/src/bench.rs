@@ -116,17 +116,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
     let start = Instant::now();
     for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
-        while sim.t < t_out {
-            let mut dt = sim.dt_next.min(t_out - sim.t);
-            let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
-            if landing {
-                dt = t_out - sim.t;
-            }
-            sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
-            if landing {
-                sim.t = t_out;
-            }
-        }
+        driver::advance_to(&mut sim, t_out, |_| true).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     }
     let compute = start.elapsed().as_secs_f64();
     let dir = std::env::temp_dir().join(format!("dustysph-bench-{}", std::process::id()));

@@ -88,16 +88,8 @@ impl Core {
     fn advance_to(&mut self, py: Python<'_>, t: f64) -> PyResult<u64> {
         let mut steps = 0;
         while self.sim.t < t {
-            let mut dt = self.sim.dt_next.min(t - self.sim.t);
-            let landing = self.sim.t + dt >= t * (1.0 - 1e-14) || t - (self.sim.t + dt) < 1e-3 * dt;
-            if landing {
-                dt = t - self.sim.t;
-            }
             let sim = &mut self.sim;
-            py.detach(|| sim.step(dt)).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-            if landing {
-                self.sim.t = t;
-            }
+            py.detach(|| driver::step_toward(sim, t)).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
             steps += 1;
             if py.check_signals().is_err() {
                 return Err(PyKeyboardInterrupt::new_err(format!(

@@ -207,6 +207,39 @@ pub fn output_times(dt_output: f64, t_end: f64) -> Vec<f64> {
     times
 }
 
+/// One step toward `t_out`: the step the criteria allow, stretched or cut to land on `t_out`
+/// exactly rather than leave a sliver of a step before it. Returns the step and whether it
+/// landed.
+pub fn step_toward(sim: &mut Simulation, t_out: f64) -> Result<(f64, bool), EngineError> {
+    let mut dt = sim.dt_next.min(t_out - sim.t);
+    let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
+    if landing {
+        dt = t_out - sim.t;
+    }
+    sim.step(dt)?;
+    if landing {
+        sim.t = t_out;
+    }
+    Ok((dt, landing))
+}
+
+/// Step to `t` exactly; `after_step` may stop early by returning false. Returns the steps.
+pub fn advance_to(
+    sim: &mut Simulation,
+    t: f64,
+    mut after_step: impl FnMut(&Simulation) -> bool,
+) -> Result<u64, EngineError> {
+    let mut steps = 0;
+    while sim.t < t {
+        step_toward(sim, t)?;
+        steps += 1;
+        if !after_step(sim) {
+            break;
+        }
+    }
+    Ok(steps)
+}
+
 /// The simulation and loop state of the newest checkpoint in `dir` that reads back whole.
 pub fn resume(dir: &Path) -> Result<(Simulation, Resume), String> {
     io::remove_stale_temporaries(dir);
@@ -326,19 +359,13 @@ pub fn run_with(
                 return Ok(summary);
             }
             let step_start = Instant::now();
-            let mut dt = sim.dt_next.min(t_out - sim.t);
-            // land on t_out rather than leave a sliver of a step before it
-            let landing = sim.t + dt >= t_out * (1.0 - 1e-14) || t_out - (sim.t + dt) < 1e-3 * dt;
-            if landing {
-                dt = t_out - sim.t;
-            }
-            if let Err(error) = sim.step(dt) {
-                let snapshot = write_snapshot(sim, dir, snapshots).ok();
-                return Err(RunError::Engine { error, snapshot });
-            }
-            if landing {
-                sim.t = t_out;
-            }
+            let (dt, landing) = match step_toward(sim, t_out) {
+                Ok(s) => s,
+                Err(error) => {
+                    let snapshot = write_snapshot(sim, dir, snapshots).ok();
+                    return Err(RunError::Engine { error, snapshot });
+                }
+            };
             summary.steps += 1;
             let updates = (sim.updates - updates_start) as f64;
             write_ev(&mut ev, sim, dt)?;
