@@ -7,7 +7,8 @@
     sim.checkpoint("disc.checkpoint")    # the whole state; Simulation.load(...) continues bit for bit
 
 Overrides are the CLI's ``--set`` keys, as keyword arguments with ``__`` for the dot
-(``run__t_end="1000 yr"``) or as a dict (``set={"run.t_end": "1000 yr"}``); values are Python
+(``run__t_end="1000 yr"``), by their bare name when only one section has it (``n_gas=2000``,
+``t_end="1000 yr"``), or as a dict (``set={"run.t_end": "1000 yr"}``); values are Python
 numbers, strings (with units, "10 au"), booleans or lists, as in the TOML file.
 """
 import os
@@ -44,6 +45,20 @@ def _toml_value(v):
     raise TypeError(f"cannot write {v!r} as a configuration value")
 
 
+def _key(name):
+    """A keyword's configuration key: ``run__t_end`` -> ``run.t_end``; a bare name such as
+    ``n_gas`` -> the one section that has it (an error names the candidates if several do)."""
+    if "__" in name or "." in name:
+        return name.replace("__", ".")
+    matches = [k for k in _core().Core.keys() if k.split(".", 1)[1] == name]
+    if len(matches) == 1:
+        return matches[0]
+    if not matches:
+        return name  # the core's error names it and suggests the closest key
+    raise ValueError(f"{name}: several sections have this key ({', '.join(matches)}); "
+                     f"write it as {matches[0].replace('.', '__')}=...")
+
+
 def _overrides(setup=None, set=None, **kwargs):
     out = []
     if setup is not None:
@@ -51,7 +66,7 @@ def _overrides(setup=None, set=None, **kwargs):
     for k, v in (set or {}).items():
         out.append(f"{k}={_toml_value(v)}")
     for k, v in kwargs.items():
-        out.append(f"{k.replace('__', '.')}={_toml_value(v)}")
+        out.append(f"{_key(k)}={_toml_value(v)}")
     return out
 
 

@@ -49,6 +49,10 @@ def test_keys_and_values_as_in_the_toml_file(tmp_path):
     assert a.params == b.params
     c = dustysph.Simulation(setup="dustybox", set={"setup.nx": 8, "dust.K": 1.0})
     assert c.params == b.params
+    d = dustysph.Simulation(setup="dustybox", nx=8, K=1.0)  # bare names: one section has each
+    assert d.params == b.params
+    with pytest.raises(ValueError, match="several sections"):
+        dustysph.Simulation(setup="dustybox", name="box")  # run.name and setup.name
     assert b.params["dust:K"] == "1.0"
 
 

@@ -72,6 +72,12 @@ impl Core {
         Ok(Core { sim, snapshots })
     }
 
+    /// Every configuration key, dotted (`setup.n_gas`, ...).
+    #[staticmethod]
+    fn keys() -> Vec<String> {
+        Config::all_keys().into_iter().map(|k| k.replace("r#type", "type")).collect()
+    }
+
     /// Take one step of `dt` (default: the step the criteria allow); the step taken.
     #[pyo3(signature = (dt=None))]
     fn step(&mut self, py: Python<'_>, dt: Option<f64>) -> PyResult<f64> {
