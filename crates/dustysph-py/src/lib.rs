@@ -116,7 +116,7 @@ impl Core {
         let dir = Path::new(out);
         let resume = io::next_snapshot_index(dir, &self.sim.cfg.run.name).map(|next| driver::Resume {
             snapshots: next.max(self.snapshots),
-            checkpoint: io::checkpoint::list(dir).last().map_or(0, |(k, _)| *k),
+            checkpoint: io::checkpoint::list_of(dir, &self.sim.cfg.run.name).last().map_or(0, |(k, _)| *k),
             path: dir.to_path_buf(),
             skipped: Vec::new(),
         });

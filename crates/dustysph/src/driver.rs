@@ -265,7 +265,7 @@ impl Checkpointer {
         let path = checkpoint::checkpoint_path(dir, &sim.cfg.run.name, self.next_index);
         cp.write(&path).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
         self.next_index += 1;
-        let all = checkpoint::list(dir);
+        let all = checkpoint::list_of(dir, &sim.cfg.run.name);
         let keep = sim.cfg.output.checkpoints_kept.max(1);
         for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {
             let _ = std::fs::remove_file(old);

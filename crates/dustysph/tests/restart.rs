@@ -175,3 +175,33 @@ fn a_phantom_dump_reads_back_into_the_same_particles() {
     assert_eq!(ids, want);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_run_keeps_its_own_checkpoints_and_leaves_another_runs_alone() {
+    let dir = scratch("two-runs");
+    for name in ["first", "second"] {
+        let cfg = config(
+            SetupName::Sod,
+            &[
+                "setup.nx=16",
+                "run.t_end=0.02",
+                "run.dt_output=0.01",
+                &format!("run.name=\"{name}\""),
+                "output.checkpoint_every=\"1 steps\"",
+            ],
+        );
+        let mut sim = simulation(&cfg);
+        driver::run(&mut sim, &dir, |_| {}).unwrap();
+    }
+    let kept = sim_checkpoints(&dir);
+    assert_eq!(kept.iter().filter(|n| n.starts_with("first_")).count(), 2, "{kept:?}");
+    assert_eq!(kept.iter().filter(|n| n.starts_with("second_")).count(), 2, "{kept:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn sim_checkpoints(dir: &Path) -> Vec<String> {
+    dustysph::io::checkpoint::list(dir)
+        .iter()
+        .map(|(_, p)| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect()
+}

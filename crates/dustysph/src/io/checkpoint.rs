@@ -252,9 +252,26 @@ pub fn checkpoint_path(dir: &Path, name: &str, index: u64) -> PathBuf {
 
 /// The checkpoints in `dir`, oldest first, as (index, path).
 pub fn list(dir: &Path) -> Vec<(u64, PathBuf)> {
-    let index = |name: &str| -> Option<u64> { name.strip_suffix(".checkpoint")?.rsplit_once('_')?.1.parse().ok() };
+    listed(dir, |_| true)
+}
+
+/// The checkpoints of run `run` in `dir`, oldest first (another run's in the same directory
+/// are not among them).
+pub fn list_of(dir: &Path, run: &str) -> Vec<(u64, PathBuf)> {
+    listed(dir, |name| name == run)
+}
+
+fn listed(dir: &Path, run: impl Fn(&str) -> bool) -> Vec<(u64, PathBuf)> {
+    let parse = |file: &str| -> Option<u64> {
+        let (name, index) = file.strip_suffix(".checkpoint")?.rsplit_once('_')?;
+        if run(name) {
+            index.parse().ok()
+        } else {
+            None
+        }
+    };
     let mut out: Vec<(u64, PathBuf)> =
-        super::file_names(dir).iter().filter_map(|n| Some((index(n)?, dir.join(n)))).collect();
+        super::file_names(dir).iter().filter_map(|f| Some((parse(f)?, dir.join(f)))).collect();
     out.sort();
     out
 }
