@@ -116,7 +116,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
     let start = Instant::now();
     for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
-        driver::advance_to(&mut sim, t_out, |_| true).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+        driver::advance_to(&mut sim, t_out).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     }
     let compute = start.elapsed().as_secs_f64();
     let dir = std::env::temp_dir().join(format!("dustysph-bench-{}", std::process::id()));

@@ -1014,10 +1014,27 @@ pub fn parse_wall_seconds(text: &str) -> Result<f64, String> {
         "d" | "day" | "days" => 86_400.0,
         other => return Err(format!("unknown wall-clock unit `{other}` (s, min, h, d)")),
     };
-    if !(x > 0.0 && x.is_finite()) {
-        return Err(format!("`{t}`: a duration must be > 0"));
+    positive_seconds(x * scale, t)
+}
+
+fn positive_seconds(x: f64, text: &str) -> Result<f64, String> {
+    if x > 0.0 && x.is_finite() {
+        Ok(x)
+    } else {
+        Err(format!("`{text}`: a duration must be > 0"))
     }
-    Ok(x * scale)
+}
+
+/// A wall-clock duration as a TOML value: "none" (None), a string with units, or a number of
+/// seconds; `expected` describes the value in the error for other types.
+fn wall_duration(v: &toml::Value, expected: &str) -> Result<Option<f64>, String> {
+    match v {
+        toml::Value::String(s) if matches!(s.trim(), "none" | "") => Ok(None),
+        toml::Value::String(s) => parse_wall_seconds(s).map(Some),
+        toml::Value::Integer(i) => positive_seconds(*i as f64, &i.to_string()).map(Some),
+        toml::Value::Float(x) => positive_seconds(*x, &x.to_string()).map(Some),
+        other => Err(format!("expected {expected}, got {}", other.type_str())),
+    }
 }
 
 /// When checkpoints are written.
@@ -1034,7 +1051,7 @@ pub enum Interval {
 impl ConfigValue for Interval {
     fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
         match v {
-            toml::Value::String(s) if matches!(s.trim(), "none" | "never" | "") => Ok(Interval::Never),
+            toml::Value::String(s) if s.trim() == "never" => Ok(Interval::Never),
             toml::Value::String(s) if s.trim().ends_with("steps") || s.trim().ends_with("step") => {
                 let n = s.trim().trim_end_matches("steps").trim_end_matches("step").trim();
                 match n.parse::<u64>() {
@@ -1042,12 +1059,7 @@ impl ConfigValue for Interval {
                     _ => Err(format!("`{s}`: expected a positive whole number of steps, e.g. \"500 steps\"")),
                 }
             }
-            toml::Value::String(s) => parse_wall_seconds(s).map(Interval::Wall),
-            toml::Value::Integer(_) | toml::Value::Float(_) => {
-                let x = v.as_float().unwrap_or_else(|| v.as_integer().unwrap_or(0) as f64);
-                parse_wall_seconds(&x.to_string()).map(Interval::Wall)
-            }
-            other => Err(format!("expected a duration or \"N steps\", got {}", other.type_str())),
+            _ => Ok(wall_duration(v, "a duration or \"N steps\"")?.map_or(Interval::Never, Interval::Wall)),
         }
     }
     fn to_toml(&self) -> Option<String> {
@@ -1068,15 +1080,7 @@ pub struct WallClock(pub Option<f64>);
 
 impl ConfigValue for WallClock {
     fn from_toml(v: &toml::Value, _: Dim, _: &UnitSystem) -> Result<Self, String> {
-        match v {
-            toml::Value::String(s) if matches!(s.trim(), "none" | "") => Ok(WallClock(None)),
-            toml::Value::String(s) => parse_wall_seconds(s).map(|x| WallClock(Some(x))),
-            toml::Value::Integer(_) | toml::Value::Float(_) => {
-                let x = v.as_float().unwrap_or_else(|| v.as_integer().unwrap_or(0) as f64);
-                parse_wall_seconds(&x.to_string()).map(|x| WallClock(Some(x)))
-            }
-            other => Err(format!("expected a duration such as \"23.5 h\" or \"none\", got {}", other.type_str())),
-        }
+        wall_duration(v, "a duration such as \"23.5 h\" or \"none\"").map(WallClock)
     }
     fn to_toml(&self) -> Option<String> {
         Some(match self.0 {

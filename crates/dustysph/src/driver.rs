@@ -179,16 +179,20 @@ pub fn write_snapshot(sim: &Simulation, dir: &Path, index: usize) -> Result<Path
     }
     if formats.contains(&OutputFormat::Hdf5) {
         let path = io::snapshot_path(dir, name, index);
-        #[cfg(feature = "hdf5")]
-        io::snapshot::write(&path, sim).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
-        #[cfg(not(feature = "hdf5"))]
-        return Err(output_err(format!("{}: this build has no HDF5 (feature `hdf5`)", path.display())));
-        #[allow(unreachable_code)]
-        {
-            first = Some(path);
-        }
+        write_hdf5(&path, sim)?;
+        first = Some(path);
     }
     first.ok_or_else(|| output_err("output.formats is empty: nothing to write"))
+}
+
+#[cfg(feature = "hdf5")]
+fn write_hdf5(path: &Path, sim: &Simulation) -> Result<(), RunError> {
+    io::snapshot::write(path, sim).map_err(|e| output_err(format!("{}: {e}", path.display())))
+}
+
+#[cfg(not(feature = "hdf5"))]
+fn write_hdf5(path: &Path, _: &Simulation) -> Result<(), RunError> {
+    Err(output_err(format!("{}: this build has no HDF5 (feature `hdf5`)", path.display())))
 }
 
 /// The output times: multiples of `dt_output` below `t_end`, then `t_end`.
@@ -223,19 +227,12 @@ pub fn step_toward(sim: &mut Simulation, t_out: f64) -> Result<(f64, bool), Engi
     Ok((dt, landing))
 }
 
-/// Step to `t` exactly; `after_step` may stop early by returning false. Returns the steps.
-pub fn advance_to(
-    sim: &mut Simulation,
-    t: f64,
-    mut after_step: impl FnMut(&Simulation) -> bool,
-) -> Result<u64, EngineError> {
+/// Step to `t` exactly. Returns the steps.
+pub fn advance_to(sim: &mut Simulation, t: f64) -> Result<u64, EngineError> {
     let mut steps = 0;
     while sim.t < t {
         step_toward(sim, t)?;
         steps += 1;
-        if !after_step(sim) {
-            break;
-        }
     }
     Ok(steps)
 }

@@ -221,31 +221,37 @@ impl Header {
 
     /// The first integer tagged `tag`, in any integer type.
     pub fn int(&self, tag: &str) -> Option<i64> {
-        self.ints.iter().flatten().find(|(t, _)| t == tag).map(|(_, v)| *v)
+        first_of(&self.ints, tag)
     }
 
     /// Every integer tagged `tag`, in file order of the first type that has it.
     pub fn ints_of(&self, tag: &str) -> Vec<i64> {
-        self.ints
-            .iter()
-            .map(|b| b.iter().filter(|(t, _)| t == tag).map(|(_, v)| *v).collect::<Vec<_>>())
-            .find(|v| !v.is_empty())
-            .unwrap_or_default()
+        all_of(&self.ints, tag)
     }
 
     /// The first real tagged `tag`, in any real type.
     pub fn real(&self, tag: &str) -> Option<f64> {
-        self.reals.iter().flatten().find(|(t, _)| t == tag).map(|(_, v)| *v)
+        first_of(&self.reals, tag)
     }
 
-    /// Every real tagged `tag`, in file order.
+    /// Every real tagged `tag`, in file order of the first type that has it.
     pub fn reals_of(&self, tag: &str) -> Vec<f64> {
-        self.reals
-            .iter()
-            .map(|b| b.iter().filter(|(t, _)| t == tag).map(|(_, v)| *v).collect::<Vec<_>>())
-            .find(|v| !v.is_empty())
-            .unwrap_or_default()
+        all_of(&self.reals, tag)
     }
+}
+
+/// The first value tagged `tag` in any of the type blocks.
+fn first_of<T: Copy>(blocks: &[Vec<(String, T)>], tag: &str) -> Option<T> {
+    blocks.iter().flatten().find(|(t, _)| t == tag).map(|(_, v)| *v)
+}
+
+/// Every value tagged `tag` in the first type block that has it (a repeated tag is an array).
+fn all_of<T: Copy>(blocks: &[Vec<(String, T)>], tag: &str) -> Vec<T> {
+    blocks
+        .iter()
+        .map(|b| b.iter().filter(|(t, _)| t == tag).map(|(_, v)| *v).collect::<Vec<_>>())
+        .find(|v| !v.is_empty())
+        .unwrap_or_default()
 }
 
 /// A whole dump: id, header and the arrays of every block, blocks already joined.
@@ -748,17 +754,11 @@ mod tests {
             assert_eq!(back.sinks, d.sinks, "sinks once, with the first block");
             assert_eq!(back.header.int("nblocks"), Some(7usize.div_ceil(per_block) as i64));
             assert_eq!(back.header.reals, d.header.reals);
-            assert_eq!(back.reals_of_massoftype(), vec![1e-6; 3]);
+            assert_eq!(back.header.reals_of("massoftype"), vec![1e-6; 3]);
         }
         // three blocks of 3, 3, 1 particles: nblockarrays = 6
         let b = bytes(&d, 3);
         assert!(b.windows(12).any(|w| w == [4, 0, 0, 0, 6, 0, 0, 0, 4, 0, 0, 0]));
-    }
-
-    impl Dump {
-        fn reals_of_massoftype(&self) -> Vec<f64> {
-            self.header.reals_of("massoftype")
-        }
     }
 
     #[test]

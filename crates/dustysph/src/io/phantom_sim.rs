@@ -492,8 +492,6 @@ fn particles_from(dump: &Dump, n_species: usize) -> Result<(Particles, Vec<Parti
     }
     let mut gas = Particles::default();
     let mut dust = vec![Particles::default(); n_species];
-    let mut gas_ids = Vec::new();
-    let mut dust_ids = vec![Vec::new(); n_species];
     for i in 0..n {
         if h[i] < 0.0 {
             continue;
@@ -528,21 +526,15 @@ fn particles_from(dump: &Dump, n_species: usize) -> Result<(Particles, Vec<Parti
             u: u.as_ref().map_or(0.0, |u| u[i]),
             fixed,
         };
-        let id = ids.as_ref().map_or(i as u64 + 1, |v| v[i] as u64);
-        match target {
-            None => {
-                gas.push(np);
-                gas_ids.push(id);
-            }
-            Some(s) => {
-                dust[s].push(np);
-                dust_ids[s].push(id);
-            }
+        let phase = match target {
+            None => &mut gas,
+            Some(s) => &mut dust[s],
+        };
+        phase.push(np);
+        // the dump's id, not the position of insertion that `push` gives
+        if let Some(id) = phase.id.last_mut() {
+            *id = ids.as_ref().map_or(i as u64 + 1, |v| v[i] as u64);
         }
-    }
-    gas.id = gas_ids;
-    for (d, ids) in dust.iter_mut().zip(dust_ids) {
-        d.id = ids;
     }
     let mut seen = std::collections::HashSet::new();
     for id in gas.id.iter().chain(dust.iter().flat_map(|d| d.id.iter())) {
@@ -590,14 +582,8 @@ fn domain_from(hd: &Header, gas: &Particles, dust: &[Particles]) -> Domain {
         }
         return d;
     }
-    let mut lo = [f64::INFINITY; 3];
-    let mut hi = [f64::NEG_INFINITY; 3];
-    for x in gas.x.iter().chain(dust.iter().flat_map(|d| d.x.iter())) {
-        for c in 0..3 {
-            lo[c] = lo[c].min(x[c]);
-            hi[c] = hi[c].max(x[c]);
-        }
-    }
+    let all: Vec<crate::vec3::Vec3> = gas.x.iter().chain(dust.iter().flat_map(|d| d.x.iter())).copied().collect();
+    let (mut lo, mut hi) = crate::tree::bounding_box(&all);
     if !lo[0].is_finite() {
         (lo, hi) = ([-1.0; 3], [1.0; 3]);
     }
