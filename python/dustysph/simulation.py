@@ -100,14 +100,9 @@ class Simulation:
     # --- running -----------------------------------------------------------------------------
 
     def _time(self, t):
-        """A time in code units from a number (code units) or a string with units ("100 yr")."""
-        if isinstance(t, str):
-            value, unit = t.split()
-            scale = {"yr": 3.1556926e7, "year": 3.1556926e7, "s": 1.0}.get(unit)
-            if scale is None:
-                raise ValueError(f"t = {t!r}: give code units or a time in yr or s")
-            return float(value) * scale / self.units["utime"]
-        return float(t)
+        """A time in code units from a number (code units) or a string with units ("100 yr",
+        "2 orbits @ 100 au"), parsed as the configuration parses ``run.t_end``."""
+        return self._c.time(t) if isinstance(t, str) else float(t)
 
     def step(self, dt=None):
         """One step (default: the step the criteria allow); the step taken, in code units."""

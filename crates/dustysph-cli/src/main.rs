@@ -234,10 +234,7 @@ fn plot(kind: PlotKind, path: &Path, out: Option<&Path>, format: &str) -> Result
 /// `dustysph run --from DUMP`: initial conditions from a Phantom full dump.
 fn run_from_dump(target: Option<&str>, dump: &Path, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
     let mut cfg = resolve(target, sets)?;
-    let d = dustysph::io::phantom::read(dump).map_err(|e| bad_input(e.to_string()))?;
-    let from =
-        dustysph::io::phantom_sim::initial_conditions(&d, &mut cfg, &dump.display().to_string()).map_err(bad_input)?;
-    cfg.validate()?;
+    let from = dustysph::io::phantom_sim::read_initial_conditions(dump, &mut cfg).map_err(bad_input)?;
     println!("from {}: {}", dump.display(), from.taken.join("; "));
     if from.time >= cfg.run.t_end {
         return Err(bad_input(format!(

@@ -55,9 +55,7 @@ impl Core {
     #[staticmethod]
     fn from_dump(py: Python<'_>, path: &str, text: &str, sets: Vec<String>) -> PyResult<Core> {
         let mut cfg = config_of(text, &sets)?;
-        let dump = io::phantom::read(Path::new(path)).map_err(value_err)?;
-        let from = io::phantom_sim::initial_conditions(&dump, &mut cfg, path).map_err(value_err)?;
-        cfg.validate().map_err(value_err)?;
+        let from = io::phantom_sim::read_initial_conditions(Path::new(path), &mut cfg).map_err(value_err)?;
         let mut sim = py.detach(|| Simulation::new(cfg, from.ic)).map_err(value_err)?;
         sim.t = from.time;
         Ok(Core { sim, snapshots: 0 })
@@ -67,8 +65,7 @@ impl Core {
     #[staticmethod]
     fn from_checkpoint(path: &str) -> PyResult<Core> {
         let cp = io::checkpoint::Checkpoint::read(Path::new(path)).map_err(value_err)?;
-        let sim = Simulation::from_checkpoint(&cp).map_err(|e| value_err(format!("{path}: {e}")))?;
-        let snapshots = cp.u64("driver.snapshots").unwrap_or(0) as usize;
+        let (sim, snapshots) = driver::simulation_of(&cp).map_err(|e| value_err(format!("{path}: {e}")))?;
         Ok(Core { sim, snapshots })
     }
 
@@ -153,9 +150,16 @@ impl Core {
 
     /// Write a checkpoint (the whole state, bit for bit).
     fn write_checkpoint(&self, path: &str) -> PyResult<()> {
-        let mut cp = self.sim.to_checkpoint();
-        cp.put_u64("driver.snapshots", vec![self.snapshots as u64]);
-        cp.write(Path::new(path)).map_err(|e| PyOSError::new_err(format!("{path}: {e}")))
+        driver::checkpoint_of(&self.sim, self.snapshots)
+            .write(Path::new(path))
+            .map_err(|e| PyOSError::new_err(format!("{path}: {e}")))
+    }
+
+    /// A time in code units from a number or a string with units ("100 yr", "2 orbits @ 100 au"),
+    /// parsed as the configuration parses run.t_end.
+    fn time(&self, text: &str) -> PyResult<f64> {
+        let units = self.sim.cfg.unit_system().map_err(value_err)?;
+        dustysph::units::parse_quantity(text, dustysph::units::Dim::TIME, &units).map_err(value_err)
     }
 
     /// The current time [code time].

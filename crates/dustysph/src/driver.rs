@@ -241,9 +241,21 @@ pub fn advance_to(sim: &mut Simulation, t: f64) -> Result<u64, EngineError> {
 pub fn resume(dir: &Path) -> Result<(Simulation, Resume), String> {
     io::remove_stale_temporaries(dir);
     let (index, path, cp, skipped) = checkpoint::newest(dir)?;
-    let sim = Simulation::from_checkpoint(&cp).map_err(|e| format!("{}: {e}", path.display()))?;
-    let snapshots = cp.u64("driver.snapshots").map_err(|e| format!("{}: {e}", path.display()))? as usize;
+    let (sim, snapshots) = simulation_of(&cp).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((sim, Resume { snapshots, checkpoint: index, path, skipped }))
+}
+
+/// A checkpoint of `sim` with the run loop's position: `snapshots` written so far.
+pub fn checkpoint_of(sim: &Simulation, snapshots: usize) -> Checkpoint {
+    let mut cp = sim.to_checkpoint();
+    cp.put_u64("driver.snapshots", vec![snapshots as u64]);
+    cp
+}
+
+/// The simulation in a checkpoint and the snapshots written before it (`checkpoint_of`).
+pub fn simulation_of(cp: &Checkpoint) -> Result<(Simulation, usize), String> {
+    let sim = Simulation::from_checkpoint(cp)?;
+    Ok((sim, cp.u64("driver.snapshots")? as usize))
 }
 
 /// Writes checkpoints and keeps the newest `output.checkpoints_kept`.
@@ -257,8 +269,7 @@ struct Checkpointer {
 impl Checkpointer {
     fn write(&mut self, sim: &Simulation, dir: &Path, snapshots: usize) -> Result<PathBuf, RunError> {
         let t0 = Instant::now();
-        let mut cp: Checkpoint = sim.to_checkpoint();
-        cp.put_u64("driver.snapshots", vec![snapshots as u64]);
+        let cp = checkpoint_of(sim, snapshots);
         let path = checkpoint::checkpoint_path(dir, &sim.cfg.run.name, self.next_index);
         cp.write(&path).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
         self.next_index += 1;

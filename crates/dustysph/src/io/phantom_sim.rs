@@ -386,6 +386,15 @@ pub struct FromDump {
     pub taken: Vec<String>,
 }
 
+/// Read the Phantom full dump `path` and take its initial conditions (`initial_conditions`),
+/// checking the configuration they leave.
+pub fn read_initial_conditions(path: &std::path::Path, cfg: &mut Config) -> Result<FromDump, String> {
+    let dump = super::phantom::read(path).map_err(|e| e.to_string())?;
+    let from = initial_conditions(&dump, cfg, &path.display().to_string())?;
+    cfg.validate().map_err(|e| e.to_string())?;
+    Ok(from)
+}
+
 /// Initial conditions from a Phantom full dump; `cfg` takes the dump's units, grains, EOS and
 /// sinks (everything else stays as configured). `name` names the file in errors.
 pub fn initial_conditions(dump: &Dump, cfg: &mut Config, name: &str) -> Result<FromDump, String> {
