@@ -13,6 +13,7 @@
 //! The stored ρ and Ω are the sums at the stored h, so they are mutually consistent.
 
 use crate::kernel::Kernel;
+use crate::lanes::{total, Neighbours, LANES};
 use crate::vec3::Vec3;
 
 /// Result of the h–ρ solve for one particle.
@@ -35,24 +36,28 @@ pub enum DensityError {
     NeedsLargerSearch(f64),
 }
 
-/// Density sum, its h-derivative and the neighbour count at smoothing length `h`.
+/// Density sum, its h-derivative and the neighbour count at smoothing length `h`, over the
+/// neighbours `nb` (padded; `crate::lanes`).
 #[inline]
-pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, pos: &[Vec3], m: &[f64]) -> (f64, f64, u32) {
+pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, nb: &Neighbours) -> (f64, f64, u32) {
     let h_inv = 1.0 / h;
     let r2_max = (K::SUPPORT * h) * (K::SUPPORT * h);
-    let (mut w_sum, mut dwdh_sum, mut n) = (0.0, 0.0, 0u32);
+    let (mut w_sum, mut dwdh_sum, mut n) = ([0.0; LANES], [0.0; LANES], [0u32; LANES]);
+    let chunks = nb.x.chunks_exact(LANES).zip(nb.y.chunks_exact(LANES)).zip(nb.z.chunks_exact(LANES));
     // branch-free: the kernels vanish outside their support
-    for (p, &mb) in pos.iter().zip(m) {
-        let dx = [xa[0] - p[0], xa[1] - p[1], xa[2] - p[2]];
-        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let q = r2.sqrt() * h_inv;
-        let (f, df) = (K::f(q), K::df(q));
-        w_sum += mb * f;
-        dwdh_sum -= mb * (3.0 * f + q * df);
-        n += u32::from(r2 < r2_max);
+    for (((x, y), z), m) in chunks.zip(nb.m.chunks_exact(LANES)) {
+        for l in 0..LANES {
+            let dx = [xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]];
+            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let q = r2.sqrt() * h_inv;
+            let (f, df) = (K::f(q), K::df(q));
+            w_sum[l] += m[l] * f;
+            dwdh_sum[l] -= m[l] * (3.0 * f + q * df);
+            n[l] += u32::from(r2 < r2_max);
+        }
     }
     let h3_inv = h_inv * h_inv * h_inv;
-    (K::C_NORM * h3_inv * w_sum, K::C_NORM * h3_inv * h_inv * dwdh_sum, n)
+    (K::C_NORM * h3_inv * total(&w_sum), K::C_NORM * h3_inv * h_inv * total(&dwdh_sum), n.iter().sum())
 }
 
 /// Density from the h–ρ relation `ρ(h) = m (h_fact/h)^3`.
@@ -62,7 +67,7 @@ pub fn rho_from_h(m: f64, h: f64, hfact: f64) -> f64 {
 }
 
 /// Solve the h–ρ relation for particle a (position `xa`, mass `ma`) over candidate neighbours
-/// (`pos`, `m`, which must include every particle within `SUPPORT * h_limit` of `xa`).
+/// `nb`, which must include every particle within `SUPPORT * h_limit` of `xa`.
 pub fn solve_h<K: Kernel>(
     xa: Vec3,
     ma: f64,
@@ -70,8 +75,7 @@ pub fn solve_h<K: Kernel>(
     hfact: f64,
     tolh: f64,
     h_limit: f64,
-    pos: &[Vec3],
-    m: &[f64],
+    nb: &Neighbours,
 ) -> Result<DensityResult, DensityError> {
     let result = |h: f64, rho: f64, drho_dh: f64, n: u32| DensityResult {
         h,
@@ -81,7 +85,7 @@ pub fn solve_h<K: Kernel>(
     };
     let mut h = h_guess.min(h_limit);
     for _ in 0..30 {
-        let (rho, drho_dh, n) = density_sums::<K>(xa, h, pos, m);
+        let (rho, drho_dh, n) = density_sums::<K>(xa, h, nb);
         let rho_h = rho_from_h(ma, h, hfact);
         let g = rho_h - rho;
         let dg = -3.0 * rho_h / h - drho_dh;
@@ -101,13 +105,13 @@ pub fn solve_h<K: Kernel>(
         }
         h = h_new;
     }
-    bisect_h::<K>(xa, ma, hfact, tolh, h_limit, pos, m)
+    bisect_h::<K>(xa, ma, hfact, tolh, h_limit, nb)
 }
 
 /// Density and Ω at a given h (no h–ρ solve): for boundary particles whose h would exceed the
 /// search limit (the far edge of an inflow reservoir, with half a kernel of neighbours).
-pub fn density_at_h<K: Kernel>(xa: Vec3, h: f64, pos: &[Vec3], m: &[f64]) -> DensityResult {
-    let (rho, drho_dh, n) = density_sums::<K>(xa, h, pos, m);
+pub fn density_at_h<K: Kernel>(xa: Vec3, h: f64, nb: &Neighbours) -> DensityResult {
+    let (rho, drho_dh, n) = density_sums::<K>(xa, h, nb);
     DensityResult { h, rho, omega: 1.0 + h * drho_dh / (3.0 * rho), neighbours: n }
 }
 
@@ -119,10 +123,9 @@ fn bisect_h<K: Kernel>(
     hfact: f64,
     tolh: f64,
     h_limit: f64,
-    pos: &[Vec3],
-    m: &[f64],
+    nb: &Neighbours,
 ) -> Result<DensityResult, DensityError> {
-    let g = |h: f64| rho_from_h(ma, h, hfact) - density_sums::<K>(xa, h, pos, m).0;
+    let g = |h: f64| rho_from_h(ma, h, hfact) - density_sums::<K>(xa, h, nb).0;
     if g(h_limit) > 0.0 {
         return Err(DensityError::NeedsLargerSearch(1.5 * h_limit));
     }
@@ -138,7 +141,7 @@ fn bisect_h<K: Kernel>(
             hi = mid;
         }
     }
-    Ok(density_at_h::<K>(xa, hi, pos, m))
+    Ok(density_at_h::<K>(xa, hi, nb))
 }
 
 #[cfg(test)]
@@ -147,7 +150,7 @@ mod tests {
     use crate::kernel::*;
 
     /// Neighbours of the centre of a cubic lattice of spacing 1 and mass 1.
-    fn lattice(n: i32) -> (Vec<Vec3>, Vec<f64>) {
+    fn lattice(n: i32) -> Neighbours {
         let mut pos = Vec::new();
         for i in -n..=n {
             for j in -n..=n {
@@ -157,13 +160,13 @@ mod tests {
             }
         }
         let m = vec![1.0; pos.len()];
-        (pos, m)
+        Neighbours::from_points(&pos, &m)
     }
 
     fn lattice_density<K: Kernel>(tol: f64, omega_tol: f64) {
-        let (pos, m) = lattice(6);
+        let nb = lattice(6);
         let hfact = K::DEFAULT_HFACT;
-        let res = solve_h::<K>([0.0; 3], 1.0, 0.7 * hfact, hfact, 1e-6, 5.0, &pos, &m).unwrap();
+        let res = solve_h::<K>([0.0; 3], 1.0, 0.7 * hfact, hfact, 1e-6, 5.0, &nb).unwrap();
         // exact lattice density m/dx^3 = 1 and h = h_fact dx
         assert!((res.rho - 1.0).abs() < tol, "{}: rho = {}", K::NAME, res.rho);
         assert!((res.h / hfact - 1.0).abs() < tol, "{}: h = {}", K::NAME, res.h);
@@ -188,26 +191,25 @@ mod tests {
 
     #[test]
     fn omega_matches_finite_difference() {
-        let (pos, m) = lattice(5);
+        let nb = lattice(5);
         let xa = [0.13, -0.21, 0.07];
         let h = 1.3;
-        let (rho, drho, _) = density_sums::<Cubic>(xa, h, &pos, &m);
-        let fd =
-            (density_sums::<Cubic>(xa, h + 1e-6, &pos, &m).0 - density_sums::<Cubic>(xa, h - 1e-6, &pos, &m).0) / 2e-6;
+        let (rho, drho, _) = density_sums::<Cubic>(xa, h, &nb);
+        let fd = (density_sums::<Cubic>(xa, h + 1e-6, &nb).0 - density_sums::<Cubic>(xa, h - 1e-6, &nb).0) / 2e-6;
         assert!((drho - fd).abs() < 1e-6 * rho.abs().max(1.0));
     }
 
     #[test]
     fn asks_for_larger_search_when_needed() {
-        let (pos, m) = lattice(6);
-        let r = solve_h::<Cubic>([0.0; 3], 1.0, 0.5, 1.2, 1e-4, 0.9, &pos, &m);
+        let nb = lattice(6);
+        let r = solve_h::<Cubic>([0.0; 3], 1.0, 0.5, 1.2, 1e-4, 0.9, &nb);
         assert!(matches!(r, Err(DensityError::NeedsLargerSearch(h)) if h > 0.9));
     }
 
     #[test]
     fn bisection_fallback_converges() {
-        let (pos, m) = lattice(6);
-        let r = bisect_h::<Cubic>([0.0; 3], 1.0, 1.2, 1e-6, 3.0, &pos, &m).unwrap();
+        let nb = lattice(6);
+        let r = bisect_h::<Cubic>([0.0; 3], 1.0, 1.2, 1e-6, 3.0, &nb).unwrap();
         assert!((r.h / 1.2 - 1.0).abs() < 5e-3);
     }
 }

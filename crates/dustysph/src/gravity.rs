@@ -19,6 +19,7 @@
 //! leaves whose particles interact pairwise with softening. Open boundaries only.
 
 use crate::kernel::Kernel;
+use crate::lanes::{padding, total, Neighbours, FAR, LANES};
 use crate::tree::{box_distance2, point_box_distance2, NodeKind, Tree};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -217,13 +218,15 @@ fn interaction_list(
     h_max: f64,
     nodes: &mut Vec<u32>,
     ranges: &mut Vec<(u32, u32)>,
+    stack: &mut Vec<u32>,
 ) {
     nodes.clear();
     ranges.clear();
     if src.tree.nodes.is_empty() {
         return;
     }
-    let mut stack = vec![0u32];
+    stack.clear();
+    stack.push(0);
     while let Some(ni) = stack.pop() {
         let n = &src.tree.nodes[ni as usize];
         if n.moments.mass == 0.0 {
@@ -247,9 +250,71 @@ fn interaction_list(
     }
 }
 
-/// The particles a query group sums directly, struct-of-arrays (loaded once per group), so
-/// that the Newtonian bulk of the pairs is one vectorisable pass and only the pairs inside the
-/// softening radius take the table.
+/// The accepted nodes of a query group's interaction list, struct-of-arrays (loaded once per
+/// group and padded with massless nodes far away, `crate::lanes`), so that the multipole sum
+/// of each target is one vectorised pass.
+#[derive(Default)]
+struct NodeSources {
+    com: Neighbours,
+    quad: [Vec<f64>; 6],
+}
+
+impl NodeSources {
+    fn load(&mut self, src: &Source, nodes: &[u32]) {
+        self.com.clear();
+        self.quad.iter_mut().for_each(Vec::clear);
+        for &ni in nodes {
+            let mo = &src.tree.nodes[ni as usize].moments;
+            self.com.push(mo.com, mo.mass);
+            for (q, &v) in self.quad.iter_mut().zip(&mo.quad) {
+                q.push(v);
+            }
+        }
+        for _ in 0..padding(nodes.len()) {
+            self.com.push([FAR; 3], 0.0);
+            self.quad.iter_mut().for_each(|q| q.push(0.0));
+        }
+    }
+
+    /// Field at `xa` of every loaded node's monopole and quadrupole ([`multipole_field`], lane
+    /// by lane).
+    fn sum(&self, g: f64, xa: Vec3) -> GravitySums {
+        let (mut ax, mut ay, mut az, mut phi) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        let c = &self.com;
+        let q = &self.quad;
+        let n = c.len();
+        for base in (0..n).step_by(LANES) {
+            let r = base..base + LANES;
+            let (x, y, z, m) = (&c.x[r.clone()], &c.y[r.clone()], &c.z[r.clone()], &c.m[r.clone()]);
+            let (qxx, qyy, qzz) = (&q[0][r.clone()], &q[1][r.clone()], &q[2][r.clone()]);
+            let (qxy, qxz, qyz) = (&q[3][r.clone()], &q[4][r.clone()], &q[5][r]);
+            for l in 0..LANES {
+                let d = [xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]];
+                let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                let r_inv = 1.0 / r2.sqrt();
+                let r_inv2 = r_inv * r_inv;
+                let r_inv3 = r_inv * r_inv2;
+                let r_inv5 = r_inv3 * r_inv2;
+                let qd = [
+                    qxx[l] * d[0] + qxy[l] * d[1] + qxz[l] * d[2],
+                    qxy[l] * d[0] + qyy[l] * d[1] + qyz[l] * d[2],
+                    qxz[l] * d[0] + qyz[l] * d[1] + qzz[l] * d[2],
+                ];
+                let dqd = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+                let radial = -m[l] * r_inv3 - 2.5 * dqd * r_inv5 * r_inv2;
+                ax[l] += radial * d[0] + qd[0] * r_inv5;
+                ay[l] += radial * d[1] + qd[1] * r_inv5;
+                az[l] += radial * d[2] + qd[2] * r_inv5;
+                phi[l] -= m[l] * r_inv + 0.5 * dqd * r_inv5;
+            }
+        }
+        GravitySums { a: [g * total(&ax), g * total(&ay), g * total(&az)], phi: g * total(&phi) }
+    }
+}
+
+/// The particles a query group sums directly, struct-of-arrays (loaded once per group, padded
+/// for `crate::lanes`), so that the Newtonian bulk of the pairs is one vectorised pass and only
+/// the pairs inside the softening radius take the table.
 #[derive(Default)]
 struct DirectSources {
     x: Vec<f64>,
@@ -257,6 +322,7 @@ struct DirectSources {
     z: Vec<f64>,
     m: Vec<f64>,
     h2: Vec<f64>,
+    is_near: Vec<bool>,
     near: Vec<u32>,
 }
 
@@ -276,6 +342,14 @@ impl DirectSources {
                 self.h2.push(src.h[b] * src.h[b]);
             }
         }
+        for _ in 0..padding(self.x.len()) {
+            self.x.push(FAR);
+            self.y.push(FAR);
+            self.z.push(FAR);
+            self.m.push(0.0);
+            self.h2.push(0.0);
+        }
+        self.is_near.resize(self.x.len(), false);
         self.near.resize(self.x.len(), 0);
     }
 
@@ -284,39 +358,56 @@ impl DirectSources {
     fn sum(&mut self, prm: &GravityParams, xa: Vec3, ha: f64) -> GravitySums {
         let n = self.x.len();
         let (x, y, z, m, h2) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.m[..n], &self.h2[..n]);
-        let (mut ax, mut ay, mut az, mut phi) = (0.0, 0.0, 0.0, 0.0);
+        let (mut ax, mut ay, mut az, mut phi): (f64, f64, f64, f64);
         match &prm.softening {
             Softening::Plummer(eps) => {
                 let e2 = eps * eps;
-                for j in 0..n {
-                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
-                    let r2 = dx * dx + dy * dy + dz * dz;
-                    let w = if r2 > 0.0 { m[j] } else { 0.0 };
-                    let s = 1.0 / (r2 + e2).sqrt();
-                    let g = w * s * s * s;
-                    ax -= g * dx;
-                    ay -= g * dy;
-                    az -= g * dz;
-                    phi -= w * s;
+                let (mut sx, mut sy, mut sz, mut sp) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+                for base in (0..n).step_by(LANES) {
+                    let r = base..base + LANES;
+                    let (x, y, z, m) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &m[r]);
+                    for l in 0..LANES {
+                        let (dx, dy, dz) = (xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]);
+                        let r2 = dx * dx + dy * dy + dz * dz;
+                        let w = if r2 > 0.0 { m[l] } else { 0.0 };
+                        let s = 1.0 / (r2 + e2).sqrt();
+                        let g = w * s * s * s;
+                        sx[l] -= g * dx;
+                        sy[l] -= g * dy;
+                        sz[l] -= g * dz;
+                        sp[l] -= w * s;
+                    }
                 }
+                (ax, ay, az, phi) = (total(&sx), total(&sy), total(&sz), total(&sp));
             }
             Softening::Kernel(table) => {
                 let (r2_soft, ha2) = (table.support * table.support, ha * ha);
+                let is_near = &mut self.is_near[..n];
+                let (mut sx, mut sy, mut sz, mut sp) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+                for base in (0..n).step_by(LANES) {
+                    let r = base..base + LANES;
+                    let (x, y, z, m, h2) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &m[r.clone()], &h2[r.clone()]);
+                    let is_near = &mut is_near[r];
+                    for l in 0..LANES {
+                        let (dx, dy, dz) = (xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]);
+                        let r2 = dx * dx + dy * dy + dz * dz;
+                        // inside either softening radius (or the target itself): the table, below
+                        let near = r2 < r2_soft * ha2.max(h2[l]);
+                        let w = if near { 0.0 } else { m[l] };
+                        let s = 1.0 / (if near { 1.0 } else { r2 }).sqrt();
+                        let g = w * s * s * s;
+                        sx[l] -= g * dx;
+                        sy[l] -= g * dy;
+                        sz[l] -= g * dz;
+                        sp[l] -= w * s;
+                        is_near[l] = near;
+                    }
+                }
+                (ax, ay, az, phi) = (total(&sx), total(&sy), total(&sz), total(&sp));
                 let mut count = 0;
                 for j in 0..n {
-                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
-                    let r2 = dx * dx + dy * dy + dz * dz;
-                    // inside either softening radius (or the target itself): the table, below
-                    let near = r2 < r2_soft * ha2.max(h2[j]);
-                    let w = if near { 0.0 } else { m[j] };
-                    let s = 1.0 / (if near { 1.0 } else { r2 }).sqrt();
-                    let g = w * s * s * s;
-                    ax -= g * dx;
-                    ay -= g * dy;
-                    az -= g * dz;
-                    phi -= w * s;
                     self.near[count] = j as u32;
-                    count += usize::from(near);
+                    count += usize::from(is_near[j]);
                 }
                 for &j in &self.near[..count] {
                     let j = j as usize;
@@ -339,8 +430,9 @@ impl DirectSources {
 
 /// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
 /// walked once per query group of the target tree. Potential includes no self term. With a
-/// non-empty `tgt_active`, only active targets are computed (the others get zeros) and groups
-/// without an active target are skipped.
+/// non-empty `tgt_active`, only active targets are computed (the others get zeros), groups
+/// without an active target are skipped, and the walk opens nodes for the box of the group's
+/// active targets only.
 pub fn tree_gravity(
     tgt_tree: &Tree,
     tgt_x: &[Vec3],
@@ -353,17 +445,18 @@ pub fn tree_gravity(
         .groups
         .par_iter()
         .map_init(
-            || (Vec::new(), Vec::new(), DirectSources::default()),
-            |(nodes, ranges, direct), &gi| {
+            || (Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
+            |(nodes, ranges, stack, multipoles, direct), &gi| {
                 let g = &tgt_tree.nodes[gi as usize];
                 let (start, end) = (g.start as usize, g.end as usize);
                 let mut out = vec![GravitySums::default(); end - start];
                 let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
-                if !(start..end).any(is_active) {
+                let Some((lo, hi, h_max)) = tgt_tree.active_extent(gi as usize, tgt_x, tgt_h, tgt_active) else {
                     return out;
-                }
+                };
                 for src in sources {
-                    interaction_list(src, prm, g.lo, g.hi, g.h_max, nodes, ranges);
+                    interaction_list(src, prm, lo, hi, h_max, nodes, ranges, stack);
+                    multipoles.load(src, nodes);
                     direct.load(src, ranges);
                     for (k, a) in (start..end).enumerate() {
                         if !is_active(a) {
@@ -371,20 +464,12 @@ pub fn tree_gravity(
                         }
                         let xa = tgt_x[a];
                         let s = &mut out[k];
-                        for &ni in nodes.iter() {
-                            let n = &src.tree.nodes[ni as usize];
-                            let d = [xa[0] - n.moments.com[0], xa[1] - n.moments.com[1], xa[2] - n.moments.com[2]];
-                            let f = multipole_field(prm.g, n.moments.mass, &n.moments.quad, d);
+                        for f in [multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
                             for c in 0..3 {
                                 s.a[c] += f.a[c];
                             }
                             s.phi += f.phi;
                         }
-                        let f = direct.sum(prm, xa, tgt_h[a]);
-                        for c in 0..3 {
-                            s.a[c] += f.a[c];
-                        }
-                        s.phi += f.phi;
                     }
                 }
                 out

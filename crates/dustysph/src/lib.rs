@@ -25,6 +25,7 @@ pub mod gravity;
 pub mod hydro;
 pub mod io;
 pub mod kernel;
+pub mod lanes;
 pub mod particles;
 pub mod riemann;
 pub mod setups;

@@ -53,6 +53,9 @@ pub struct Particles {
     /// Velocity gradient `∂v_i/∂x_k` over the same phase [1/time]; computed only when the drag
     /// reconstruction needs it (empty otherwise).
     pub grad_v: Vec<[[f64; 3]; 3]>,
+    /// Gas density at each dust particle at its last density evaluation
+    /// (`dust.gas_density = "dust_site"`; empty otherwise and for the gas) [density].
+    pub rho_gas_site: Vec<f64>,
 }
 
 /// One particle's initial state, used by setups to build a [`Particles`] set.
@@ -112,6 +115,7 @@ impl Particles {
             let old = std::mem::take(v);
             *v = perm.par_iter().map(|&i| old[i as usize]).collect();
         }
+        let site = self.rho_gas_site.len() == self.id.len();
         apply(&mut self.id, perm);
         apply(&mut self.x, perm);
         apply(&mut self.v, perm);
@@ -132,6 +136,9 @@ impl Particles {
         apply(&mut self.soft, perm);
         if self.grad_v.len() == perm.len() {
             apply(&mut self.grad_v, perm);
+        }
+        if site {
+            apply(&mut self.rho_gas_site, perm);
         }
     }
 

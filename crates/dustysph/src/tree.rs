@@ -362,6 +362,30 @@ impl Tree {
         }
     }
 
+    /// The bounding box and largest h of the active particles of node `n` (all of its
+    /// particles when `active` is empty), or None if none is active. A block step's query
+    /// groups often hold a few active particles: walking for their box instead of the group's
+    /// finds the same neighbours of each, in the same order, among far fewer candidates.
+    pub fn active_extent(&self, n: usize, x: &[Vec3], h: &[f64], active: &[bool]) -> Option<(Vec3, Vec3, f64)> {
+        let node = &self.nodes[n];
+        if active.is_empty() {
+            return Some((node.lo, node.hi, node.h_max));
+        }
+        let (mut lo, mut hi, mut h_max, mut any) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0.0f64, false);
+        for i in node.start as usize..node.end as usize {
+            if !active[i] {
+                continue;
+            }
+            any = true;
+            for d in 0..3 {
+                lo[d] = lo[d].min(x[i][d]);
+                hi[d] = hi[d].max(x[i][d]);
+            }
+            h_max = h_max.max(h[i]);
+        }
+        any.then_some((lo, hi, h_max))
+    }
+
     /// Candidate neighbours of node `leaf` (a leaf or a group): every particle b (with its periodic
     /// image) whose distance to the leaf's bounding box is below `radius` (or, with
     /// [`Reach::Symmetric`], below `max(radius, support h_b)`).

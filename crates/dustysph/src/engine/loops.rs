@@ -9,6 +9,7 @@ use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragS
 use crate::gravity::SofteningTable;
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
+use crate::lanes::Neighbours;
 use crate::particles::Particles;
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
 use crate::vec3::Vec3;
@@ -83,12 +84,6 @@ fn split_by_groups<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
     out
 }
 
-/// True if any particle of the node `[start, end)` is active.
-#[inline]
-fn any_active(active: &[bool], start: u32, end: u32) -> bool {
-    active[start as usize..end as usize].iter().any(|&a| a)
-}
-
 /// Morton-sort `p` and build its tree.
 pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tree {
     let (order, keys) = morton_sort(&p.x);
@@ -121,17 +116,15 @@ pub(super) fn density_pass<K: Kernel>(
             .par_iter()
             .zip(chunks)
             .map_init(
-                || (Candidates::default(), CandidateSoa::default(), Vec::<Vec3>::new(), Vec::<f64>::new()),
-                |(cand, soa, pos, masses), (&group, chunk)| {
+                || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
+                |(cand, soa, nb), (&group, chunk)| {
                     let node = tree.nodes[group as usize];
-                    if !any_active(&p.active, node.start, node.end) {
-                        return None;
-                    }
+                    let (lo, hi, h_active) = tree.active_extent(group as usize, &p.x, &p.h, &p.active)?;
                     // headroom: h changes little per step, so one walk usually suffices
-                    let mut h_search = (H_SEARCH_MARGIN * node.h_max).min(h_limit);
+                    let mut h_search = (H_SEARCH_MARGIN * h_active).min(h_limit);
                     loop {
                         let r_search = K::SUPPORT * h_search;
-                        tree.candidates(group as usize, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
+                        tree.candidates_near_box(lo, hi, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
                         soa.load(cand, &p.h, &p.m);
                         let mut need: Option<(u64, f64)> = None;
                         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
@@ -141,13 +134,12 @@ pub(super) fn density_pass<K: Kernel>(
                             // this particle's neighbours within the search radius, gathered once
                             // for all Newton-Raphson iterations
                             let n = soa.select(p.x[a], r_search * r_search, 0.0);
-                            pos.clear();
-                            masses.clear();
+                            nb.clear();
                             for &j in &soa.selected[..n] {
-                                pos.push(cand.pos[j as usize]);
-                                masses.push(soa.m[j as usize]);
+                                nb.push(cand.pos[j as usize], soa.m[j as usize]);
                             }
-                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, pos, masses) {
+                            nb.pad();
+                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, nb) {
                                 Ok(r) => chunk[k] = r,
                                 // a boundary particle short of neighbours even at the limit
                                 // (a reservoir's far edge) keeps h at the limit: only live
@@ -155,7 +147,7 @@ pub(super) fn density_pass<K: Kernel>(
                                 Err(DensityError::NeedsLargerSearch(_))
                                     if (p.fixed[a] || cap_live) && h_search >= h_limit =>
                                 {
-                                    chunk[k] = density_at_h::<K>(p.x[a], h_limit, pos, masses);
+                                    chunk[k] = density_at_h::<K>(p.x[a], h_limit, nb);
                                     chunk[k].neighbours = CAPPED;
                                 }
                                 Err(DensityError::NeedsLargerSearch(h)) => {
@@ -230,11 +222,11 @@ pub(super) fn hydro_pass<K: Kernel>(
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
         |(cand, soa, nb), (&group, chunk)| {
             let node = tree.nodes[group as usize];
-            if !any_active(&p.active, node.start, node.end) {
+            let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
                 return;
-            }
+            };
             let reach = Reach::Symmetric { support: K::SUPPORT };
-            tree.candidates(group as usize, K::SUPPORT * node.h_max, reach, &p.x, &p.h, domain, cand);
+            tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &p.x, &p.h, domain, cand);
             soa.load(cand, &p.h, &p.m);
             // the group's candidates, gathered once into a contiguous buffer
             nb.clear();
@@ -317,20 +309,13 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
         |(cand, soa, nb), (&group, chunk)| {
             let node = tree.nodes[group as usize];
-            if !all && !any_active(&tp.active, node.start, node.end) {
+            let Some((lo, hi, h_active)) =
+                tree.active_extent(group as usize, &tp.x, &tp.h, if all { &[] } else { &tp.active })
+            else {
                 return;
-            }
+            };
             let reach = Reach::Symmetric { support: K::SUPPORT };
-            sources.tree.candidates_near_box(
-                node.lo,
-                node.hi,
-                K::SUPPORT * node.h_max,
-                reach,
-                &sp.x,
-                &sp.h,
-                domain,
-                cand,
-            );
+            sources.tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &sp.x, &sp.h, domain, cand);
             soa.load(cand, &sp.h, &sp.m);
             nb.clear();
             nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
@@ -364,10 +349,11 @@ pub(super) fn drag_pass<K: Kernel>(
     })
 }
 
-/// The gas density at every particle of `dust`, `Σ_j m_j W(r_aj, max(h_a, h_j))` over its
-/// drag partners in `gas` (`dust.gas_density = "dust_site"`), active or not.
-pub(super) fn gas_density_at<K: Kernel>(dust: &DragSide, gas: &DragSide, domain: &Domain) -> Vec<f64> {
-    over_drag_partners::<K, _>(dust, gas, true, domain, 0.0, |a, partners| {
+/// The gas density at the particles of `dust`, `Σ_j m_j W(r_aj, max(h_a, h_j))` over their
+/// drag partners in `gas` (`dust.gas_density = "dust_site"`): at every particle with `all`,
+/// else at the active ones (the others get 0).
+pub(super) fn gas_density_at<K: Kernel>(dust: &DragSide, gas: &DragSide, domain: &Domain, all: bool) -> Vec<f64> {
+    over_drag_partners::<K, _>(dust, gas, all, domain, 0.0, |a, partners| {
         partners
             .map(|(_, b)| {
                 let h = a.h.max(b.h);
@@ -424,11 +410,11 @@ pub(super) fn neighbour_bins<K: Kernel>(
             |(cand, nb), (&group, chunk)| {
                 let node = t_tree.nodes[group as usize];
                 let mut wake = Vec::new();
-                if !any_active(&t.active, node.start, node.end) {
+                let Some((lo, hi, h_active)) = t_tree.active_extent(group as usize, &t.x, &t.h, &t.active) else {
                     return wake;
-                }
+                };
                 let reach = Reach::Symmetric { support: K::SUPPORT };
-                s_tree.candidates_near_box(node.lo, node.hi, K::SUPPORT * node.h_max, reach, &s.x, &s.h, domain, cand);
+                s_tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &s.x, &s.h, domain, cand);
                 let support2 = K::SUPPORT * K::SUPPORT;
                 for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                     if !t.active[a] || t.fixed[a] {
@@ -462,7 +448,9 @@ pub(super) fn neighbour_bins<K: Kernel>(
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
 /// PHYSICS.md §6.1): `ζ_a = (∂h_a/∂ρ_a) Σ_b m_b ∂φ(r_ab, h_a)/∂h_a`, `∂h/∂ρ = -h/(3ρ)`, over the
-/// same phase's neighbours within the kernel support (∂φ/∂h vanishes beyond it).
+/// same phase's neighbours within the kernel support (∂φ/∂h vanishes beyond it). Only active
+/// particles are computed: the others keep the term of their last density evaluation (`p.soft`),
+/// as they keep its h, ρ and Ω.
 pub(super) fn softening_term_pass<K: Kernel>(
     p: &Particles,
     tree: &Tree,
@@ -470,12 +458,18 @@ pub(super) fn softening_term_pass<K: Kernel>(
     table: &SofteningTable,
     g: f64,
 ) -> Vec<f64> {
-    let mut out = vec![0.0; p.len()];
+    let mut out = if p.soft.len() == p.len() { p.soft.clone() } else { vec![0.0; p.len()] };
     let chunks = split_by_groups(&mut out, tree);
     tree.groups.par_iter().zip(chunks).for_each_init(Candidates::default, |cand, (&group, chunk)| {
         let node = tree.nodes[group as usize];
-        tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+        let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
+            return;
+        };
+        tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+            if !p.active[a] {
+                continue;
+            }
             let h_inv = 1.0 / p.h[a];
             let mut sum = 0.0;
             for (&b, xb) in cand.idx.iter().zip(&cand.pos) {

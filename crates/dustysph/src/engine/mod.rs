@@ -162,8 +162,6 @@ pub struct DustSpecies {
     pub particles: Particles,
     /// Smallest pair stopping time of each particle at the last force evaluation [time].
     pub t_s: Vec<f64>,
-    /// Gas density at each particle (`dust.gas_density = "dust_site"`; else empty) [density].
-    pub rho_gas_site: Vec<f64>,
     tree: Tree,
 }
 
@@ -429,7 +427,7 @@ impl Simulation {
                     next_id += particles.len() as u64;
                 }
                 let t_s = vec![f64::INFINITY; particles.len()];
-                DustSpecies { grain, particles, t_s, rho_gas_site: Vec::new(), tree: Tree::default() }
+                DustSpecies { grain, particles, t_s, tree: Tree::default() }
             })
             .collect();
         let mut sim = Simulation {
@@ -732,7 +730,7 @@ impl Simulation {
             .dust
             .iter()
             .enumerate()
-            .map(|(k, d)| side(&d.particles, &d.tree, &[], &d.rho_gas_site[..], k + 1))
+            .map(|(k, d)| side(&d.particles, &d.tree, &[], &d.particles.rho_gas_site[..], k + 1))
             .collect();
         (gas, dust)
     }
@@ -815,7 +813,8 @@ impl Simulation {
         Ok(())
     }
 
-    /// The gas density at every dust particle, for `dust.gas_density = "dust_site"`.
+    /// The gas density at the active dust particles, for `dust.gas_density = "dust_site"`;
+    /// the inactive ones keep theirs from their last density evaluation, as they keep h and ρ.
     fn update_gas_density_at_dust(&mut self) {
         if self.drag.gas_density != crate::drag::GasDensity::DustSite || !self.has_drag() {
             return;
@@ -825,11 +824,23 @@ impl Simulation {
         let sites: Vec<Vec<f64>> = crate::with_kernel!(self.cfg.sph.kernel, K => {
             self.dust
                 .iter()
-                .map(|d| loops::gas_density_at::<K>(&DragSide::new(&d.particles, &d.tree, &[], &[]), &gas, &domain))
+                .map(|d| {
+                    let all = d.particles.rho_gas_site.len() != d.particles.len();
+                    loops::gas_density_at::<K>(&DragSide::new(&d.particles, &d.tree, &[], &[]), &gas, &domain, all)
+                })
                 .collect()
         });
         for (d, s) in self.dust.iter_mut().zip(sites) {
-            d.rho_gas_site = s;
+            let p = &mut d.particles;
+            if p.rho_gas_site.len() != p.len() {
+                p.rho_gas_site = s;
+                continue;
+            }
+            for (i, rho) in s.into_iter().enumerate() {
+                if p.active[i] {
+                    p.rho_gas_site[i] = rho;
+                }
+            }
         }
     }
 
@@ -874,7 +885,7 @@ impl Simulation {
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for d in &self.dust {
-                let dust = DragSide::new(&d.particles, &d.tree, &[], &d.rho_gas_site);
+                let dust = DragSide::new(&d.particles, &d.tree, &[], &d.particles.rho_gas_site);
                 on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme));
                 on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
             }

@@ -75,6 +75,7 @@ fn get_particles(c: &Checkpoint, pre: &str) -> Result<Particles, String> {
         dt_want: f("dt_want")?,
         soft: f("soft")?,
         grad_v: grad.chunks_exact(9).map(|g| [[g[0], g[1], g[2]], [g[3], g[4], g[5]], [g[6], g[7], g[8]]]).collect(),
+        rho_gas_site: Vec::new(),
     };
     let n = p.id.len();
     let lens = [
@@ -162,7 +163,7 @@ impl Simulation {
         for (k, d) in self.dust.iter().enumerate() {
             put_particles(&mut c, &format!("dust{k}"), &d.particles);
             c.put_f64(&format!("dust{k}.t_s"), d.t_s.clone());
-            c.put_f64(&format!("dust{k}.rho_gas_site"), d.rho_gas_site.clone());
+            c.put_f64(&format!("dust{k}.rho_gas_site"), d.particles.rho_gas_site.clone());
         }
         let d = &self.domain;
         c.put_f64("domain.lo", d.lo.to_vec());
@@ -215,11 +216,19 @@ impl Simulation {
         }
         let mut dust = Vec::with_capacity(n_dust);
         for (k, grain) in grains.into_iter().enumerate() {
+            let mut particles = get_particles(c, &format!("dust{k}"))?;
+            particles.rho_gas_site = c.f64s(&format!("dust{k}.rho_gas_site"))?.to_vec();
+            if !particles.rho_gas_site.is_empty() && particles.rho_gas_site.len() != particles.len() {
+                return Err(format!(
+                    "dust{k}.rho_gas_site has {} entries for {} particles",
+                    particles.rho_gas_site.len(),
+                    particles.len()
+                ));
+            }
             dust.push(DustSpecies {
                 grain,
-                particles: get_particles(c, &format!("dust{k}"))?,
+                particles,
                 t_s: c.f64s(&format!("dust{k}.t_s"))?.to_vec(),
-                rho_gas_site: c.f64s(&format!("dust{k}.rho_gas_site"))?.to_vec(),
                 tree: Tree::default(),
             });
         }
