@@ -250,6 +250,115 @@ fn interaction_list(
     }
 }
 
+/// Fewest active targets in a query group for which the far nodes go through a
+/// [`LocalExpansion`]: building one costs about three multipole evaluations per node.
+pub const TAYLOR_MIN_TARGETS: usize = 4;
+
+/// A node enters the local expansion when the group's radius is below `TAYLOR_F θ r`.
+const TAYLOR_F: f64 = 0.35;
+
+/// The field of far nodes as a Taylor series about a query group's centre `x0` (cell–group
+/// interactions, as in Phantom after Dehnen 2000, and in FMM codes): each node's monopole to
+/// second order in `δ = x - x0` and its quadrupole to first order,
+/// `a_i(x0 + δ) = A_i + J_ij δ_j + ½ T_ijk δ_j δ_k`, `Φ = Φ0 - A·δ - ½ δ·J·δ`, with, at
+/// `d = x0 - x_c`, the monopole's
+/// `J_ij = -GM (δ_ij/r³ - 3 d_i d_j/r⁵)`,
+/// `T_ijk = 3GM [(δ_ij d_k + δ_ik d_j + δ_jk d_i)/r⁵ - 5 d_i d_j d_k/r⁷]`,
+/// and the quadrupole's `J_ij = G [Q_ij/r⁵ - 5((Qd)_i d_j + (Qd)_j d_i)/r⁷
+/// - (5/2)(dᵀQd) δ_ij/r⁷ + (35/2)(dᵀQd) d_i d_j/r⁹]`. Both remainders are third order in the
+/// node's size and the group's radius over r, as is the multipole's own truncation. A node is
+/// expanded only when the group's radius is below `θ r / 2`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LocalExpansion {
+    /// Expansion centre.
+    pub x0: Vec3,
+    /// Acceleration at `x0`.
+    pub a: Vec3,
+    /// Potential at `x0`.
+    pub phi: f64,
+    /// `J` as (xx, yy, zz, xy, xz, yz).
+    pub j: [f64; 6],
+    /// `T` as (xxx, xxy, xxz, xyy, xyz, xzz, yyy, yyz, yzz, zzz).
+    pub t: [f64; 10],
+}
+
+impl LocalExpansion {
+    /// An empty expansion about `x0`.
+    pub fn about(x0: Vec3) -> Self {
+        LocalExpansion { x0, ..Default::default() }
+    }
+
+    /// Add the field of a node (mass, quadrupole, centre of mass `com`), with G = `g`.
+    pub fn add(&mut self, g: f64, mass: f64, quad: &[f64; 6], com: Vec3) {
+        let d = [self.x0[0] - com[0], self.x0[1] - com[1], self.x0[2] - com[2]];
+        let f = multipole_field(g, mass, quad, d);
+        for c in 0..3 {
+            self.a[c] += f.a[c];
+        }
+        self.phi += f.phi;
+        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let r_inv = 1.0 / r2.sqrt();
+        let r_inv2 = r_inv * r_inv;
+        let gm3 = g * mass * r_inv * r_inv2;
+        let gm5 = 3.0 * gm3 * r_inv2;
+        let gm7 = 5.0 * gm5 * r_inv2;
+        let [x, y, z] = d;
+        self.j[0] += gm5 * x * x - gm3;
+        self.j[1] += gm5 * y * y - gm3;
+        self.j[2] += gm5 * z * z - gm3;
+        self.j[3] += gm5 * x * y;
+        self.j[4] += gm5 * x * z;
+        self.j[5] += gm5 * y * z;
+        // the quadrupole's gradient
+        let [qxx, qyy, qzz, qxy, qxz, qyz] = *quad;
+        let qd = [qxx * x + qxy * y + qxz * z, qxy * x + qyy * y + qyz * z, qxz * x + qyz * y + qzz * z];
+        let dqd = x * qd[0] + y * qd[1] + z * qd[2];
+        let r_inv5 = r_inv * r_inv2 * r_inv2;
+        let (c5, c7, c9) = (g * r_inv5, 5.0 * g * r_inv5 * r_inv2, 17.5 * g * dqd * r_inv5 * r_inv2 * r_inv2);
+        let diag = 2.5 * g * dqd * r_inv5 * r_inv2;
+        let jq = |qij: f64, i: usize, j: usize, delta: f64| {
+            c5 * qij - c7 * (qd[i] * d[j] + qd[j] * d[i]) - diag * delta + c9 * d[i] * d[j]
+        };
+        self.j[0] += jq(qxx, 0, 0, 1.0);
+        self.j[1] += jq(qyy, 1, 1, 1.0);
+        self.j[2] += jq(qzz, 2, 2, 1.0);
+        self.j[3] += jq(qxy, 0, 1, 0.0);
+        self.j[4] += jq(qxz, 0, 2, 0.0);
+        self.j[5] += jq(qyz, 1, 2, 0.0);
+        // T_ijk = gm5 (δ_ij d_k + δ_ik d_j + δ_jk d_i) - gm7 d_i d_j d_k
+        self.t[0] += 3.0 * gm5 * x - gm7 * x * x * x;
+        self.t[1] += gm5 * y - gm7 * x * x * y;
+        self.t[2] += gm5 * z - gm7 * x * x * z;
+        self.t[3] += gm5 * x - gm7 * x * y * y;
+        self.t[4] += -gm7 * x * y * z;
+        self.t[5] += gm5 * x - gm7 * x * z * z;
+        self.t[6] += 3.0 * gm5 * y - gm7 * y * y * y;
+        self.t[7] += gm5 * z - gm7 * y * y * z;
+        self.t[8] += gm5 * y - gm7 * y * z * z;
+        self.t[9] += 3.0 * gm5 * z - gm7 * z * z * z;
+    }
+
+    /// The field at `x`.
+    pub fn at(&self, x: Vec3) -> GravitySums {
+        let [dx, dy, dz] = [x[0] - self.x0[0], x[1] - self.x0[1], x[2] - self.x0[2]];
+        let (j, t) = (&self.j, &self.t);
+        let jd =
+            [j[0] * dx + j[3] * dy + j[4] * dz, j[3] * dx + j[1] * dy + j[5] * dz, j[4] * dx + j[5] * dy + j[2] * dz];
+        // ½ T_ijk δ_j δ_k for i = x, y, z
+        let (xx, yy, zz, xy, xz, yz) = (dx * dx, dy * dy, dz * dz, dx * dy, dx * dz, dy * dz);
+        let tdd = [
+            0.5 * (t[0] * xx + t[3] * yy + t[5] * zz) + t[1] * xy + t[2] * xz + t[4] * yz,
+            0.5 * (t[1] * xx + t[6] * yy + t[8] * zz) + t[3] * xy + t[4] * xz + t[7] * yz,
+            0.5 * (t[2] * xx + t[7] * yy + t[9] * zz) + t[4] * xy + t[5] * xz + t[8] * yz,
+        ];
+        let a = [self.a[0] + jd[0] + tdd[0], self.a[1] + jd[1] + tdd[1], self.a[2] + jd[2] + tdd[2]];
+        let phi = self.phi
+            - (self.a[0] * dx + self.a[1] * dy + self.a[2] * dz)
+            - 0.5 * (jd[0] * dx + jd[1] * dy + jd[2] * dz);
+        GravitySums { a, phi }
+    }
+}
+
 /// The accepted nodes of a query group's interaction list, struct-of-arrays (loaded once per
 /// group and padded with massless nodes far away, `crate::lanes`), so that the multipole sum
 /// of each target is one vectorised pass.
@@ -445,8 +554,8 @@ pub fn tree_gravity(
         .groups
         .par_iter()
         .map_init(
-            || (Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
-            |(nodes, ranges, stack, multipoles, direct), &gi| {
+            || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
+            |(nodes, near_nodes, ranges, stack, multipoles, direct), &gi| {
                 let g = &tgt_tree.nodes[gi as usize];
                 let (start, end) = (g.start as usize, g.end as usize);
                 let mut out = vec![GravitySums::default(); end - start];
@@ -454,9 +563,29 @@ pub fn tree_gravity(
                 let Some((lo, hi, h_max)) = tgt_tree.active_extent(gi as usize, tgt_x, tgt_h, tgt_active) else {
                     return out;
                 };
+                let n_targets = (start..end).filter(|&a| is_active(a)).count();
+                let x0 = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
+                let r_g2 = 0.25 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2));
                 for src in sources {
                     interaction_list(src, prm, lo, hi, h_max, nodes, ranges, stack);
-                    multipoles.load(src, nodes);
+                    // far nodes into the group's local expansion, the others per target
+                    let mut local = LocalExpansion::about(x0);
+                    near_nodes.clear();
+                    for &ni in nodes.iter() {
+                        let mo = &src.tree.nodes[ni as usize].moments;
+                        let far = n_targets >= TAYLOR_MIN_TARGETS
+                            && r_g2
+                                < TAYLOR_F * TAYLOR_F * prm.theta * prm.theta * {
+                                    let d = crate::vec3::sub(x0, mo.com);
+                                    crate::vec3::dot(d, d)
+                                };
+                        if far {
+                            local.add(prm.g, mo.mass, &mo.quad, mo.com);
+                        } else {
+                            near_nodes.push(ni);
+                        }
+                    }
+                    multipoles.load(src, near_nodes);
                     direct.load(src, ranges);
                     for (k, a) in (start..end).enumerate() {
                         if !is_active(a) {
@@ -464,7 +593,7 @@ pub fn tree_gravity(
                         }
                         let xa = tgt_x[a];
                         let s = &mut out[k];
-                        for f in [multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
+                        for f in [local.at(xa), multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
                             for c in 0..3 {
                                 s.a[c] += f.a[c];
                             }
@@ -499,4 +628,81 @@ pub fn direct_gravity(idx: &[usize], x: &[Vec3], m: &[f64], h: &[f64], prm: &Gra
             s
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Largest error of the local expansion about `x0` against the exact multipole field of
+    /// the node, over points at distance `delta` from `x0` (relative to |a| and |Φ|).
+    fn expansion_error(delta: f64) -> (f64, f64) {
+        let (mass, quad, com) = (2.0, [0.3, -0.1, -0.2, 0.05, -0.04, 0.02], [0.1, -0.2, 0.3]);
+        let x0 = [6.0, 4.0, -5.0];
+        let mut local = LocalExpansion::about(x0);
+        local.add(1.5, mass, &quad, com);
+        let (mut ea, mut ep) = (0.0f64, 0.0f64);
+        for dir in [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.6, 0.48, -0.64], [-0.36, 0.8, 0.48]] {
+            let x = [x0[0] + delta * dir[0], x0[1] + delta * dir[1], x0[2] + delta * dir[2]];
+            let exact = multipole_field(1.5, mass, &quad, [x[0] - com[0], x[1] - com[1], x[2] - com[2]]);
+            let got = local.at(x);
+            let da = crate::vec3::norm(crate::vec3::sub(got.a, exact.a)) / crate::vec3::norm(exact.a);
+            ea = ea.max(da);
+            ep = ep.max((got.phi - exact.phi).abs() / exact.phi.abs());
+        }
+        (ea, ep)
+    }
+
+    #[test]
+    fn local_expansion_is_exact_at_its_centre_and_converges_at_third_order() {
+        let (e0, p0) = expansion_error(0.0);
+        assert!(e0 < 1e-14 && p0 < 1e-14, "{e0} {p0}");
+        // the monopole is expanded to second order: the remainder falls as δ³ (a missing or
+        // wrong second-order term would leave δ², a wrong first-order one δ); the quadrupole,
+        // taken at x0 only, leaves a δ term of relative size |Q|/(M r²) ~ 1e-3, so compare
+        // with the quadrupole-free part small
+        let (e1, _) = expansion_error(1.0);
+        let (e2, _) = expansion_error(0.5);
+        assert!(e1 < 0.02, "error at r_g/r = 0.1: {e1}");
+        assert!(e1 / e2 > 3.0, "error ratio {}: not converging", e1 / e2);
+    }
+
+    #[test]
+    fn local_expansion_of_a_quadrupole_converges_at_second_order() {
+        // a massless node: only the quadrupole, expanded to first order (remainder δ²: ratio 4;
+        // without its gradient the remainder would be δ, ratio 2)
+        let (quad, x0) = ([0.3, -0.1, -0.2, 0.05, -0.04, 0.02], [6.0, 4.0, -5.0]);
+        let mut local = LocalExpansion::about(x0);
+        local.add(1.0, 0.0, &quad, [0.0; 3]);
+        let err = |delta: f64| {
+            let x = [x0[0] + 0.6 * delta, x0[1] + 0.48 * delta, x0[2] - 0.64 * delta];
+            let exact = multipole_field(1.0, 0.0, &quad, x);
+            crate::vec3::norm(crate::vec3::sub(local.at(x).a, exact.a)) / crate::vec3::norm(exact.a)
+        };
+        let ratio = err(0.4) / err(0.2);
+        assert!(ratio > 3.5 && ratio < 4.5, "quadrupole remainder ratio {ratio}");
+    }
+
+    #[test]
+    fn local_expansion_of_a_point_mass_converges_at_third_order() {
+        let x0 = [3.0, -4.0, 12.0]; // r = 13
+        let mut local = LocalExpansion::about(x0);
+        local.add(1.0, 1.0, &[0.0; 6], [0.0; 3]);
+        let err = |delta: f64| {
+            let x = [x0[0] + 0.6 * delta, x0[1] + 0.48 * delta, x0[2] - 0.64 * delta];
+            let exact = multipole_field(1.0, 1.0, &[0.0; 6], x);
+            let got = local.at(x);
+            let ea = crate::vec3::norm(crate::vec3::sub(got.a, exact.a)) / crate::vec3::norm(exact.a);
+            let ep = (got.phi - exact.phi).abs() / exact.phi.abs();
+            (ea, ep)
+        };
+        let (a1, p1) = err(2.0);
+        let (a2, p2) = err(1.0);
+        // acceleration to second order (remainder δ³: ratio 8), potential to second order
+        // (remainder δ³ as well)
+        assert!(a1 / a2 > 7.0 && a1 / a2 < 9.0, "acceleration ratio {}", a1 / a2);
+        assert!(p1 / p2 > 7.0 && p1 / p2 < 9.0, "potential ratio {}", p1 / p2);
+        // and its size: the δ³ term of 1/|r - δ|² is at most 4 (δ/r)³
+        assert!(a1 < 4.0 * (2.0f64 / 13.0).powi(3), "{a1}");
+    }
 }

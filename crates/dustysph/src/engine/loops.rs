@@ -198,24 +198,14 @@ pub(super) fn hydro_pass<K: Kernel>(
     pressure: &[f64],
     sound_speed: &[f64],
 ) -> Vec<HydroSums> {
-    let views: Vec<HydroView> = (0..p.len())
-        .into_par_iter()
-        .map(|i| {
-            let mut v = HydroView::new(
-                p.x[i],
-                p.v[i],
-                p.m[i],
-                p.h[i],
-                p.rho[i],
-                p.omega[i],
-                pressure[i],
-                sound_speed[i],
-                p.u[i],
-            );
-            v.soft_term = p.soft[i];
-            v
-        })
-        .collect();
+    // built per candidate, not for every particle: a block step's few active particles see a
+    // small part of the set
+    let view = |i: usize| {
+        let mut v =
+            HydroView::new(p.x[i], p.v[i], p.m[i], p.h[i], p.rho[i], p.omega[i], pressure[i], sound_speed[i], p.u[i]);
+        v.soft_term = p.soft[i];
+        v
+    };
     let mut out = vec![HydroSums::default(); p.len()];
     let chunks = split_by_groups(&mut out, tree);
     tree.groups.par_iter().zip(chunks).for_each_init(
@@ -230,7 +220,7 @@ pub(super) fn hydro_pass<K: Kernel>(
             soa.load(cand, &p.h, &p.m);
             // the group's candidates, gathered once into a contiguous buffer
             nb.clear();
-            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| HydroView { x, ..views[b as usize] }));
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| HydroView { x, ..view(b as usize) }));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 if !p.active[a] {
@@ -239,7 +229,7 @@ pub(super) fn hydro_pass<K: Kernel>(
                 // this particle's interacting neighbours: r < R max(h_a, h_b)
                 let n = soa.select(p.x[a], support2 * p.h[a] * p.h[a], support2);
                 let neighbours = soa.selected[..n].iter().map(|&j| &nb[j as usize]);
-                chunk[k] = force_sums::<K>(&views[a], neighbours, prm);
+                chunk[k] = force_sums::<K>(&view(a), neighbours, prm);
             }
         },
     );
@@ -302,7 +292,6 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
     if sp.is_empty() {
         return out;
     }
-    let source_views: Vec<DragView> = (0..sp.len()).into_par_iter().map(|j| sources.view(j)).collect();
     let chunks = split_by_groups(&mut out, targets.tree);
     let tree = targets.tree;
     tree.groups.par_iter().zip(chunks).for_each_init(
@@ -318,7 +307,7 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
             sources.tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &sp.x, &sp.h, domain, cand);
             soa.load(cand, &sp.h, &sp.m);
             nb.clear();
-            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..source_views[b as usize] }));
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..sources.view(b as usize) }));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 if !all && !tp.active[a] {
