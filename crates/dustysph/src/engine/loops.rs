@@ -395,8 +395,8 @@ pub(super) fn neighbour_bins<K: Kernel>(
         .par_iter()
         .zip(chunks)
         .map_init(
-            || (Candidates::default(), Vec::<u32>::new()),
-            |(cand, nb), (&group, chunk)| {
+            || (Candidates::default(), CandidateSoa::default()),
+            |(cand, soa), (&group, chunk)| {
                 let node = t_tree.nodes[group as usize];
                 let mut wake = Vec::new();
                 let Some((lo, hi, h_active)) = t_tree.active_extent(group as usize, &t.x, &t.h, &t.active) else {
@@ -404,25 +404,20 @@ pub(super) fn neighbour_bins<K: Kernel>(
                 };
                 let reach = Reach::Symmetric { support: K::SUPPORT };
                 s_tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &s.x, &s.h, domain, cand);
+                soa.load(cand, &s.h, &s.m);
                 let support2 = K::SUPPORT * K::SUPPORT;
                 for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                     if !t.active[a] || t.fixed[a] {
                         continue;
                     }
-                    nb.clear();
-                    let mut mx = 0u8;
-                    for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                        let dx = [t.x[a][0] - xb[0], t.x[a][1] - xb[1], t.x[a][2] - xb[2]];
-                        let h = t.h[a].max(s.h[b as usize]);
-                        if dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2] < support2 * h * h {
-                            mx = mx.max(s.bin[b as usize]);
-                            nb.push(b);
-                        }
-                    }
+                    // neighbours closer than R max(h_a, h_b)
+                    let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
+                    let nb = &soa.selected[..n];
+                    let mx = nb.iter().map(|&j| s.bin[cand.idx[j as usize] as usize]).max().unwrap_or(0);
                     let bin_a = t.bin[a].max(mx.saturating_sub(offset));
                     chunk[k] = bin_a;
-                    for &b in nb.iter() {
-                        let b = b as usize;
+                    for &j in nb {
+                        let b = cand.idx[j as usize] as usize;
                         if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < bin_a {
                             wake.push((b as u32, bin_a - 1));
                         }
