@@ -7,6 +7,12 @@
 //!   the quintic kernel (`--kernel` to change it), for 200 yr (`--t-end`). The timed loop starts
 //!   after the setup (placement and relaxation, reported apart); steps land on multiples of
 //!   20 yr, and one snapshot (HDF5 and Phantom dump) is written at the end as the I/O phase.
+//! * `bench gravity`: the tree gravity alone on a Plummer sphere of `--n` particles (kernel
+//!   softening at the particles' SPH h, opening angle 0.5 or `--set gravity.opening_angle`):
+//!   tree build and one evaluation for every particle, `--steps` times, with the force error
+//!   against direct summation over 1000 of them.
+//! * `bench drag`: the dusty box (gas and dust lattices, `--n` particles in all) for `--steps`
+//!   steps: the drag loop next to the density and force loops.
 //! * `bench uniform` (or any setup): `--steps` steps of the tree, density and force loops.
 
 use crate::{engine_failure, resolve, Failure};
@@ -46,6 +52,8 @@ pub struct BenchArgs {
 pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     match args.target.as_deref() {
         Some("disc") => disc(args),
+        Some("gravity") => gravity(args),
+        Some("drag") => loops("dustybox", args),
         other => loops(other.unwrap_or("uniform"), args),
     }
 }
@@ -223,6 +231,11 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
         let nx = ((2.0 * args.n as f64).cbrt() / 2.0).round() as usize * 2;
         all.insert(0, format!("setup.nx={}", nx.max(4)));
     }
+    if target == "dustybox" {
+        // gas and dust on close-packed lattices in a 1 x 0.5 x 0.41 box: 0.289 nx^3 each
+        let nx = (args.n as f64 / (2.0 * 0.289)).cbrt().round() as usize;
+        all.insert(0, format!("setup.nx={}", nx.max(4)));
+    }
     if let Some(k) = &args.kernel {
         all.push(format!("sph.kernel=\"{k}\""));
     }
@@ -254,6 +267,73 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
     for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
         let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
         println!("{name:<10} {s:>14.6} {rate:>18}");
+    }
+    Ok(())
+}
+
+/// Tree gravity alone on a Plummer sphere: build + evaluation time and accuracy.
+fn gravity(args: &BenchArgs) -> Result<(), Failure> {
+    use dustysph::gravity::{direct_gravity, tree_gravity, GravityParams, Softening, Source};
+    use dustysph::tree::{morton_sort, Tree};
+    let mut keys = vec![format!("setup.n_gas={}", args.n.max(100))];
+    if let Some(k) = &args.kernel {
+        keys.push(format!("sph.kernel=\"{k}\""));
+    }
+    keys.extend(args.set.iter().cloned());
+    let cfg = resolve(Some("plummer"), &keys)?;
+    let theta = cfg.gravity.opening_angle;
+    // the particles with their SPH smoothing lengths (the engine's first density pass)
+    let sim = Simulation::new(cfg.clone(), setups::build(&cfg)?).map_err(engine_failure)?;
+    let p = &sim.particles;
+    let prm = GravityParams { g: 1.0, theta, softening: Softening::Kernel(cfg.softening_table()), fixed_h: None };
+    let steps = args.steps.max(1);
+    let (mut t_tree, mut t_walk) = (0.0, 0.0);
+    let (mut xs, mut ms, mut hs, mut a) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..steps {
+        let t0 = Instant::now();
+        let (order, sorted) = morton_sort(&p.x);
+        xs = order.iter().map(|&i| p.x[i as usize]).collect();
+        ms = order.iter().map(|&i| p.m[i as usize]).collect();
+        hs = order.iter().map(|&i| p.h[i as usize]).collect();
+        let tree = Tree::build_with_keys(&sorted, &xs, &hs, &ms, cfg.sph.bucket_size, cfg.sph.group_size);
+        let t1 = Instant::now();
+        let src = Source { tree: &tree, x: &xs, m: &ms, h: &hs };
+        a = tree_gravity(&tree, &xs, &hs, &[], &[src], &prm);
+        t_tree += (t1 - t0).as_secs_f64();
+        t_walk += t1.elapsed().as_secs_f64();
+    }
+    let sample: Vec<usize> = (0..xs.len()).step_by((xs.len() / 1000).max(1)).collect();
+    let direct = direct_gravity(&sample, &xs, &ms, &hs, &prm);
+    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let mut err: Vec<f64> = sample
+        .iter()
+        .zip(&direct)
+        .map(|(&i, d)| norm([a[i].a[0] - d.a[0], a[i].a[1] - d.a[1], a[i].a[2] - d.a[2]]) / norm(d.a))
+        .collect();
+    err.sort_by(f64::total_cmp);
+    let pick = |f: f64| err[((err.len() - 1) as f64 * f).round() as usize];
+    let (tb, tw, n) = (t_tree / steps as f64, t_walk / steps as f64, xs.len());
+    let threads = rayon::current_num_threads();
+    if args.json {
+        println!(
+            "{{\"problem\": \"gravity\", \"threads\": {threads}, \"n_particles\": {n}, \"opening_angle\": {theta}, \
+             \"tree_build_s\": {tb:.6}, \"wall_s\": {tw:.6}, \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \
+             \"median_error\": {:.3e}, \"p99_error\": {:.3e}, \"peak_rss_bytes\": {}}}",
+            n as f64 / tw,
+            pick(0.5),
+            pick(0.99),
+            peak_rss_bytes().unwrap_or(0)
+        );
+    } else {
+        println!("bench gravity: Plummer sphere, N = {n}, {threads} threads, opening angle {theta}, kernel softening");
+        println!("  tree build               {tb:>12.6} s");
+        println!("  gravity on every particle {tw:>11.6} s  ({:.4e} particles/s)", n as f64 / tw);
+        println!(
+            "  force error vs direct    median {:.2e}, 99th percentile {:.2e} ({} particles)",
+            pick(0.5),
+            pick(0.99),
+            sample.len()
+        );
     }
     Ok(())
 }

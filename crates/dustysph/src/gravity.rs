@@ -550,62 +550,66 @@ pub fn tree_gravity(
     sources: &[Source],
     prm: &GravityParams,
 ) -> Vec<GravitySums> {
-    let per_group: Vec<Vec<GravitySums>> = tgt_tree
-        .groups
-        .par_iter()
-        .map_init(
-            || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
-            |(nodes, near_nodes, ranges, stack, multipoles, direct), &gi| {
-                let g = &tgt_tree.nodes[gi as usize];
-                let (start, end) = (g.start as usize, g.end as usize);
-                let mut out = vec![GravitySums::default(); end - start];
-                let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
-                let Some((lo, hi, h_max)) = tgt_tree.active_extent(gi as usize, tgt_x, tgt_h, tgt_active) else {
-                    return out;
-                };
-                let n_targets = (start..end).filter(|&a| is_active(a)).count();
-                let x0 = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
-                let r_g2 = 0.25 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2));
-                for src in sources {
-                    interaction_list(src, prm, lo, hi, h_max, nodes, ranges, stack);
-                    // far nodes into the group's local expansion, the others per target
-                    let mut local = LocalExpansion::about(x0);
-                    near_nodes.clear();
-                    for &ni in nodes.iter() {
-                        let mo = &src.tree.nodes[ni as usize].moments;
-                        let far = n_targets >= TAYLOR_MIN_TARGETS
-                            && r_g2
-                                < TAYLOR_F * TAYLOR_F * prm.theta * prm.theta * {
-                                    let d = crate::vec3::sub(x0, mo.com);
-                                    crate::vec3::dot(d, d)
-                                };
-                        if far {
-                            local.add(prm.g, mo.mass, &mo.quad, mo.com);
-                        } else {
-                            near_nodes.push(ni);
-                        }
-                    }
-                    multipoles.load(src, near_nodes);
-                    direct.load(src, ranges);
-                    for (k, a) in (start..end).enumerate() {
-                        if !is_active(a) {
-                            continue;
-                        }
-                        let xa = tgt_x[a];
-                        let s = &mut out[k];
-                        for f in [local.at(xa), multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
-                            for c in 0..3 {
-                                s.a[c] += f.a[c];
-                            }
-                            s.phi += f.phi;
-                        }
+    let mut result = vec![GravitySums::default(); tgt_x.len()];
+    // the output split into the groups' consecutive pieces
+    let mut chunks = Vec::with_capacity(tgt_tree.groups.len());
+    let mut rest = &mut result[..];
+    for &gi in &tgt_tree.groups {
+        let node = &tgt_tree.nodes[gi as usize];
+        let (head, tail) = rest.split_at_mut((node.end - node.start) as usize);
+        chunks.push(head);
+        rest = tail;
+    }
+    tgt_tree.groups.par_iter().zip(chunks).for_each_init(
+        || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
+        |(nodes, near_nodes, ranges, stack, multipoles, direct), (&gi, out)| {
+            let g = &tgt_tree.nodes[gi as usize];
+            let (start, end) = (g.start as usize, g.end as usize);
+            let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
+            let Some((lo, hi, h_max)) = tgt_tree.active_extent(gi as usize, tgt_x, tgt_h, tgt_active) else {
+                return;
+            };
+            let n_targets = (start..end).filter(|&a| is_active(a)).count();
+            let x0 = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
+            let r_g2 = 0.25 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2));
+            for src in sources {
+                interaction_list(src, prm, lo, hi, h_max, nodes, ranges, stack);
+                // far nodes into the group's local expansion, the others per target
+                let mut local = LocalExpansion::about(x0);
+                near_nodes.clear();
+                for &ni in nodes.iter() {
+                    let mo = &src.tree.nodes[ni as usize].moments;
+                    let far = n_targets >= TAYLOR_MIN_TARGETS
+                        && r_g2
+                            < TAYLOR_F * TAYLOR_F * prm.theta * prm.theta * {
+                                let d = crate::vec3::sub(x0, mo.com);
+                                crate::vec3::dot(d, d)
+                            };
+                    if far {
+                        local.add(prm.g, mo.mass, &mo.quad, mo.com);
+                    } else {
+                        near_nodes.push(ni);
                     }
                 }
-                out
-            },
-        )
-        .collect();
-    per_group.into_iter().flatten().collect()
+                multipoles.load(src, near_nodes);
+                direct.load(src, ranges);
+                for (k, a) in (start..end).enumerate() {
+                    if !is_active(a) {
+                        continue;
+                    }
+                    let xa = tgt_x[a];
+                    let s = &mut out[k];
+                    for f in [local.at(xa), multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
+                        for c in 0..3 {
+                            s.a[c] += f.a[c];
+                        }
+                        s.phi += f.phi;
+                    }
+                }
+            }
+        },
+    );
+    result
 }
 
 /// Reference O(N²) sum over `x, m, h` for the targets `idx`.

@@ -349,6 +349,15 @@ impl Tree {
         }
     }
 
+    /// Recompute every node's box, h_max and moments for moved particles, keeping the nodes'
+    /// particle ranges (no re-sort): the tree stays exact for every query (boxes are tight
+    /// boxes of their particles), only less compact as the particles drift from Morton order.
+    pub fn refit(&mut self, x: &[Vec3], h: &[f64], m: &[f64]) {
+        if !self.nodes.is_empty() {
+            self.compute_moments(x, h, m);
+        }
+    }
+
     /// Recompute every node's `h_max` from new smoothing lengths (children come after parents).
     pub fn refresh_h_max(&mut self, h: &[f64]) {
         for n in (0..self.nodes.len()).rev() {

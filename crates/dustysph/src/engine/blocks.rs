@@ -46,6 +46,12 @@ fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
     b.min(max_bins) as u8
 }
 
+/// Step ends refit rather than rebuild the trees for at most this many in a row.
+const MAX_REFITS: u32 = 64;
+
+/// A step end with at least 1/`REBUILD_ACTIVE_FRACTION` of the particles active rebuilds the trees.
+const REBUILD_ACTIVE_FRACTION: usize = 8;
+
 impl Simulation {
     /// Step length in ticks of bin `b`.
     fn ticks_of(&self, b: u8) -> u64 {
@@ -285,6 +291,20 @@ impl Simulation {
         }
     }
 
+    /// Sort and rebuild the trees at the end of a block, when many particles are active (the
+    /// sort pays for itself in their loops) or after `MAX_REFITS` step ends; otherwise refit
+    /// them to the drifted particles. Either way the trees are exact; the rule depends only on
+    /// the state, so results stay independent of the thread count, and a checkpoint (written
+    /// between blocks) always follows a build.
+    fn update_trees(&mut self, block_end: bool, n_active: usize) {
+        let n: usize = self.phases().map(|p| p.len()).sum();
+        if block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS {
+            self.rebuild_trees();
+        } else {
+            self.refit_trees();
+        }
+    }
+
     /// Advance every particle by one block of length `dt` with individual steps.
     pub(super) fn block_step(&mut self, dt: f64) -> Result<(), EngineError> {
         let ticks = 1u64 << self.cfg.timestep.max_bins;
@@ -304,13 +324,15 @@ impl Simulation {
             self.timings.substeps += t_drift.elapsed();
             tick = next;
             self.t = if tick == ticks { t_start + dt } else { t_start + tick as f64 * tau };
-            self.rebuild_trees();
+            let mut n_active = 0;
             for p in self.phases_mut() {
                 for i in 0..p.len() {
                     // boundary particles keep their densities current for their neighbours
                     p.active[i] = p.fixed[i] || p.step_ticks[i][1] == tick;
+                    n_active += usize::from(p.active[i]);
                 }
             }
+            self.update_trees(tick == ticks, n_active);
             self.check_finite()?;
             let saved = self.predict(tick, tau);
             self.evaluate(None)?;

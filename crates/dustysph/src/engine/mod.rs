@@ -120,6 +120,8 @@ pub struct LoopTimings {
     pub bins: Duration,
     /// Number of density evaluations timed.
     pub evaluations: u64,
+    /// Number of tree builds (sort and build; the other step ends refit).
+    pub tree_builds: u64,
 }
 
 /// Conserved and monitored totals (gas and dust together unless said otherwise).
@@ -249,6 +251,8 @@ pub struct Simulation {
     /// Self-gravity acceleration of every phase (gas first) at the last density evaluation.
     a_grav: Vec<Vec<Vec3>>,
     tree: Tree,
+    /// Step ends since the last tree build (block steps refit in between; 0 at every block end).
+    refits_since_build: u32,
 }
 
 /// `v += dt a` with the slow accelerations on every live particle.
@@ -463,6 +467,7 @@ impl Simulation {
             omega_max: 0.0,
             a_grav: Vec::new(),
             tree: Tree::default(),
+            refits_since_build: 0,
         };
         sim.gravity = sim.cfg.gravity_params();
         sim.softening_table = sim.cfg.softening_table();
@@ -776,6 +781,20 @@ impl Simulation {
             d.tree = loops::rebuild_tree(&mut d.particles, bucket, group);
         }
         self.timings.tree += t0.elapsed();
+        self.timings.tree_builds += 1;
+        self.refits_since_build = 0;
+    }
+
+    /// Refit every phase's tree to the drifted particles (no re-sort).
+    pub(super) fn refit_trees(&mut self) {
+        let t0 = Instant::now();
+        let p = &self.particles;
+        self.tree.refit(&p.x, &p.h, &p.m);
+        for d in &mut self.dust {
+            d.tree.refit(&d.particles.x, &d.particles.h, &d.particles.m);
+        }
+        self.timings.tree += t0.elapsed();
+        self.refits_since_build += 1;
     }
 
     /// Densities, self-gravity and forces of the active particles on the current trees.

@@ -300,6 +300,7 @@ impl Simulation {
             omega_max: c.f64("omega_max")?,
             a_grav,
             tree: Tree::default(),
+            refits_since_build: 0,
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         sim.rebuild_trees();
