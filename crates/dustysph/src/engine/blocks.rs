@@ -47,7 +47,7 @@ fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
 }
 
 /// Step ends refit rather than rebuild the trees for at most this many in a row.
-const MAX_REFITS: u32 = 64;
+const MAX_REFITS: u32 = 8;
 
 /// A step end with at least 1/`REBUILD_ACTIVE_FRACTION` of the particles active rebuilds the trees.
 const REBUILD_ACTIVE_FRACTION: usize = 8;
