@@ -13,7 +13,7 @@
 //! The stored ρ and Ω are the sums at the stored h, so they are mutually consistent.
 
 use crate::kernel::Kernel;
-use crate::lanes::{total, Neighbours, LANES};
+use crate::lanes::Neighbours;
 use crate::vec3::Vec3;
 
 /// Result of the h–ρ solve for one particle.
@@ -37,27 +37,29 @@ pub enum DensityError {
 }
 
 /// Density sum, its h-derivative and the neighbour count at smoothing length `h`, over the
-/// neighbours `nb` (padded; `crate::lanes`).
+/// neighbours `nb` (struct of arrays, padded with massless far points that add exactly 0).
+///
+/// One running sum in neighbour order, not `crate::lanes`' partial sums: the lanes' order
+/// changes ρ by round-off, and `tests/dustsettle.rs`'s one-orbit height of 1152 grains moves by
+/// about 0.01 H with it (0.621 / 0.612 / 0.606 H for 1 / 8 / 4 lanes), against a bound with
+/// 0.008 H to spare; the lanes would gain about 2% of the disc benchmark.
 #[inline]
 pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, nb: &Neighbours) -> (f64, f64, u32) {
     let h_inv = 1.0 / h;
     let r2_max = (K::SUPPORT * h) * (K::SUPPORT * h);
-    let (mut w_sum, mut dwdh_sum, mut n) = ([0.0; LANES], [0.0; LANES], [0u32; LANES]);
-    let chunks = nb.x.chunks_exact(LANES).zip(nb.y.chunks_exact(LANES)).zip(nb.z.chunks_exact(LANES));
+    let (mut w_sum, mut dwdh_sum, mut n) = (0.0, 0.0, 0u32);
     // branch-free: the kernels vanish outside their support
-    for (((x, y), z), m) in chunks.zip(nb.m.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            let dx = [xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]];
-            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-            let q = r2.sqrt() * h_inv;
-            let (f, df) = (K::f(q), K::df(q));
-            w_sum[l] += m[l] * f;
-            dwdh_sum[l] -= m[l] * (3.0 * f + q * df);
-            n[l] += u32::from(r2 < r2_max);
-        }
+    for (((&x, &y), &z), &mb) in nb.x.iter().zip(&nb.y).zip(&nb.z).zip(&nb.m) {
+        let dx = [xa[0] - x, xa[1] - y, xa[2] - z];
+        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+        let q = r2.sqrt() * h_inv;
+        let (f, df) = (K::f(q), K::df(q));
+        w_sum += mb * f;
+        dwdh_sum -= mb * (3.0 * f + q * df);
+        n += u32::from(r2 < r2_max);
     }
     let h3_inv = h_inv * h_inv * h_inv;
-    (K::C_NORM * h3_inv * total(&w_sum), K::C_NORM * h3_inv * h_inv * total(&dwdh_sum), n.iter().sum())
+    (K::C_NORM * h3_inv * w_sum, K::C_NORM * h3_inv * h_inv * dwdh_sum, n)
 }
 
 /// Density from the h–ρ relation `ρ(h) = m (h_fact/h)^3`.
