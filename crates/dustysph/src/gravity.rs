@@ -551,18 +551,22 @@ pub fn tree_gravity(
     prm: &GravityParams,
 ) -> Vec<GravitySums> {
     let mut result = vec![GravitySums::default(); tgt_x.len()];
-    // the output split into the groups' consecutive pieces
-    let mut chunks = Vec::with_capacity(tgt_tree.groups.len());
+    // the output split into the groups' consecutive pieces; only groups with an active target
+    // are shared out between the threads
+    let mut work = Vec::with_capacity(tgt_tree.groups.len());
     let mut rest = &mut result[..];
     for &gi in &tgt_tree.groups {
         let node = &tgt_tree.nodes[gi as usize];
         let (head, tail) = rest.split_at_mut((node.end - node.start) as usize);
-        chunks.push(head);
+        let (s, e) = (node.start as usize, node.end as usize);
+        if tgt_active.is_empty() || tgt_active[s..e].iter().any(|&a| a) {
+            work.push((gi, head));
+        }
         rest = tail;
     }
-    tgt_tree.groups.par_iter().zip(chunks).for_each_init(
+    work.into_par_iter().for_each_init(
         || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
-        |(nodes, near_nodes, ranges, stack, multipoles, direct), (&gi, out)| {
+        |(nodes, near_nodes, ranges, stack, multipoles, direct), (gi, out)| {
             let g = &tgt_tree.nodes[gi as usize];
             let (start, end) = (g.start as usize, g.end as usize);
             let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];

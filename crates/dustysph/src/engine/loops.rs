@@ -72,13 +72,18 @@ impl CandidateSoa {
     }
 }
 
-/// Split `s` into the consecutive pieces that the tree's query groups own.
-fn split_by_groups<'a, T>(mut s: &'a mut [T], tree: &Tree) -> Vec<&'a mut [T]> {
+/// Split `s` into the consecutive pieces that the tree's query groups own, and keep the groups
+/// with an active particle (every group when `active` is empty), each with its piece. The
+/// parallel loops then share out only the groups with work: late in a block step a few dozen
+/// of several hundred, which an even split over all groups would leave on one thread.
+fn active_groups<'a, T>(mut s: &'a mut [T], tree: &Tree, active: &[bool]) -> Vec<(u32, &'a mut [T])> {
     let mut out = Vec::with_capacity(tree.groups.len());
     for &l in &tree.groups {
         let node = &tree.nodes[l as usize];
         let (head, tail) = s.split_at_mut((node.end - node.start) as usize);
-        out.push(head);
+        if active.is_empty() || active[node.start as usize..node.end as usize].iter().any(|&a| a) {
+            out.push((l, head));
+        }
         s = tail;
     }
     out
@@ -110,14 +115,11 @@ pub(super) fn density_pass<K: Kernel>(
     {
         let p = &*p;
         let tree = &*tree;
-        let chunks = split_by_groups(&mut out, tree);
-        let failures: Vec<EngineError> = tree
-            .groups
-            .par_iter()
-            .zip(chunks)
+        let failures: Vec<EngineError> = active_groups(&mut out, tree, &p.active)
+            .into_par_iter()
             .map_init(
                 || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
-                |(cand, soa, nb), (&group, chunk)| {
+                |(cand, soa, nb), (group, chunk)| {
                     let node = tree.nodes[group as usize];
                     let (lo, hi, h_active) = tree.active_extent(group as usize, &p.x, &p.h, &p.active)?;
                     // headroom: h changes little per step, so one walk usually suffices
@@ -207,10 +209,9 @@ pub(super) fn hydro_pass<K: Kernel>(
         v
     };
     let mut out = vec![HydroSums::default(); p.len()];
-    let chunks = split_by_groups(&mut out, tree);
-    tree.groups.par_iter().zip(chunks).for_each_init(
+    active_groups(&mut out, tree, &p.active).into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
-        |(cand, soa, nb), (&group, chunk)| {
+        |(cand, soa, nb), (group, chunk)| {
             let node = tree.nodes[group as usize];
             let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
                 return;
@@ -292,11 +293,10 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
     if sp.is_empty() {
         return out;
     }
-    let chunks = split_by_groups(&mut out, targets.tree);
     let tree = targets.tree;
-    tree.groups.par_iter().zip(chunks).for_each_init(
+    active_groups(&mut out, tree, if all { &[] } else { &tp.active }).into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
-        |(cand, soa, nb), (&group, chunk)| {
+        |(cand, soa, nb), (group, chunk)| {
             let node = tree.nodes[group as usize];
             let Some((lo, hi, h_active)) =
                 tree.active_extent(group as usize, &tp.x, &tp.h, if all { &[] } else { &tp.active })
@@ -389,14 +389,11 @@ pub(super) fn neighbour_bins<K: Kernel>(
     if s.is_empty() {
         return (limited, Vec::new());
     }
-    let chunks = split_by_groups(&mut limited, t_tree);
-    let wakes: Vec<Vec<(u32, u8)>> = t_tree
-        .groups
-        .par_iter()
-        .zip(chunks)
+    let wakes: Vec<Vec<(u32, u8)>> = active_groups(&mut limited, t_tree, &t.active)
+        .into_par_iter()
         .map_init(
             || (Candidates::default(), CandidateSoa::default()),
-            |(cand, soa), (&group, chunk)| {
+            |(cand, soa), (group, chunk)| {
                 let node = t_tree.nodes[group as usize];
                 let mut wake = Vec::new();
                 let Some((lo, hi, h_active)) = t_tree.active_extent(group as usize, &t.x, &t.h, &t.active) else {
@@ -443,31 +440,33 @@ pub(super) fn softening_term_pass<K: Kernel>(
     g: f64,
 ) -> Vec<f64> {
     let mut out = if p.soft.len() == p.len() { p.soft.clone() } else { vec![0.0; p.len()] };
-    let chunks = split_by_groups(&mut out, tree);
-    tree.groups.par_iter().zip(chunks).for_each_init(Candidates::default, |cand, (&group, chunk)| {
-        let node = tree.nodes[group as usize];
-        let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
-            return;
-        };
-        tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
-        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-            if !p.active[a] {
-                continue;
-            }
-            let h_inv = 1.0 / p.h[a];
-            let mut sum = 0.0;
-            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
-                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
-                if r == 0.0 {
-                    continue; // no self energy (as in the potential)
+    active_groups(&mut out, tree, &p.active).into_par_iter().for_each_init(
+        Candidates::default,
+        |cand, (group, chunk)| {
+            let node = tree.nodes[group as usize];
+            let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
+                return;
+            };
+            tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                if !p.active[a] {
+                    continue;
                 }
-                sum += p.m[b as usize] * table.dphi_dh(r * h_inv);
+                let h_inv = 1.0 / p.h[a];
+                let mut sum = 0.0;
+                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                    let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                    if r == 0.0 {
+                        continue; // no self energy (as in the potential)
+                    }
+                    sum += p.m[b as usize] * table.dphi_dh(r * h_inv);
+                }
+                let zeta = -p.h[a] / (3.0 * p.rho[a]) * sum * h_inv * h_inv;
+                chunk[k] = 0.5 * g * zeta / p.omega[a];
             }
-            let zeta = -p.h[a] / (3.0 * p.rho[a]) * sum * h_inv * h_inv;
-            chunk[k] = 0.5 * g * zeta / p.omega[a];
-        }
-    });
+        },
+    );
     out
 }
 
@@ -476,8 +475,7 @@ pub(super) fn softening_term_pass<K: Kernel>(
 /// drag reconstruction.
 pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> Vec<[[f64; 3]; 3]> {
     let mut out = vec![[[0.0; 3]; 3]; p.len()];
-    let chunks = split_by_groups(&mut out, tree);
-    tree.groups.par_iter().zip(chunks).for_each_init(Candidates::default, |cand, (&group, chunk)| {
+    active_groups(&mut out, tree, &[]).into_par_iter().for_each_init(Candidates::default, |cand, (group, chunk)| {
         let node = tree.nodes[group as usize];
         tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
