@@ -98,9 +98,10 @@ impl Simulation {
     }
 
     /// Raise every active particle's bin to its neighbours' largest minus one, over its own
-    /// phase and, with drag, over its drag partners (a dust particle takes at least the bin of
-    /// its shortest gas partner: it has no pressure to set a step of its own, and its density
-    /// and drag must follow the gas); with `wake = Some((tick, τ))` also wake
+    /// phase and, with drag, over its drag partners in the other phase (Phantom's rule: at most
+    /// twice any neighbour's step; the explicit drag limit 0.9 t_s already binds both members of
+    /// a stiff pair, so dust need not take its gas partners' Courant steps, which cost a third
+    /// of the disc's first 20 yr of updates); with `wake = Some((tick, τ))` also wake
     /// the inactive neighbours more than one bin longer than it (Saitoh & Makino 2009): cut
     /// their step to end at the next tick of the required bin and reduce their opening kick to
     /// match. Returns whether an active particle's bin changed.
@@ -115,7 +116,7 @@ impl Simulation {
         if self.has_drag() {
             for k in 1..n_phases {
                 couplings.push((0, k, 1));
-                couplings.push((k, 0, 0));
+                couplings.push((k, 0, 1));
             }
         }
         let mut changed = false;
