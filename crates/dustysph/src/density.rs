@@ -42,7 +42,7 @@ pub enum DensityError {
 /// One running sum in neighbour order, not `crate::lanes`' partial sums: the lanes' order
 /// changes ρ by round-off, and `tests/dustsettle.rs`'s one-orbit height of 1152 grains moves by
 /// about 0.01 H with it (0.621 / 0.612 / 0.606 H for 1 / 8 / 4 lanes), against a bound with
-/// 0.008 H to spare; the lanes would gain about 2% of the disc benchmark.
+/// 0.008 H to spare; the lanes would gain about 4% of the disc benchmark.
 #[inline]
 pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, nb: &Neighbours) -> (f64, f64, u32) {
     let h_inv = 1.0 / h;

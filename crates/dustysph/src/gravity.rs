@@ -267,7 +267,7 @@ const TAYLOR_F: f64 = 0.35;
 /// and the quadrupole's `J_ij = G [Q_ij/r⁵ - 5((Qd)_i d_j + (Qd)_j d_i)/r⁷
 /// - (5/2)(dᵀQd) δ_ij/r⁷ + (35/2)(dᵀQd) d_i d_j/r⁹]`. Both remainders are third order in the
 /// node's size and the group's radius over r, as is the multipole's own truncation. A node is
-/// expanded only when the group's radius is below `θ r / 2`.
+/// expanded only when the group's radius is below `TAYLOR_F θ r`.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct LocalExpansion {
     /// Expansion centre.
@@ -551,28 +551,12 @@ pub fn tree_gravity(
     prm: &GravityParams,
 ) -> Vec<GravitySums> {
     let mut result = vec![GravitySums::default(); tgt_x.len()];
-    // the output split into the groups' consecutive pieces; only groups with an active target
-    // are shared out between the threads
-    let mut work = Vec::with_capacity(tgt_tree.groups.len());
-    let mut rest = &mut result[..];
-    for &gi in &tgt_tree.groups {
-        let node = &tgt_tree.nodes[gi as usize];
-        let (head, tail) = rest.split_at_mut((node.end - node.start) as usize);
-        let (s, e) = (node.start as usize, node.end as usize);
-        if tgt_active.is_empty() || tgt_active[s..e].iter().any(|&a| a) {
-            work.push((gi, head));
-        }
-        rest = tail;
-    }
-    work.into_par_iter().for_each_init(
+    tgt_tree.active_groups(&mut result, tgt_x, tgt_h, tgt_active).into_par_iter().for_each_init(
         || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
-        |(nodes, near_nodes, ranges, stack, multipoles, direct), (gi, out)| {
+        |(nodes, near_nodes, ranges, stack, multipoles, direct), (gi, (lo, hi, h_max), out)| {
             let g = &tgt_tree.nodes[gi as usize];
             let (start, end) = (g.start as usize, g.end as usize);
             let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
-            let Some((lo, hi, h_max)) = tgt_tree.active_extent(gi as usize, tgt_x, tgt_h, tgt_active) else {
-                return;
-            };
             let n_targets = (start..end).filter(|&a| is_active(a)).count();
             let x0 = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
             let r_g2 = 0.25 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2));

@@ -395,6 +395,30 @@ impl Tree {
         any.then_some((lo, hi, h_max))
     }
 
+    /// The query groups with an active particle (every group when `active` is empty), each with
+    /// its [`Tree::active_extent`] and its consecutive piece of `out` (one entry per particle in
+    /// tree order). Parallel loops share out only these: late in a block step a few dozen of
+    /// several hundred groups, which an even split over all groups would leave on one thread.
+    #[allow(clippy::type_complexity)]
+    pub fn active_groups<'a, T>(
+        &self,
+        mut out: &'a mut [T],
+        x: &[Vec3],
+        h: &[f64],
+        active: &[bool],
+    ) -> Vec<(u32, (Vec3, Vec3, f64), &'a mut [T])> {
+        let mut work = Vec::with_capacity(self.groups.len());
+        for &g in &self.groups {
+            let node = &self.nodes[g as usize];
+            let (head, tail) = out.split_at_mut((node.end - node.start) as usize);
+            if let Some(extent) = self.active_extent(g as usize, x, h, active) {
+                work.push((g, extent, head));
+            }
+            out = tail;
+        }
+        work
+    }
+
     /// Candidate neighbours of node `leaf` (a leaf or a group): every particle b (with its periodic
     /// image) whose distance to the leaf's bounding box is below `radius` (or, with
     /// [`Reach::Symmetric`], below `max(radius, support h_b)`).

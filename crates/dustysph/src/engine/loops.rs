@@ -72,23 +72,6 @@ impl CandidateSoa {
     }
 }
 
-/// Split `s` into the consecutive pieces that the tree's query groups own, and keep the groups
-/// with an active particle (every group when `active` is empty), each with its piece. The
-/// parallel loops then share out only the groups with work: late in a block step a few dozen
-/// of several hundred, which an even split over all groups would leave on one thread.
-fn active_groups<'a, T>(mut s: &'a mut [T], tree: &Tree, active: &[bool]) -> Vec<(u32, &'a mut [T])> {
-    let mut out = Vec::with_capacity(tree.groups.len());
-    for &l in &tree.groups {
-        let node = &tree.nodes[l as usize];
-        let (head, tail) = s.split_at_mut((node.end - node.start) as usize);
-        if active.is_empty() || active[node.start as usize..node.end as usize].iter().any(|&a| a) {
-            out.push((l, head));
-        }
-        s = tail;
-    }
-    out
-}
-
 /// Morton-sort `p` and build its tree.
 pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tree {
     let (order, keys) = morton_sort(&p.x);
@@ -115,13 +98,13 @@ pub(super) fn density_pass<K: Kernel>(
     {
         let p = &*p;
         let tree = &*tree;
-        let failures: Vec<EngineError> = active_groups(&mut out, tree, &p.active)
+        let failures: Vec<EngineError> = tree
+            .active_groups(&mut out, &p.x, &p.h, &p.active)
             .into_par_iter()
             .map_init(
                 || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
-                |(cand, soa, nb), (group, chunk)| {
+                |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
                     let node = tree.nodes[group as usize];
-                    let (lo, hi, h_active) = tree.active_extent(group as usize, &p.x, &p.h, &p.active)?;
                     // headroom: h changes little per step, so one walk usually suffices
                     let mut h_search = (H_SEARCH_MARGIN * h_active).min(h_limit);
                     loop {
@@ -209,13 +192,10 @@ pub(super) fn hydro_pass<K: Kernel>(
         v
     };
     let mut out = vec![HydroSums::default(); p.len()];
-    active_groups(&mut out, tree, &p.active).into_par_iter().for_each_init(
+    tree.active_groups(&mut out, &p.x, &p.h, &p.active).into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
-        |(cand, soa, nb), (group, chunk)| {
+        |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
-            let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
-                return;
-            };
             let reach = Reach::Symmetric { support: K::SUPPORT };
             tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &p.x, &p.h, domain, cand);
             soa.load(cand, &p.h, &p.m);
@@ -294,15 +274,10 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         return out;
     }
     let tree = targets.tree;
-    active_groups(&mut out, tree, if all { &[] } else { &tp.active }).into_par_iter().for_each_init(
+    tree.active_groups(&mut out, &tp.x, &tp.h, if all { &[] } else { &tp.active }).into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
-        |(cand, soa, nb), (group, chunk)| {
+        |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
-            let Some((lo, hi, h_active)) =
-                tree.active_extent(group as usize, &tp.x, &tp.h, if all { &[] } else { &tp.active })
-            else {
-                return;
-            };
             let reach = Reach::Symmetric { support: K::SUPPORT };
             sources.tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &sp.x, &sp.h, domain, cand);
             soa.load(cand, &sp.h, &sp.m);
@@ -389,16 +364,14 @@ pub(super) fn neighbour_bins<K: Kernel>(
     if s.is_empty() {
         return (limited, Vec::new());
     }
-    let wakes: Vec<Vec<(u32, u8)>> = active_groups(&mut limited, t_tree, &t.active)
+    let wakes: Vec<Vec<(u32, u8)>> = t_tree
+        .active_groups(&mut limited, &t.x, &t.h, &t.active)
         .into_par_iter()
         .map_init(
             || (Candidates::default(), CandidateSoa::default()),
-            |(cand, soa), (group, chunk)| {
+            |(cand, soa), (group, (lo, hi, h_active), chunk)| {
                 let node = t_tree.nodes[group as usize];
                 let mut wake = Vec::new();
-                let Some((lo, hi, h_active)) = t_tree.active_extent(group as usize, &t.x, &t.h, &t.active) else {
-                    return wake;
-                };
                 let reach = Reach::Symmetric { support: K::SUPPORT };
                 s_tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &s.x, &s.h, domain, cand);
                 soa.load(cand, &s.h, &s.m);
@@ -440,13 +413,10 @@ pub(super) fn softening_term_pass<K: Kernel>(
     g: f64,
 ) -> Vec<f64> {
     let mut out = if p.soft.len() == p.len() { p.soft.clone() } else { vec![0.0; p.len()] };
-    active_groups(&mut out, tree, &p.active).into_par_iter().for_each_init(
+    tree.active_groups(&mut out, &p.x, &p.h, &p.active).into_par_iter().for_each_init(
         Candidates::default,
-        |cand, (group, chunk)| {
+        |cand, (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
-            let Some((lo, hi, h_active)) = tree.active_extent(group as usize, &p.x, &p.h, &p.active) else {
-                return;
-            };
             tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 if !p.active[a] {
@@ -475,29 +445,32 @@ pub(super) fn softening_term_pass<K: Kernel>(
 /// drag reconstruction.
 pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> Vec<[[f64; 3]; 3]> {
     let mut out = vec![[[0.0; 3]; 3]; p.len()];
-    active_groups(&mut out, tree, &[]).into_par_iter().for_each_init(Candidates::default, |cand, (group, chunk)| {
-        let node = tree.nodes[group as usize];
-        tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
-        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-            let mut g = [[0.0; 3]; 3];
-            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
-                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
-                if r == 0.0 || r >= K::SUPPORT * p.h[a] {
-                    continue;
-                }
-                let f = K::grad(r, p.h[a]) / r; // ∇W = f dx
-                let b = b as usize;
-                for i in 0..3 {
-                    let dv = p.v[a][i] - p.v[b][i];
-                    for c in 0..3 {
-                        g[i][c] -= p.m[b] * dv * f * dx[c];
+    tree.active_groups(&mut out, &p.x, &p.h, &[]).into_par_iter().for_each_init(
+        Candidates::default,
+        |cand, (group, _, chunk)| {
+            let node = tree.nodes[group as usize];
+            tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                let mut g = [[0.0; 3]; 3];
+                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                    let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                    if r == 0.0 || r >= K::SUPPORT * p.h[a] {
+                        continue;
+                    }
+                    let f = K::grad(r, p.h[a]) / r; // ∇W = f dx
+                    let b = b as usize;
+                    for i in 0..3 {
+                        let dv = p.v[a][i] - p.v[b][i];
+                        for c in 0..3 {
+                            g[i][c] -= p.m[b] * dv * f * dx[c];
+                        }
                     }
                 }
+                let norm = 1.0 / (p.omega[a] * p.rho[a]);
+                chunk[k] = g.map(|row| row.map(|x| x * norm));
             }
-            let norm = 1.0 / (p.omega[a] * p.rho[a]);
-            chunk[k] = g.map(|row| row.map(|x| x * norm));
-        }
-    });
+        },
+    );
     out
 }

@@ -120,8 +120,6 @@ pub struct LoopTimings {
     pub bins: Duration,
     /// Number of density evaluations timed.
     pub evaluations: u64,
-    /// Number of tree builds (sort and build; the other step ends refit).
-    pub tree_builds: u64,
 }
 
 /// Conserved and monitored totals (gas and dust together unless said otherwise).
@@ -781,7 +779,6 @@ impl Simulation {
             d.tree = loops::rebuild_tree(&mut d.particles, bucket, group);
         }
         self.timings.tree += t0.elapsed();
-        self.timings.tree_builds += 1;
         self.refits_since_build = 0;
     }
 
