@@ -151,7 +151,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
         phases: phases(&sim.timings, io, wall),
     };
     if args.json {
-        println!("{}", report.json());
+        say!("{}", report.json());
     } else {
         report.print();
     }
@@ -200,18 +200,22 @@ impl Report {
     }
 
     fn print(&self) {
-        println!(
+        say!(
             "bench disc: {} particles, kernel {}, {} threads, {} yr (setup and relaxation {:.2} s, not timed)",
-            self.n_particles, self.kernel, self.threads, self.t_end_yr, self.setup_s
+            self.n_particles,
+            self.kernel,
+            self.threads,
+            self.t_end_yr,
+            self.setup_s
         );
-        println!("  wall time               {:>12.3} s", self.wall_s);
-        println!("  particle updates        {:>12}", self.updates);
-        println!("  updates per second      {:>12.0}", self.rate());
-        println!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
-        println!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
-        println!("  time per phase:");
+        say!("  wall time               {:>12.3} s", self.wall_s);
+        say!("  particle updates        {:>12}", self.updates);
+        say!("  updates per second      {:>12.0}", self.rate());
+        say!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
+        say!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
+        say!("  time per phase:");
         for (name, s) in &self.phases {
-            println!("    {name:<42} {s:>9.3} s {:>6.1}%", 100.0 * s / self.wall_s.max(1e-12));
+            say!("    {name:<42} {s:>9.3} s {:>6.1}%", 100.0 * s / self.wall_s.max(1e-12));
         }
     }
 }
@@ -256,17 +260,17 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
     let (tree, dens, force, drag) = (per(t.tree), per(t.density), per(t.force), per(t.drag));
     let n_all = sim.active();
     let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
-    println!(
+    say!(
         "bench {target}: N = {n} gas + {} dust, {} threads, kernel {}, ~{neighbours:.0} neighbours, {steps} steps, {} force re-evaluations",
         n_all - n,
         rayon::current_num_threads(),
         sim.cfg.sph.kernel.name(),
         sim.reevaluations
     );
-    println!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
+    say!("{:<10} {:>14} {:>18}", "loop", "s/step", "updates/s");
     for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
         let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
-        println!("{name:<10} {s:>14.6} {rate:>18}");
+        say!("{name:<10} {s:>14.6} {rate:>18}");
     }
     Ok(())
 }
@@ -315,7 +319,7 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
     let (tb, tw, n) = (t_tree / steps as f64, t_walk / steps as f64, xs.len());
     let threads = rayon::current_num_threads();
     if args.json {
-        println!(
+        say!(
             "{{\"problem\": \"gravity\", \"threads\": {threads}, \"n_particles\": {n}, \"opening_angle\": {theta}, \
              \"tree_build_s\": {tb:.6}, \"wall_s\": {tw:.6}, \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \
              \"median_error\": {:.3e}, \"p99_error\": {:.3e}, \"peak_rss_bytes\": {}}}",
@@ -325,10 +329,10 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
             peak_rss_bytes().unwrap_or(0)
         );
     } else {
-        println!("bench gravity: Plummer sphere, N = {n}, {threads} threads, opening angle {theta}, kernel softening");
-        println!("  tree build               {tb:>12.6} s");
-        println!("  gravity on every particle {tw:>11.6} s  ({:.4e} particles/s)", n as f64 / tw);
-        println!(
+        say!("bench gravity: Plummer sphere, N = {n}, {threads} threads, opening angle {theta}, kernel softening");
+        say!("  tree build               {tb:>12.6} s");
+        say!("  gravity on every particle {tw:>11.6} s  ({:.4e} particles/s)", n as f64 / tw);
+        say!(
             "  force error vs direct    median {:.2e}, 99th percentile {:.2e} ({} particles)",
             pick(0.5),
             pick(0.99),

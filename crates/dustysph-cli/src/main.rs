@@ -11,6 +11,16 @@ use std::sync::atomic::{AtomicBool, AtomicUsize};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// `println!` on rank 0 only: in an MPI run every rank runs the same program on the same
+/// state, and one copy of each line is enough.
+macro_rules! say {
+    ($($t:tt)*) => {
+        if dustysph::comm::world().is_root() {
+            println!($($t)*);
+        }
+    };
+}
+
 mod bench;
 mod figures;
 mod study;
@@ -127,8 +137,12 @@ pub(crate) fn bad_input(message: String) -> Failure {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // MPI, when built in, for the whole program (finalised when this guard drops)
+    #[cfg(feature = "mpi")]
+    let _mpi = dustysph::comm::mpi_world::start();
     let result = match cli.command {
         Command::Run { target, out, set, threads, quiet, restart, from } => {
+            let quiet = quiet || !dustysph::comm::world().is_root();
             set_threads(threads).and_then(|_| match (restart, from) {
                 (Some(dir), _) => restart_run(&dir, &set, quiet),
                 (None, Some(dump)) => run_from_dump(target.as_deref(), &dump, &out, &set, quiet),
@@ -137,7 +151,7 @@ fn main() -> ExitCode {
         }
         Command::Setups => {
             for e in &setups::REGISTRY {
-                println!("{:<10} {}", e.key, e.summary);
+                say!("{:<10} {}", e.key, e.summary);
             }
             Ok(())
         }
@@ -159,8 +173,22 @@ fn main() -> ExitCode {
     }
 }
 
+/// The default threads per process: all cores, shared among the ranks of an MPI run that
+/// share this node.
+fn default_threads() -> Option<usize> {
+    #[cfg(feature = "mpi")]
+    {
+        let ranks = dustysph::comm::mpi_world::ranks_on_this_node().unwrap_or(dustysph::comm::world().size());
+        if ranks > 1 {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            return Some((cores / ranks).max(1));
+        }
+    }
+    None
+}
+
 fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
-    if let Some(n) = threads {
+    if let Some(n) = threads.or_else(default_threads) {
         if n == 0 {
             return Err(bad_input("--threads = 0: must be at least 1".into()));
         }
@@ -235,7 +263,7 @@ fn plot(kind: PlotKind, path: &Path, out: Option<&Path>, format: &str) -> Result
 fn run_from_dump(target: Option<&str>, dump: &Path, out: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
     let mut cfg = resolve(target, sets)?;
     let from = dustysph::io::phantom_sim::read_initial_conditions(dump, &mut cfg).map_err(bad_input)?;
-    println!("from {}: {}", dump.display(), from.taken.join("; "));
+    say!("from {}: {}", dump.display(), from.taken.join("; "));
     if from.time >= cfg.run.t_end {
         return Err(bad_input(format!(
             "run.t_end = {} is not after the dump's time {}: set a later run.t_end",
@@ -271,7 +299,7 @@ fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> 
         }
         sim.cfg.apply_table(&table)?;
     }
-    println!(
+    say!(
         "dustysph {}: restart of `{}` from {} at t = {}, step {}, t_end = {}, {} threads",
         env!("CARGO_PKG_VERSION"),
         sim.cfg.run.name,
@@ -285,7 +313,7 @@ fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> 
 }
 
 fn announce(cfg: &Config, n: usize, n_dust: usize, out: &Path) {
-    println!(
+    say!(
         "dustysph {}: run `{}` ({:?}), {n} gas + {n_dust} dust particles, t_end = {}, output in {}, {} threads",
         env!("CARGO_PKG_VERSION"),
         cfg.run.name,
@@ -318,12 +346,12 @@ pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulat
     announce(&cfg, n, n_dust, out);
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     if let Some((t, updates)) = sim.spun_down {
-        println!(
+        say!(
             "spun the gas spheroid down for t = {t} ({updates} particle updates), then added the dust; t = 0 from here"
         );
     }
     if let Some((before, after)) = sim.relaxation {
-        println!("relaxed the initial gas: median residual force {before:.3} -> {after:.3} (units of c_s^2/h)");
+        say!("relaxed the initial gas: median residual force {before:.3} -> {after:.3} (units of c_s^2/h)");
     }
     run_simulation(&mut sim, out, quiet, None)?;
     Ok(sim)
@@ -355,7 +383,7 @@ fn run_simulation(
                 b.set_message(line);
             }
             None if !quiet && last_log.elapsed() > Duration::from_secs(2) => {
-                println!("t = {line}");
+                say!("t = {line}");
                 last_log = Instant::now();
             }
             None => {}
@@ -367,7 +395,7 @@ fn run_simulation(
         b.finish_and_clear();
     }
     let summary = result.map_err(|e| Failure { message: e.to_string(), status: 1 })?;
-    println!(
+    say!(
         "done: {} steps ({} particle updates) in {:.2} s, {} snapshots, last {}",
         summary.steps,
         summary.updates,
@@ -392,7 +420,7 @@ fn run_simulation(
 }
 
 fn print_timings(sim: &Simulation, t: &dustysph::engine::LoopTimings) -> Result<(), Failure> {
-    println!(
+    say!(
         "time in: tree builds {:.2} s, density {:.2} s, self-gravity {:.2} s, hydro forces {:.2} s, drag {:.2} s, drifts and point-mass substeps {:.2} s, block-step bins {:.2} s; {} point-mass substeps, {} step ends",
         t.tree.as_secs_f64(),
         t.density.as_secs_f64(),

@@ -150,7 +150,7 @@ pub fn run(which: StudyKind, a: &StudyArgs) -> Result<(), Failure> {
     let mut t_end_years = 0.0;
     for (dir, list, cfg) in configs {
         let out = a.out.join(&dir);
-        println!("study grain-sizes: {} into {}", list.join(", "), out.display());
+        say!("study grain-sizes: {} into {}", list.join(", "), out.display());
         let model = DiscModel::from_config(&cfg);
         let ic = setups::build(&cfg)?;
         let starts: Vec<DustState> = ic.dust.iter().map(|p| dust_state(p, &model, p.m.iter().sum())).collect();

@@ -957,8 +957,8 @@ config_section! {
         checkpoint_every: Interval = Interval::Wall(1800.0), "wall-clock time or steps", Dim::NONE, Range::ANY;
         /// Checkpoints kept (the oldest is deleted once a newer one is complete).
         checkpoints_kept: usize = 2, "", Dim::NONE, Range::within(1.0, 1000.0);
-        /// Most particles per block of a Phantom dump (0: as many as keep every record under
-        /// Fortran's 2 GiB limit); smaller values write multi-block dumps as MPI runs do.
+        /// Most particles per block of a Phantom dump (0: one block per MPI rank, each under
+        /// Fortran's 2 GiB record limit); smaller values write multi-block dumps as MPI runs do.
         phantom_max_block: usize = 0, "particles", Dim::NONE, Range::ANY;
         /// Write /Header/Code = "SWIFT" so that yt's SWIFT frontend opens the HDF5 snapshots.
         swift_compat: bool = false, "", Dim::NONE, Range::ANY;

@@ -8,6 +8,12 @@
 //! the end. [`resume`] continues from the newest one that reads back whole; the continued run is
 //! bit for bit the uninterrupted one, because the checkpoint holds the whole state and the
 //! loop's choice of step depends only on that state.
+//!
+//! With several ranks (`crate::comm`) every rank runs this loop on the same replicated state;
+//! rank 0 alone writes files and prints, and the decisions that depend on a clock or a signal
+//! (stop, checkpoint due) are taken together: a signal on any rank stops all, rank 0's clock
+//! decides the rest. At every snapshot the ranks compare digests of their state, so that a
+//! divergence (which the design excludes) would stop the run rather than pass unnoticed.
 
 use crate::config::{Interval, OutputFormat};
 use crate::engine::{EngineError, Simulation};
@@ -47,6 +53,8 @@ pub enum RunError {
     },
     /// Writing output failed.
     Output(String),
+    /// The ranks of an MPI run no longer hold the same state.
+    Diverged(String),
 }
 
 impl std::fmt::Display for RunError {
@@ -57,6 +65,7 @@ impl std::fmt::Display for RunError {
             }
             RunError::Engine { error, snapshot: None } => write!(f, "{error}"),
             RunError::Output(e) => write!(f, "output failed: {e}"),
+            RunError::Diverged(e) => write!(f, "the MPI ranks diverged: {e}"),
         }
     }
 }
@@ -137,6 +146,9 @@ pub const OVERDAMPED_WARNING: f64 = 0.1;
 /// this resolution (h > c_s t_s for many gas particles; Laibe & Price 2012a); unless `quiet`,
 /// also print every species' fraction on standard output.
 pub fn report_resolution(sim: &Simulation, quiet: bool) {
+    if !sim.team.is_root() {
+        return;
+    }
     if sim.h_capped > 0 {
         eprintln!(
             "warning: t = {}: {} particles have fewer neighbours than the h-rho relation asks for within one periodic box \
@@ -167,19 +179,25 @@ pub fn report_resolution(sim: &Simulation, quiet: bool) {
 }
 
 /// Write snapshot number `index` of `sim` into `dir` in every format of `output.formats`; the
-/// HDF5 path if it is one of them, else the Phantom dump's.
+/// HDF5 path if it is one of them, else the Phantom dump's. Only rank 0 writes (the state is
+/// replicated); every rank gets the path.
 pub fn write_snapshot(sim: &Simulation, dir: &Path, index: usize) -> Result<PathBuf, RunError> {
     let name = &sim.cfg.run.name;
     let formats = &sim.cfg.output.formats;
+    let root = sim.team.is_root();
     let mut first = None;
     if formats.contains(&OutputFormat::Phantom) {
         let path = io::dump_path(dir, name, index);
-        io::phantom_sim::write(&path, sim, index).map_err(output_err)?;
+        if root {
+            io::phantom_sim::write(&path, sim, index).map_err(output_err)?;
+        }
         first = Some(path);
     }
     if formats.contains(&OutputFormat::Hdf5) {
         let path = io::snapshot_path(dir, name, index);
-        write_hdf5(&path, sim)?;
+        if root {
+            write_hdf5(&path, sim)?;
+        }
         first = Some(path);
     }
     first.ok_or_else(|| output_err("output.formats is empty: nothing to write"))
@@ -271,12 +289,14 @@ impl Checkpointer {
         let t0 = Instant::now();
         let cp = checkpoint_of(sim, snapshots);
         let path = checkpoint::checkpoint_path(dir, &sim.cfg.run.name, self.next_index);
-        cp.write(&path).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
         self.next_index += 1;
-        let all = checkpoint::list_of(dir, &sim.cfg.run.name);
-        let keep = sim.cfg.output.checkpoints_kept.max(1);
-        for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {
-            let _ = std::fs::remove_file(old);
+        if sim.team.is_root() {
+            cp.write(&path).map_err(|e| output_err(format!("{}: {e}", path.display())))?;
+            let all = checkpoint::list_of(dir, &sim.cfg.run.name);
+            let keep = sim.cfg.output.checkpoints_kept.max(1);
+            for (_, old) in all.iter().take(all.len().saturating_sub(keep)) {
+                let _ = std::fs::remove_file(old);
+            }
         }
         self.last = Instant::now();
         self.cost = self.cost.max(t0.elapsed().as_secs_f64());
@@ -286,9 +306,39 @@ impl Checkpointer {
     fn due(&self, sim: &Simulation) -> bool {
         match sim.cfg.output.checkpoint_every {
             Interval::Never => false,
-            Interval::Wall(s) => self.last.elapsed().as_secs_f64() >= s,
+            // rank 0's clock decides for all
+            Interval::Wall(s) => {
+                sim.team.from_root(&[f64::from(u8::from(self.last.elapsed().as_secs_f64() >= s))])[0] > 0.0
+            }
             Interval::Steps(k) => sim.step.is_multiple_of(k),
         }
+    }
+}
+
+/// The stop the ranks agree on: a signal raised on any rank (the largest number), else rank
+/// 0's wall-clock verdict (collective; the local values with one rank).
+fn agreed_stop(sim: &Simulation, signal: usize, wall: bool) -> (usize, bool) {
+    if sim.team.size() == 1 {
+        return (signal, wall);
+    }
+    let all = sim.team.all_gather(&[signal as f64, f64::from(u8::from(wall))]);
+    let signal = all.iter().map(|w| w[0] as usize).max().unwrap_or(0);
+    (signal, all[0][1] > 0.0)
+}
+
+/// Stop with an error unless every rank holds the same state (collective; nothing to check
+/// with one rank).
+fn check_ranks_agree(sim: &Simulation) -> Result<(), RunError> {
+    if sim.team.size() == 1 {
+        return Ok(());
+    }
+    let digests: Vec<u64> = sim.team.concat(&[sim.digest()]);
+    match digests.iter().position(|&d| d != digests[0]) {
+        None => Ok(()),
+        Some(r) => Err(RunError::Diverged(format!(
+            "at step {} (t = {}) rank {r}'s state differs from rank 0's (digests {:016x} and {:016x})",
+            sim.step, sim.t, digests[r], digests[0]
+        ))),
     }
 }
 
@@ -306,17 +356,26 @@ pub fn run_with(
     resume: Option<&Resume>,
     mut report: impl FnMut(&Progress),
 ) -> Result<RunSummary, RunError> {
-    std::fs::create_dir_all(dir).map_err(|e| output_err(format!("{}: {e}", dir.display())))?;
+    let root = sim.team.is_root();
+    if root {
+        std::fs::create_dir_all(dir).map_err(|e| output_err(format!("{}: {e}", dir.display())))?;
+    }
     let start = Instant::now();
     let mut summary = RunSummary::default();
     let name = sim.cfg.run.name.clone();
+    // every rank agrees on the numbering, then only rank 0 writes
     let ev_number = if resume.is_some() { io::next_ev_number(dir, &name) } else { 1 };
-    let mut ev = io::ev::EvFile::create(&io::ev_path(dir, &name, ev_number), sim.dust.len()).map_err(output_err)?;
-    let mut sink_ev = (0..sim.sinks.len())
+    let ev_number = sim.team.from_root(&[ev_number as f64])[0] as usize;
+    let mut ev = match root {
+        true => Some(io::ev::EvFile::create(&io::ev_path(dir, &name, ev_number), sim.dust.len()).map_err(output_err)?),
+        false => None,
+    };
+    let mut sink_ev = (0..if root { sim.sinks.len() } else { 0 })
         .map(|k| io::ev::SinkEvFile::create(&io::sink_ev_path(dir, &name, k + 1, ev_number)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(output_err)?;
-    let mut write_ev = |ev: &mut io::ev::EvFile, sim: &Simulation, dt: f64| {
+    let mut write_ev = |ev: &mut Option<io::ev::EvFile>, sim: &Simulation, dt: f64| {
+        let Some(ev) = ev else { return Ok(()) };
         let mean_c = sim.sound_speed.iter().sum::<f64>() / sim.sound_speed.len().max(1) as f64;
         ev.write_row(sim.t, dt, &sim.totals(), sim.active(), mean_c).map_err(output_err)?;
         for (k, f) in sink_ev.iter_mut().enumerate() {
@@ -349,13 +408,15 @@ pub fn run_with(
     let times: Vec<f64> = output_times(sim.cfg.run.dt_output, t_end).into_iter().filter(|&t| t > sim.t).collect();
     for t_out in times {
         while sim.t < t_out {
+            let signal = control.stop.as_ref().map_or(0, |s| s.load(Ordering::SeqCst));
+            let wall =
+                wall_limit.is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step + 2.0 * ckpt.cost >= w);
+            let (signal, wall) = agreed_stop(sim, signal, wall);
             let stop = if max_steps > 0 && summary.steps >= max_steps as u64 {
                 Some(Stop::MaxSteps)
-            } else if let Some(n) = control.stop.as_ref().map(|s| s.load(Ordering::SeqCst)).filter(|&n| n != 0) {
-                Some(Stop::Signal(n))
-            } else if wall_limit
-                .is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step + 2.0 * ckpt.cost >= w)
-            {
+            } else if signal != 0 {
+                Some(Stop::Signal(signal))
+            } else if wall {
                 Some(Stop::WallClock)
             } else {
                 None
@@ -387,6 +448,7 @@ pub fn run_with(
                 eta_seconds: wall * (t_end - sim.t) / sim.t.max(1e-300),
             });
             if landing {
+                check_ranks_agree(sim)?;
                 summary.snapshots.push(write_snapshot(sim, dir, snapshots)?);
                 snapshots += 1;
                 report_resolution(sim, control.quiet);

@@ -551,7 +551,23 @@ pub fn tree_gravity(
     prm: &GravityParams,
 ) -> Vec<GravitySums> {
     let mut result = vec![GravitySums::default(); tgt_x.len()];
-    tgt_tree.active_groups(&mut result, tgt_x, tgt_h, tgt_active).into_par_iter().for_each_init(
+    let groups = tgt_tree.active_groups(&mut result, tgt_x, tgt_h, tgt_active);
+    gravity_on_groups(tgt_tree, groups, tgt_x, tgt_h, tgt_active, sources, prm);
+    result
+}
+
+/// [`tree_gravity`] on the given query groups of `tgt_tree` only (a subset of
+/// `Tree::active_groups`, each with its piece of the output), writing into their pieces.
+pub fn gravity_on_groups(
+    tgt_tree: &Tree,
+    groups: Vec<(u32, (Vec3, Vec3, f64), &mut [GravitySums])>,
+    tgt_x: &[Vec3],
+    tgt_h: &[f64],
+    tgt_active: &[bool],
+    sources: &[Source],
+    prm: &GravityParams,
+) {
+    groups.into_par_iter().for_each_init(
         || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
         |(nodes, near_nodes, ranges, stack, multipoles, direct), (gi, (lo, hi, h_max), out)| {
             let g = &tgt_tree.nodes[gi as usize];
@@ -597,7 +613,6 @@ pub fn tree_gravity(
             }
         },
     );
-    result
 }
 
 /// Reference O(N²) sum over `x, m, h` for the targets `idx`.

@@ -14,6 +14,7 @@
 // physics loops index several arrays with one particle index; pair functions take the pair
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
+pub mod comm;
 pub mod config;
 pub mod density;
 pub mod domain;

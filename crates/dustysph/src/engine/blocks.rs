@@ -108,6 +108,7 @@ impl Simulation {
     fn apply_limiter(&mut self, wake: Option<(u64, f64)>) -> bool {
         let domain = self.domain;
         let kernel = self.cfg.sph.kernel;
+        let team = self.team.clone();
         let evolve_u = self.eos.evolves_u();
         let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
         let n_phases = 1 + self.dust.len();
@@ -123,8 +124,7 @@ impl Simulation {
         for (t, s, offset) in couplings {
             let (tp, tt) = (self.phase(t), self.phase_tree(t));
             let (sp, st) = (self.phase(s), self.phase_tree(s));
-            let (limited, wakes) =
-                crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, offset));
+            let (limited, wakes) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, offset, &team));
             let tp = self.phase_mut(t);
             changed |= limited != tp.bin;
             tp.bin = limited;

@@ -3,7 +3,7 @@
 
 use super::loops;
 use super::Simulation;
-use crate::gravity::{tree_gravity, GravitySums, Softening, Source};
+use crate::gravity::{gravity_on_groups, GravitySums, Softening, Source};
 use crate::vec3::Vec3;
 
 impl Simulation {
@@ -25,7 +25,7 @@ impl Simulation {
             Some(prm) if prm.fixed_h.is_none() => match &prm.softening {
                 Softening::Kernel(table) => {
                     crate::with_kernel!(self.cfg.sph.kernel, K => loops::softening_term_pass::<K>(
-                    &self.particles, &self.tree, &self.domain, table, prm.g))
+                    &self.particles, &self.tree, &self.domain, table, prm.g, &self.team))
                 }
                 Softening::Plummer(_) => Vec::new(),
             },
@@ -51,7 +51,14 @@ impl Simulation {
                 .iter()
                 .zip(&trees)
                 .zip(&eps)
-                .map(|((p, tree), h)| tree_gravity(tree, &p.x, h, &p.active, &sources, &prm))
+                .map(|((p, tree), h)| {
+                    // this rank's share of the targets, then everyone's
+                    let mut out = vec![GravitySums::default(); p.len()];
+                    let groups = self.team.share(tree.active_groups(&mut out, &p.x, h, &p.active), tree, &p.active);
+                    gravity_on_groups(tree, groups, &p.x, h, &p.active, &sources, &prm);
+                    self.team.complete(tree, &p.active, &mut out);
+                    out
+                })
                 .collect()
         };
         let mut out = Vec::with_capacity(sums.len());

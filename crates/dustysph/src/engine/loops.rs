@@ -3,6 +3,7 @@
 //! the physics of each pair lives in `density`, `hydro` and `drag`.
 
 use super::EngineError;
+use crate::comm::Team;
 use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
 use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragSums, DragView, Grain, PairState};
@@ -93,13 +94,14 @@ pub(super) fn density_pass<K: Kernel>(
     hfact: f64,
     tolh: f64,
     cap_live: bool,
+    team: &Team,
 ) -> Result<usize, EngineError> {
     let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; p.len()];
     {
         let p = &*p;
         let tree = &*tree;
-        let failures: Vec<EngineError> = tree
-            .active_groups(&mut out, &p.x, &p.h, &p.active)
+        let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
+        let failures: Vec<EngineError> = work
             .into_par_iter()
             .map_init(
                 || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
@@ -154,10 +156,11 @@ pub(super) fn density_pass<K: Kernel>(
             )
             .flatten()
             .collect();
-        if let Some(e) = failures.into_iter().next() {
+        if let Some(e) = first_failure(team, failures.into_iter().next()) {
             return Err(e);
         }
     }
+    team.complete(tree, &p.active, &mut out);
     let mut capped = 0;
     for (i, r) in out.iter().enumerate() {
         if p.active[i] {
@@ -172,6 +175,23 @@ pub(super) fn density_pass<K: Kernel>(
     Ok(capped)
 }
 
+/// The first rank's failure of a density loop, on every rank (collective).
+fn first_failure(team: &Team, mine: Option<EngineError>) -> Option<EngineError> {
+    if team.size() == 1 {
+        return mine;
+    }
+    let words = match mine {
+        Some(EngineError::SmoothingLength { id, h, h_limit }) => vec![f64::from_bits(id), h, h_limit],
+        Some(e) => unreachable!("the density loop fails only for want of neighbours: {e}"),
+        None => Vec::new(),
+    };
+    team.all_gather(&words).into_iter().find(|w| w.len() == 3).map(|w| EngineError::SmoothingLength {
+        id: w[0].to_bits(),
+        h: w[1],
+        h_limit: w[2],
+    })
+}
+
 /// Hydro force loop over the gas: acceleration, du/dt and signal speed of every particle.
 /// Only active particles (`p.active`) are computed; the others get zeros. `p.soft` carries the
 /// adaptive-softening correction of self-gravity.
@@ -182,6 +202,7 @@ pub(super) fn hydro_pass<K: Kernel>(
     prm: &HydroParams,
     pressure: &[f64],
     sound_speed: &[f64],
+    team: &Team,
 ) -> Vec<HydroSums> {
     // built per candidate, not for every particle: a block step's few active particles see a
     // small part of the set
@@ -192,7 +213,8 @@ pub(super) fn hydro_pass<K: Kernel>(
         v
     };
     let mut out = vec![HydroSums::default(); p.len()];
-    tree.active_groups(&mut out, &p.x, &p.h, &p.active).into_par_iter().for_each_init(
+    let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
+    work.into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
         |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
@@ -214,6 +236,7 @@ pub(super) fn hydro_pass<K: Kernel>(
             }
         },
     );
+    team.complete(tree, &p.active, &mut out);
     out
 }
 
@@ -259,12 +282,14 @@ impl<'a> DragSide<'a> {
 
 /// For every particle of `targets`, call `f(view, partners)` with its drag partners in
 /// `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given as
-/// (index in `sources`, view with the periodic image applied). Results in particle order.
+/// (index in `sources`, view with the periodic image applied). Results in particle order, of
+/// this rank's share of `targets` (the caller completes them, or passes a serial team).
 fn over_drag_partners<K: Kernel, T: Clone + Send>(
     targets: &DragSide,
     sources: &DragSide,
     all: bool,
     domain: &Domain,
+    team: &Team,
     empty: T,
     f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &DragView)>) -> T + Sync,
 ) -> Vec<T> {
@@ -274,7 +299,9 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         return out;
     }
     let tree = targets.tree;
-    tree.active_groups(&mut out, &tp.x, &tp.h, if all { &[] } else { &tp.active }).into_par_iter().for_each_init(
+    let active = if all { &[] } else { &tp.active[..] };
+    let work = team.share(tree.active_groups(&mut out, &tp.x, &tp.h, active), tree, active);
+    work.into_par_iter().for_each_init(
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
         |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
@@ -306,29 +333,41 @@ pub(super) fn drag_pass<K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
     scheme: DragScheme,
+    team: &Team,
 ) -> Vec<DragSums> {
     let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
-    over_drag_partners::<K, _>(targets, sources, false, domain, empty, |a, partners| {
+    let mut out = over_drag_partners::<K, _>(targets, sources, false, domain, team, empty, |a, partners| {
         drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
-    })
+    });
+    team.complete(targets.tree, &targets.particles.active, &mut out);
+    out
 }
 
 /// The gas density at the particles of `dust`, `Σ_j m_j W(r_aj, max(h_a, h_j))` over their
 /// drag partners in `gas` (`dust.gas_density = "dust_site"`): at every particle with `all`,
 /// else at the active ones (the others get 0).
-pub(super) fn gas_density_at<K: Kernel>(dust: &DragSide, gas: &DragSide, domain: &Domain, all: bool) -> Vec<f64> {
-    over_drag_partners::<K, _>(dust, gas, all, domain, 0.0, |a, partners| {
+pub(super) fn gas_density_at<K: Kernel>(
+    dust: &DragSide,
+    gas: &DragSide,
+    domain: &Domain,
+    all: bool,
+    team: &Team,
+) -> Vec<f64> {
+    let mut out = over_drag_partners::<K, _>(dust, gas, all, domain, team, 0.0, |a, partners| {
         partners
             .map(|(_, b)| {
                 let h = a.h.max(b.h);
                 b.m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, b.x)), h)
             })
             .sum()
-    })
+    });
+    team.complete(dust.tree, if all { &[] } else { &dust.particles.active }, &mut out);
+    out
 }
 
 /// The linear drag operator's pairs of every particle of `targets` with partners in `sources`
-/// (t_s from the sides' `v_ref`): the implicit solver's cached operator.
+/// (t_s from the sides' `v_ref`): the implicit solver's cached operator, built whole on every
+/// rank (pair lists are not exchanged).
 pub(super) fn drag_pair_lists<K: Kernel>(
     targets: &DragSide,
     sources: &DragSide,
@@ -337,7 +376,8 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
 ) -> (Vec<Vec<DragPair>>, Vec<Vec<PairState>>) {
-    over_drag_partners::<K, _>(targets, sources, false, domain, (Vec::new(), Vec::new()), |a, partners| {
+    let alone = Team::serial();
+    over_drag_partners::<K, _>(targets, sources, false, domain, &alone, (Vec::new(), Vec::new()), |a, partners| {
         let (mut pairs, mut state) = (Vec::new(), Vec::new());
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state);
         (pairs, state)
@@ -359,13 +399,14 @@ pub(super) fn neighbour_bins<K: Kernel>(
     s_tree: &Tree,
     domain: &Domain,
     offset: u8,
+    team: &Team,
 ) -> (Vec<u8>, Vec<(u32, u8)>) {
     let mut limited = t.bin.clone();
     if s.is_empty() {
         return (limited, Vec::new());
     }
-    let wakes: Vec<Vec<(u32, u8)>> = t_tree
-        .active_groups(&mut limited, &t.x, &t.h, &t.active)
+    let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, &t.active), t_tree, &t.active);
+    let wakes: Vec<Vec<(u32, u8)>> = work
         .into_par_iter()
         .map_init(
             || (Candidates::default(), CandidateSoa::default()),
@@ -397,7 +438,10 @@ pub(super) fn neighbour_bins<K: Kernel>(
             },
         )
         .collect();
-    (limited, wakes.into_iter().flatten().collect())
+    team.complete(t_tree, &t.active, &mut limited);
+    // every rank's wakes in rank order: the single-process order, as the shares are in tree order
+    let wakes: Vec<u64> = wakes.into_iter().flatten().map(|(b, bin)| (u64::from(b) << 8) | u64::from(bin)).collect();
+    (limited, team.concat(&wakes).into_iter().map(|w| ((w >> 8) as u32, w as u8)).collect())
 }
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
@@ -411,66 +455,70 @@ pub(super) fn softening_term_pass<K: Kernel>(
     domain: &Domain,
     table: &SofteningTable,
     g: f64,
+    team: &Team,
 ) -> Vec<f64> {
     let mut out = if p.soft.len() == p.len() { p.soft.clone() } else { vec![0.0; p.len()] };
-    tree.active_groups(&mut out, &p.x, &p.h, &p.active).into_par_iter().for_each_init(
-        Candidates::default,
-        |cand, (group, (lo, hi, h_active), chunk)| {
-            let node = tree.nodes[group as usize];
-            tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
-            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                if !p.active[a] {
-                    continue;
-                }
-                let h_inv = 1.0 / p.h[a];
-                let mut sum = 0.0;
-                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
-                    let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
-                    if r == 0.0 {
-                        continue; // no self energy (as in the potential)
-                    }
-                    sum += p.m[b as usize] * table.dphi_dh(r * h_inv);
-                }
-                let zeta = -p.h[a] / (3.0 * p.rho[a]) * sum * h_inv * h_inv;
-                chunk[k] = 0.5 * g * zeta / p.omega[a];
+    let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
+    work.into_par_iter().for_each_init(Candidates::default, |cand, (group, (lo, hi, h_active), chunk)| {
+        let node = tree.nodes[group as usize];
+        tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
+        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+            if !p.active[a] {
+                continue;
             }
-        },
-    );
+            let h_inv = 1.0 / p.h[a];
+            let mut sum = 0.0;
+            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                if r == 0.0 {
+                    continue; // no self energy (as in the potential)
+                }
+                sum += p.m[b as usize] * table.dphi_dh(r * h_inv);
+            }
+            let zeta = -p.h[a] / (3.0 * p.rho[a]) * sum * h_inv * h_inv;
+            chunk[k] = 0.5 * g * zeta / p.omega[a];
+        }
+    });
+    team.complete(tree, &p.active, &mut out);
     out
 }
 
 /// Velocity gradient of every particle over its own phase:
 /// `(∇v)_a = -(1/(Ω_a ρ_a)) Σ_b m_b (v_a - v_b) ⊗ ∇_a W_ab(h_a)` (Price 2012, eq. 79), for the
 /// drag reconstruction.
-pub(super) fn velocity_gradient_pass<K: Kernel>(p: &Particles, tree: &Tree, domain: &Domain) -> Vec<[[f64; 3]; 3]> {
+pub(super) fn velocity_gradient_pass<K: Kernel>(
+    p: &Particles,
+    tree: &Tree,
+    domain: &Domain,
+    team: &Team,
+) -> Vec<[[f64; 3]; 3]> {
     let mut out = vec![[[0.0; 3]; 3]; p.len()];
-    tree.active_groups(&mut out, &p.x, &p.h, &[]).into_par_iter().for_each_init(
-        Candidates::default,
-        |cand, (group, _, chunk)| {
-            let node = tree.nodes[group as usize];
-            tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
-            for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                let mut g = [[0.0; 3]; 3];
-                for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
-                    let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
-                    let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
-                    if r == 0.0 || r >= K::SUPPORT * p.h[a] {
-                        continue;
-                    }
-                    let f = K::grad(r, p.h[a]) / r; // ∇W = f dx
-                    let b = b as usize;
-                    for i in 0..3 {
-                        let dv = p.v[a][i] - p.v[b][i];
-                        for c in 0..3 {
-                            g[i][c] -= p.m[b] * dv * f * dx[c];
-                        }
+    let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &[]), tree, &[]);
+    work.into_par_iter().for_each_init(Candidates::default, |cand, (group, _, chunk)| {
+        let node = tree.nodes[group as usize];
+        tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
+        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+            let mut g = [[0.0; 3]; 3];
+            for (&b, xb) in cand.idx.iter().zip(&cand.pos) {
+                let dx = [p.x[a][0] - xb[0], p.x[a][1] - xb[1], p.x[a][2] - xb[2]];
+                let r = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]).sqrt();
+                if r == 0.0 || r >= K::SUPPORT * p.h[a] {
+                    continue;
+                }
+                let f = K::grad(r, p.h[a]) / r; // ∇W = f dx
+                let b = b as usize;
+                for i in 0..3 {
+                    let dv = p.v[a][i] - p.v[b][i];
+                    for c in 0..3 {
+                        g[i][c] -= p.m[b] * dv * f * dx[c];
                     }
                 }
-                let norm = 1.0 / (p.omega[a] * p.rho[a]);
-                chunk[k] = g.map(|row| row.map(|x| x * norm));
             }
-        },
-    );
+            let norm = 1.0 / (p.omega[a] * p.rho[a]);
+            chunk[k] = g.map(|row| row.map(|x| x * norm));
+        }
+    });
+    team.complete(tree, &[], &mut out);
     out
 }

@@ -37,6 +37,7 @@ mod relax;
 mod splitting;
 mod state;
 
+use crate::comm::Team;
 use crate::config::{AnalyticForm, Config, DragIntegration};
 use crate::domain::{Domain, FlowBoundary};
 use crate::drag::{DragLaw, DragParams, DragScheme, DragSums, Grain};
@@ -251,6 +252,8 @@ pub struct Simulation {
     tree: Tree,
     /// Step ends since the last tree build (block steps refit in between; 0 at every block end).
     refits_since_build: u32,
+    /// The ranks that share the loops (`crate::comm`): the installed one at construction.
+    pub team: Team,
 }
 
 /// `v += dt a` with the slow accelerations on every live particle.
@@ -466,6 +469,7 @@ impl Simulation {
             a_grav: Vec::new(),
             tree: Tree::default(),
             refits_since_build: 0,
+            team: crate::comm::world(),
         };
         sim.gravity = sim.cfg.gravity_params();
         sim.softening_table = sim.cfg.softening_table();
@@ -746,7 +750,7 @@ impl Simulation {
         let mut heat = vec![0.0; self.particles.len()];
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (d, dust) in self.dust.iter().zip(&dust_sides) {
-                for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag, scheme)) {
+                for (h, s) in heat.iter_mut().zip(loops::drag_pass::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag, scheme, &self.team)) {
                     *h += s.du_dt;
                 }
             }
@@ -801,17 +805,17 @@ impl Simulation {
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             let cap = domain.min_periodic_size().is_finite();
-            let mut capped = loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh, cap)?;
+            let mut capped = loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh, cap, &self.team)?;
             for d in &mut self.dust {
-                capped += loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh, cap)?;
+                capped += loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh, cap, &self.team)?;
             }
             self.h_capped = capped;
         });
         if self.cfg.dust.reconstruct && self.has_drag() {
             crate::with_kernel!(self.cfg.sph.kernel, K => {
-                self.particles.grad_v = loops::velocity_gradient_pass::<K>(&self.particles, &self.tree, &domain);
+                self.particles.grad_v = loops::velocity_gradient_pass::<K>(&self.particles, &self.tree, &domain, &self.team);
                 for d in &mut self.dust {
-                    d.particles.grad_v = loops::velocity_gradient_pass::<K>(&d.particles, &d.tree, &domain);
+                    d.particles.grad_v = loops::velocity_gradient_pass::<K>(&d.particles, &d.tree, &domain, &self.team);
                 }
             });
         }
@@ -842,7 +846,7 @@ impl Simulation {
                 .iter()
                 .map(|d| {
                     let all = d.particles.rho_gas_site.len() != d.particles.len();
-                    loops::gas_density_at::<K>(&DragSide::new(&d.particles, &d.tree, &[], &[]), &gas, &domain, all)
+                    loops::gas_density_at::<K>(&DragSide::new(&d.particles, &d.tree, &[], &[]), &gas, &domain, all, &self.team)
                 })
                 .collect()
         });
@@ -865,7 +869,7 @@ impl Simulation {
         let t0 = Instant::now();
         self.prepare_forces();
         let hydro = crate::with_kernel!(self.cfg.sph.kernel, K => loops::hydro_pass::<K>(
-            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed));
+            &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed, &self.team));
         let t1 = Instant::now();
         // explicit drag enters the accelerations; the analytic scheme applies its own kick in
         // `step` and needs only the stopping times here
@@ -902,8 +906,8 @@ impl Simulation {
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for d in &self.dust {
                 let dust = DragSide::new(&d.particles, &d.tree, &[], &d.particles.rho_gas_site);
-                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme));
-                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme));
+                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme, &self.team));
+                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme, &self.team));
             }
         });
         (on_gas, on_dust)

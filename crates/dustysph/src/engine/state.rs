@@ -152,7 +152,43 @@ fn opt_pair(v: Option<(f64, f64)>) -> Vec<f64> {
     v.map(|(a, b)| vec![a, b]).unwrap_or_default()
 }
 
+/// FNV-1a over 64-bit words.
+struct Digest(u64);
+
+impl Digest {
+    fn words(&mut self, w: impl IntoIterator<Item = u64>) {
+        for w in w {
+            for byte in w.to_le_bytes() {
+                self.0 = (self.0 ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    fn floats<'a>(&mut self, x: impl IntoIterator<Item = &'a f64>) {
+        self.words(x.into_iter().map(|v| v.to_bits()));
+    }
+}
+
 impl Simulation {
+    /// A digest of the evolving state (time, step, every particle's id, position, velocity,
+    /// h, u, bin and step ticks, and the sinks): equal on every rank of an MPI run, as they
+    /// hold the same replicated state (`crate::comm`).
+    pub fn digest(&self) -> u64 {
+        let mut d = Digest(0xcbf2_9ce4_8422_2325);
+        d.floats(&[self.t, self.dt_next]);
+        d.words([self.step, self.updates]);
+        for p in self.phases() {
+            d.words(p.id.iter().copied());
+            d.floats(p.x.iter().chain(&p.v).flatten());
+            d.floats(p.h.iter().chain(&p.u));
+            d.words(p.bin.iter().map(|&b| u64::from(b)));
+            d.words(p.step_ticks.iter().flatten().copied());
+        }
+        let s = &self.sinks;
+        d.words(s.id.iter().copied());
+        d.floats(s.m.iter().chain(s.x.iter().chain(&s.v).flatten()));
+        d.0
+    }
+
     /// The whole state as a checkpoint.
     pub fn to_checkpoint(&self) -> Checkpoint {
         let mut c = Checkpoint::default();
@@ -301,6 +337,7 @@ impl Simulation {
             a_grav,
             tree: Tree::default(),
             refits_since_build: 0,
+            team: crate::comm::world(),
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         sim.rebuild_trees();

@@ -371,7 +371,10 @@ fn header_of(
 /// Write `sim` as the full dump `path` (atomically).
 pub fn write(path: &std::path::Path, sim: &Simulation, index: usize) -> Result<(), String> {
     let dump = dump_of(sim, index)?;
-    let per_block = Some(sim.cfg.output.phantom_max_block).filter(|&n| n > 0);
+    // an MPI run writes one block per rank, as Phantom's MPI runs do
+    let ranks = sim.team.size();
+    let per_rank = (ranks > 1).then(|| dump.n_particles.div_ceil(ranks));
+    let per_block = Some(sim.cfg.output.phantom_max_block).filter(|&n| n > 0).or(per_rank);
     super::phantom::write(path, &dump, per_block).map_err(|e| format!("{}: {e}", path.display()))
 }
 

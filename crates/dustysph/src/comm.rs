@@ -1,0 +1,524 @@
+//! The ranks of a run and what they exchange: the engine's communication interface.
+//!
+//! Parallelism across processes (MPI, feature `mpi`) is organised as *replicated particles,
+//! distributed work*: every rank holds the whole particle state and advances it identically,
+//! and every loop over the tree's query groups is shared out along the space-filling curve
+//! that orders the particles. The active groups of a loop, in tree (Morton) order, are cut into
+//! `size` contiguous runs holding equal numbers of active particles (the work of individual
+//! time steps: only the particles whose step ends now are computed), rank `r` computes the
+//! `r`-th run, and one all-gather gives every rank the results of the others' active particles.
+//! Since each particle's result is computed by the same code from the same neighbours in the
+//! same order whichever rank computes it, the run is bit for bit the single-process run for any
+//! number of ranks (and any number of threads per rank).
+//!
+//! The cut is recomputed for every loop from the active flags the ranks share, so the work is
+//! rebalanced at every step end with no communication; its measure (active particles per
+//! group) is deterministic, so all ranks agree on it. What this design does not do is divide
+//! the memory: each rank holds all N particles, so it serves runs that fit one node's memory
+//! (2 × 1.25 M particles take about 1.6 GB) on as many ranks as the work per step end keeps
+//! busy. Halo exchange and a locally essential tree, for runs larger than one node's memory,
+//! are the next stage (docs/mpi.md).
+//!
+//! Physics code does not see ranks: the loops in `engine::loops` take a [`Team`], ask it for
+//! their share of the groups ([`Team::share`]) and hand it their results ([`Team::complete`]).
+//! Only the thread that called [`install`] (the main thread) talks to MPI; the rayon workers
+//! inside each rank never do.
+
+use crate::density::DensityResult;
+use crate::drag::DragSums;
+use crate::gravity::GravitySums;
+use crate::hydro::HydroSums;
+use crate::tree::Tree;
+use crate::vec3::Vec3;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
+
+/// A group of ranks that can all-gather words.
+pub trait Comm: Send + Sync {
+    /// This process's rank, 0-based.
+    fn rank(&self) -> usize;
+    /// The number of ranks.
+    fn size(&self) -> usize;
+    /// Every rank's `mine`, in rank order (a collective call: every rank must make it).
+    fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>>;
+}
+
+/// One process alone.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Serial;
+
+impl Comm for Serial {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>> {
+        vec![mine.to_vec()]
+    }
+}
+
+/// A value that travels as a fixed number of `f64` words (integers by their bit pattern, so
+/// every value arrives exactly).
+pub trait Words: Sized {
+    /// How many words one value takes.
+    const WORDS: usize;
+    /// Append the value's words.
+    fn put(&self, out: &mut Vec<f64>);
+    /// The value from its words (`w.len() == WORDS`).
+    fn get(w: &[f64]) -> Self;
+}
+
+impl Words for f64 {
+    const WORDS: usize = 1;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.push(*self);
+    }
+    fn get(w: &[f64]) -> Self {
+        w[0]
+    }
+}
+
+impl Words for u64 {
+    const WORDS: usize = 1;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.push(f64::from_bits(*self));
+    }
+    fn get(w: &[f64]) -> Self {
+        w[0].to_bits()
+    }
+}
+
+impl Words for u8 {
+    const WORDS: usize = 1;
+    fn put(&self, out: &mut Vec<f64>) {
+        u64::from(*self).put(out);
+    }
+    fn get(w: &[f64]) -> Self {
+        u64::get(w) as u8
+    }
+}
+
+impl Words for Vec3 {
+    const WORDS: usize = 3;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(self);
+    }
+    fn get(w: &[f64]) -> Self {
+        [w[0], w[1], w[2]]
+    }
+}
+
+impl Words for [[f64; 3]; 3] {
+    const WORDS: usize = 9;
+    fn put(&self, out: &mut Vec<f64>) {
+        for row in self {
+            out.extend_from_slice(row);
+        }
+    }
+    fn get(w: &[f64]) -> Self {
+        [[w[0], w[1], w[2]], [w[3], w[4], w[5]], [w[6], w[7], w[8]]]
+    }
+}
+
+/// Words exchanged and collective calls made by this process so far (for `bench`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Traffic {
+    /// Collective calls.
+    pub calls: u64,
+    /// Words this rank sent (8 bytes each).
+    pub words_sent: u64,
+    /// Words this rank received from the others.
+    pub words_received: u64,
+    /// Seconds spent in collectives (transfer, and waiting for slower ranks).
+    pub seconds: f64,
+}
+
+static CALLS: AtomicU64 = AtomicU64::new(0);
+static WORDS_SENT: AtomicU64 = AtomicU64::new(0);
+static WORDS_RECEIVED: AtomicU64 = AtomicU64::new(0);
+static NANOS: AtomicU64 = AtomicU64::new(0);
+
+/// The traffic of this process so far.
+pub fn traffic() -> Traffic {
+    Traffic {
+        calls: CALLS.load(Ordering::Relaxed),
+        words_sent: WORDS_SENT.load(Ordering::Relaxed),
+        words_received: WORDS_RECEIVED.load(Ordering::Relaxed),
+        seconds: NANOS.load(Ordering::Relaxed) as f64 * 1e-9,
+    }
+}
+
+/// The ranks a simulation runs on, and the rules by which they share the work.
+#[derive(Clone)]
+pub struct Team(Arc<dyn Comm>);
+
+impl std::fmt::Debug for Team {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Team(rank {} of {})", self.rank(), self.size())
+    }
+}
+
+impl Default for Team {
+    fn default() -> Self {
+        Team::serial()
+    }
+}
+
+/// A query group's id, its active extent and its piece of a loop's output (`Tree::active_groups`).
+pub type GroupWork<'a, T> = (u32, (Vec3, Vec3, f64), &'a mut [T]);
+
+impl Team {
+    /// One process alone: every loop computes everything.
+    pub fn serial() -> Team {
+        Team(Arc::new(Serial))
+    }
+
+    /// A team over `comm`.
+    pub fn new(comm: Arc<dyn Comm>) -> Team {
+        Team(comm)
+    }
+
+    /// This process's rank.
+    pub fn rank(&self) -> usize {
+        self.0.rank()
+    }
+
+    /// The number of ranks.
+    pub fn size(&self) -> usize {
+        self.0.size()
+    }
+
+    /// Whether this rank writes the output (rank 0).
+    pub fn is_root(&self) -> bool {
+        self.rank() == 0
+    }
+
+    /// Every rank's words, in rank order (collective).
+    pub fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>> {
+        if self.size() == 1 {
+            return vec![mine.to_vec()];
+        }
+        CALLS.fetch_add(1, Ordering::Relaxed);
+        WORDS_SENT.fetch_add(mine.len() as u64, Ordering::Relaxed);
+        let t0 = std::time::Instant::now();
+        let all = self.0.all_gather(mine);
+        NANOS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        WORDS_RECEIVED
+            .fetch_add(all.iter().map(|w| w.len() as u64).sum::<u64>() - mine.len() as u64, Ordering::Relaxed);
+        all
+    }
+
+    /// Every rank's values, concatenated in rank order (collective).
+    pub fn concat<T: Words + Clone>(&self, mine: &[T]) -> Vec<T> {
+        if self.size() == 1 {
+            return mine.to_vec();
+        }
+        let mut w = Vec::with_capacity(mine.len() * T::WORDS);
+        mine.iter().for_each(|v| v.put(&mut w));
+        self.all_gather(&w).iter().flat_map(|r| r.chunks_exact(T::WORDS).map(T::get)).collect()
+    }
+
+    /// The largest of every rank's `x` (collective).
+    pub fn max(&self, x: f64) -> f64 {
+        self.all_gather(&[x]).iter().map(|r| r[0]).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Rank 0's `x`, on every rank (collective).
+    pub fn from_root(&self, x: &[f64]) -> Vec<f64> {
+        self.all_gather(x).swap_remove(0)
+    }
+
+    /// For each active query group of `tree` (tree order, as [`Tree::active_groups`] lists
+    /// them), the rank that computes it: the active groups cut into `size` contiguous runs of
+    /// about equal active-particle count. `active` empty means every particle.
+    pub fn owners(&self, tree: &Tree, active: &[bool]) -> Vec<(u32, usize)> {
+        let weights: Vec<(u32, u64)> = tree
+            .groups
+            .iter()
+            .map(|&g| {
+                let node = &tree.nodes[g as usize];
+                let range = node.start as usize..node.end as usize;
+                let w = if active.is_empty() { range.len() } else { active[range].iter().filter(|&&a| a).count() };
+                (g, w as u64)
+            })
+            .filter(|&(_, w)| w > 0)
+            .collect();
+        let total: u64 = weights.iter().map(|&(_, w)| w).sum();
+        let size = self.size() as u64;
+        let mut before = 0u64;
+        weights
+            .into_iter()
+            .map(|(g, w)| {
+                // the group goes to the rank whose share holds its middle particle
+                let owner = ((2 * before + w) * size / (2 * total.max(1))).min(size - 1);
+                before += w;
+                (g, owner as usize)
+            })
+            .collect()
+    }
+
+    /// This rank's share of a loop's active groups (`work` from [`Tree::active_groups`] with the
+    /// same `tree` and `active`): all of them on a single rank.
+    pub fn share<'a, T>(&self, work: Vec<GroupWork<'a, T>>, tree: &Tree, active: &[bool]) -> Vec<GroupWork<'a, T>> {
+        if self.size() == 1 {
+            return work;
+        }
+        let owners = self.owners(tree, active);
+        debug_assert_eq!(owners.len(), work.len());
+        work.into_iter().zip(owners).filter(|(_, (_, r))| *r == self.rank()).map(|(w, _)| w).collect()
+    }
+
+    /// Give every rank the results the others computed: `out` (one entry per particle in tree
+    /// order) holds this rank's share of the active particles of `tree` (`active` empty: all);
+    /// on return it holds everyone's (collective).
+    pub fn complete<T: Words>(&self, tree: &Tree, active: &[bool], out: &mut [T]) {
+        if self.size() == 1 {
+            return;
+        }
+        let owners = self.owners(tree, active);
+        let particles_of = |rank: usize| {
+            owners.iter().filter(move |(_, r)| *r == rank).flat_map(|&(g, _)| {
+                let node = &tree.nodes[g as usize];
+                (node.start as usize..node.end as usize).filter(|&i| active.is_empty() || active[i])
+            })
+        };
+        let mut mine = Vec::new();
+        for i in particles_of(self.rank()) {
+            out[i].put(&mut mine);
+        }
+        for (rank, words) in self.all_gather(&mine).iter().enumerate() {
+            if rank == self.rank() {
+                continue;
+            }
+            for (i, w) in particles_of(rank).zip(words.chunks_exact(T::WORDS)) {
+                out[i] = T::get(w);
+            }
+        }
+    }
+}
+
+impl Words for DensityResult {
+    const WORDS: usize = 4;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(&[self.h, self.rho, self.omega]);
+        u64::from(self.neighbours).put(out);
+    }
+    fn get(w: &[f64]) -> Self {
+        DensityResult { h: w[0], rho: w[1], omega: w[2], neighbours: u64::get(&w[3..]) as u32 }
+    }
+}
+
+impl Words for HydroSums {
+    const WORDS: usize = 5;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(&[self.a[0], self.a[1], self.a[2], self.du_dt, self.v_sig_max]);
+    }
+    fn get(w: &[f64]) -> Self {
+        HydroSums { a: [w[0], w[1], w[2]], du_dt: w[3], v_sig_max: w[4] }
+    }
+}
+
+impl Words for DragSums {
+    const WORDS: usize = 5;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(&[self.a[0], self.a[1], self.a[2], self.du_dt, self.t_s_min]);
+    }
+    fn get(w: &[f64]) -> Self {
+        DragSums { a: [w[0], w[1], w[2]], du_dt: w[3], t_s_min: w[4] }
+    }
+}
+
+impl Words for GravitySums {
+    const WORDS: usize = 4;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(&[self.a[0], self.a[1], self.a[2], self.phi]);
+    }
+    fn get(w: &[f64]) -> Self {
+        GravitySums { a: [w[0], w[1], w[2]], phi: w[3] }
+    }
+}
+
+static WORLD: OnceLock<Team> = OnceLock::new();
+
+/// Make `team` the team of every simulation this process creates from now on (once, before
+/// the first; the CLI does it right after starting MPI). Returns false if one was installed.
+pub fn install(team: Team) -> bool {
+    WORLD.set(team).is_ok()
+}
+
+/// The installed team, or a single process.
+pub fn world() -> Team {
+    WORLD.get().cloned().unwrap_or_default()
+}
+
+/// MPI through rsmpi: `MPI_COMM_WORLD`.
+#[cfg(feature = "mpi")]
+pub mod mpi_world {
+    use super::Comm;
+    use mpi::datatype::PartitionMut;
+    use mpi::topology::SimpleCommunicator;
+    use mpi::traits::*;
+    use mpi::Count;
+
+    /// `MPI_COMM_WORLD` of an initialised MPI (keep the `mpi::environment::Universe` alive as
+    /// long as this is used). Holds only its rank and size, so that it is `Send + Sync`; the
+    /// handle is made per call.
+    #[derive(Clone, Copy, Debug)]
+    pub struct World {
+        rank: usize,
+        size: usize,
+    }
+
+    impl World {
+        /// The world of the initialised MPI.
+        pub fn new() -> World {
+            let w = SimpleCommunicator::world();
+            World { rank: w.rank() as usize, size: w.size() as usize }
+        }
+    }
+
+    /// An initialised MPI, finalised when dropped (keep it alive until the program ends).
+    pub struct Started {
+        _universe: mpi::environment::Universe,
+    }
+
+    /// Start MPI and install `MPI_COMM_WORLD` as the team of every simulation
+    /// ([`super::install`]). None if MPI was started already.
+    pub fn start() -> Option<Started> {
+        let universe = mpi::initialize()?;
+        super::install(super::Team::new(std::sync::Arc::new(World::new())));
+        Some(Started { _universe: universe })
+    }
+
+    /// How many ranks share this node, from the launcher's environment (Open MPI, MPICH,
+    /// Slurm), if it says.
+    pub fn ranks_on_this_node() -> Option<usize> {
+        ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"]
+            .iter()
+            .find_map(|k| std::env::var(k).ok()?.parse().ok())
+    }
+
+    impl Default for World {
+        fn default() -> Self {
+            World::new()
+        }
+    }
+
+    impl Comm for World {
+        fn rank(&self) -> usize {
+            self.rank
+        }
+        fn size(&self) -> usize {
+            self.size
+        }
+        fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>> {
+            let world = SimpleCommunicator::world();
+            let mut counts = vec![0 as Count; self.size];
+            world.all_gather_into(&(mine.len() as Count), &mut counts[..]);
+            let displs: Vec<Count> = counts
+                .iter()
+                .scan(0, |acc, &c| {
+                    let d = *acc;
+                    *acc += c;
+                    Some(d)
+                })
+                .collect();
+            let total: usize = counts.iter().map(|&c| c as usize).sum();
+            let mut buf = vec![0.0f64; total];
+            {
+                let mut partition = PartitionMut::new(&mut buf[..], &counts[..], &displs[..]);
+                world.all_gather_varcount_into(mine, &mut partition);
+            }
+            counts.iter().zip(&displs).map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec()).collect()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A team of `size` ranks seen from `rank`, whose all-gather repeats this rank's words for
+    /// every rank (enough to test the cut, which needs no data from the others).
+    struct Pretend {
+        rank: usize,
+        size: usize,
+    }
+
+    impl Comm for Pretend {
+        fn rank(&self) -> usize {
+            self.rank
+        }
+        fn size(&self) -> usize {
+            self.size
+        }
+        fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>> {
+            vec![mine.to_vec(); self.size]
+        }
+    }
+
+    fn tree(n: usize) -> (Tree, Vec<Vec3>) {
+        let x: Vec<Vec3> = (0..n).map(|i| [(i as f64 * 0.618).fract(), (i as f64 * 0.414).fract(), 0.5]).collect();
+        let (order, keys) = crate::tree::morton_sort(&x);
+        let x: Vec<Vec3> = order.iter().map(|&i| x[i as usize]).collect();
+        let t = Tree::build_with_keys(&keys, &x, &vec![0.01; n], &vec![1.0; n], 8, 16);
+        (t, x)
+    }
+
+    #[test]
+    fn every_active_group_has_exactly_one_owner_and_shares_are_balanced() {
+        let (t, _) = tree(2000);
+        let active: Vec<bool> = (0..2000).map(|i| i % 3 == 0 || i > 1500).collect();
+        for size in [1, 2, 3, 4, 7] {
+            let team = Team::new(Arc::new(Pretend { rank: 0, size }));
+            let owners = team.owners(&t, &active);
+            let active_groups = t.groups.iter().filter(|&&g| {
+                let n = &t.nodes[g as usize];
+                active[n.start as usize..n.end as usize].iter().any(|&a| a)
+            });
+            assert_eq!(owners.len(), active_groups.count());
+            // contiguous runs, ranks in order, every rank used
+            assert!(owners.windows(2).all(|w| w[0].1 <= w[1].1));
+            let mut load = vec![0usize; size];
+            for &(g, r) in &owners {
+                let n = &t.nodes[g as usize];
+                load[r] += active[n.start as usize..n.end as usize].iter().filter(|&&a| a).count();
+            }
+            let mean = load.iter().sum::<usize>() as f64 / size as f64;
+            let largest_group = 16.0;
+            for l in &load {
+                assert!((*l as f64 - mean).abs() <= largest_group, "size {size}: loads {load:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_shares_of_all_ranks_partition_the_work() {
+        let (t, x) = tree(1000);
+        let active: Vec<bool> = (0..1000).map(|i| i % 5 != 1).collect();
+        let h = vec![0.01; 1000];
+        let size = 3;
+        let mut seen = vec![0u32; t.groups.len()];
+        for rank in 0..size {
+            let team = Team::new(Arc::new(Pretend { rank, size }));
+            let mut out = vec![0.0f64; 1000];
+            for (g, _, _) in team.share(t.active_groups(&mut out, &x, &h, &active), &t, &active) {
+                seen[t.groups.iter().position(|&q| q == g).unwrap()] += 1;
+            }
+        }
+        assert!(seen.iter().all(|&s| s == 1), "{seen:?}");
+    }
+
+    #[test]
+    fn words_round_trip_exactly() {
+        let team = Team::serial();
+        let v = vec![[1.0, -0.0, f64::MIN_POSITIVE]; 3];
+        assert_eq!(team.concat(&v), v);
+        let ids = vec![u64::MAX, 0, 12345678901234567];
+        assert_eq!(team.concat(&ids), ids);
+        let bins: Vec<u8> = vec![0, 7, 255];
+        assert_eq!(team.concat(&bins), bins);
+    }
+}
