@@ -28,7 +28,7 @@ use crate::density::DensityResult;
 use crate::drag::DragSums;
 use crate::gravity::GravitySums;
 use crate::hydro::HydroSums;
-use crate::tree::Tree;
+use crate::tree::{GroupWork, Tree};
 use crate::vec3::Vec3;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -165,9 +165,6 @@ impl Default for Team {
         Team::serial()
     }
 }
-
-/// A query group's id, its active extent and its piece of a loop's output (`Tree::active_groups`).
-pub type GroupWork<'a, T> = (u32, (Vec3, Vec3, f64), &'a mut [T]);
 
 impl Team {
     /// One process alone: every loop computes everything.

@@ -316,14 +316,29 @@ impl Checkpointer {
 }
 
 /// The stop the ranks agree on: a signal raised on any rank (the largest number), else rank
-/// 0's wall-clock verdict (collective; the local values with one rank).
-fn agreed_stop(sim: &Simulation, signal: usize, wall: bool) -> (usize, bool) {
+/// 0's wall-clock verdict (collective; the local values with one rank). The same exchange
+/// checks that the ranks are at the same step, time and next step length, so that a
+/// divergence stops the run at the step it appears.
+fn agreed_stop(sim: &Simulation, signal: usize, wall: bool) -> Result<(usize, bool), RunError> {
     if sim.team.size() == 1 {
-        return (signal, wall);
+        return Ok((signal, wall));
     }
-    let all = sim.team.all_gather(&[signal as f64, f64::from(u8::from(wall))]);
+    let clock = [f64::from_bits(sim.step), sim.t, sim.dt_next];
+    let all = sim.team.all_gather(&[signal as f64, f64::from(u8::from(wall)), clock[0], clock[1], clock[2]]);
+    if let Some(r) = all.iter().position(|w| w[2..].iter().zip(&clock).any(|(a, b)| a.to_bits() != b.to_bits())) {
+        return Err(RunError::Diverged(format!(
+            "rank {r} is at step {} (t = {}, next dt {}), rank {} at step {} (t = {}, next dt {})",
+            all[r][2].to_bits(),
+            all[r][3],
+            all[r][4],
+            sim.team.rank(),
+            sim.step,
+            sim.t,
+            sim.dt_next
+        )));
+    }
     let signal = all.iter().map(|w| w[0] as usize).max().unwrap_or(0);
-    (signal, all[0][1] > 0.0)
+    Ok((signal, all[0][1] > 0.0))
 }
 
 /// Stop with an error unless every rank holds the same state (collective; nothing to check
@@ -411,7 +426,7 @@ pub fn run_with(
             let signal = control.stop.as_ref().map_or(0, |s| s.load(Ordering::SeqCst));
             let wall =
                 wall_limit.is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step + 2.0 * ckpt.cost >= w);
-            let (signal, wall) = agreed_stop(sim, signal, wall);
+            let (signal, wall) = agreed_stop(sim, signal, wall)?;
             let stop = if max_steps > 0 && summary.steps >= max_steps as u64 {
                 Some(Stop::MaxSteps)
             } else if signal != 0 {

@@ -20,7 +20,7 @@
 
 use crate::kernel::Kernel;
 use crate::lanes::{padding, total, Neighbours, FAR, LANES};
-use crate::tree::{box_distance2, point_box_distance2, NodeKind, Tree};
+use crate::tree::{box_distance2, point_box_distance2, GroupWork, NodeKind, Tree};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 use std::f64::consts::PI;
@@ -560,7 +560,7 @@ pub fn tree_gravity(
 /// `Tree::active_groups`, each with its piece of the output), writing into their pieces.
 pub fn gravity_on_groups(
     tgt_tree: &Tree,
-    groups: Vec<(u32, (Vec3, Vec3, f64), &mut [GravitySums])>,
+    groups: Vec<GroupWork<GravitySums>>,
     tgt_x: &[Vec3],
     tgt_h: &[f64],
     tgt_active: &[bool],

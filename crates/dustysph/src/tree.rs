@@ -101,6 +101,10 @@ fn spread_bits(v: u64) -> u64 {
     x
 }
 
+/// A query group's id, the extent of its active particles (`Tree::active_extent`) and its
+/// piece of a loop's output: one item of [`Tree::active_groups`].
+pub type GroupWork<'a, T> = (u32, (Vec3, Vec3, f64), &'a mut [T]);
+
 /// The Morton key of every position within the cube enclosing all of them.
 pub fn morton_keys(x: &[Vec3]) -> Vec<u64> {
     let (lo, hi) = bounding_box(x);
@@ -399,14 +403,13 @@ impl Tree {
     /// its [`Tree::active_extent`] and its consecutive piece of `out` (one entry per particle in
     /// tree order). Parallel loops share out only these: late in a block step a few dozen of
     /// several hundred groups, which an even split over all groups would leave on one thread.
-    #[allow(clippy::type_complexity)]
     pub fn active_groups<'a, T>(
         &self,
         mut out: &'a mut [T],
         x: &[Vec3],
         h: &[f64],
         active: &[bool],
-    ) -> Vec<(u32, (Vec3, Vec3, f64), &'a mut [T])> {
+    ) -> Vec<GroupWork<'a, T>> {
         let mut work = Vec::with_capacity(self.groups.len());
         for &g in &self.groups {
             let node = &self.nodes[g as usize];

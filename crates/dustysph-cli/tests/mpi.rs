@@ -1,0 +1,246 @@
+//! MPI runs (feature `mpi`): `mpirun -np N dustysph run ...` gives the single-process run bit
+//! for bit, for every rank count, thread count and setup tried; conserves mass and momentum;
+//! loses and duplicates no particle; writes one Phantom block per rank; and a restart written
+//! by 4 ranks continues on 2. Each test skips (with a line on stderr) where `mpirun` is missing;
+//! `.ci/run` installs Open MPI, so CI runs them all.
+#![cfg(feature = "mpi")]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn mpirun_available() -> bool {
+    let ok = Command::new("mpirun").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!("SKIPPED: no mpirun on this machine (install openmpi-bin)");
+    }
+    ok
+}
+
+/// `mpirun -np ranks dustysph args` (as root where CI runs, and above the core count), killed
+/// after 10 minutes: ranks that diverged could wait on each other for ever.
+fn mpirun(ranks: usize, args: &[&str]) -> Output {
+    Command::new("mpirun")
+        .args(["--oversubscribe", "--timeout", "600", "-np", &ranks.to_string(), env!("CARGO_BIN_EXE_dustysph")])
+        .args(args)
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .output()
+        .expect("mpirun runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dustysph-mpi-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// Every dataset of every particle group of an HDF5 snapshot, as bit patterns, by name.
+fn snapshot_bits(path: &Path) -> Vec<(String, Vec<u64>)> {
+    let f = hdf5::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut all = Vec::new();
+    for group in f.member_names().unwrap().into_iter().filter(|g| g.starts_with("PartType")) {
+        let g = f.group(&group).unwrap();
+        for name in g.member_names().unwrap() {
+            let ds = g.dataset(&name).unwrap();
+            let bits: Vec<u64> = match ds.read_raw::<f64>() {
+                Ok(v) => v.iter().map(|x| x.to_bits()).collect(),
+                Err(_) => ds.read_raw::<i64>().unwrap().iter().map(|&x| x as u64).collect(),
+            };
+            all.push((format!("{group}/{name}"), bits));
+        }
+    }
+    assert!(!all.is_empty(), "{}: no particle data", path.display());
+    all
+}
+
+/// The newest snapshot of run `name` in `dir` (the end of the run).
+fn last_snapshot(dir: &Path, name: &str) -> PathBuf {
+    let mut h5: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "h5") && p.file_name().unwrap().to_string_lossy().starts_with(name)
+        })
+        .collect();
+    h5.sort();
+    h5.pop().unwrap_or_else(|| panic!("no snapshot in {}", dir.display()))
+}
+
+/// What a run leaves that must not depend on the ranks: its last snapshot's particle data and
+/// its `.ev` file (totals at every step).
+fn outcome(dir: &Path, name: &str) -> (Vec<(String, Vec<u64>)>, String) {
+    let ev = std::fs::read_to_string(dir.join(format!("{name}01.ev"))).unwrap();
+    (snapshot_bits(&last_snapshot(dir, name)), ev)
+}
+
+fn run_on(ranks: usize, threads: usize, setup: &str, sets: &[&str], tag: &str) -> PathBuf {
+    let out = scratch(&format!("{tag}-{ranks}x{threads}"));
+    let mut args = vec!["run", setup, "--out", out.to_str().unwrap(), "--quiet", "--threads"];
+    let threads = threads.to_string();
+    args.push(&threads);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let o = mpirun(ranks, &args);
+    assert!(o.status.success(), "{setup} on {ranks} ranks: {}", text(&o));
+    out
+}
+
+/// The setup on 1, 2 and 4 ranks (and 2 ranks of 2 threads) against the plain single process.
+fn same_on_all_rank_counts(setup: &str, sets: &[&str]) {
+    let plain = scratch(&format!("{setup}-plain"));
+    let mut args = vec!["run", setup, "--out", plain.to_str().unwrap(), "--quiet", "--threads", "1"];
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let want = outcome(&plain, setup);
+    for (ranks, threads) in [(1, 1), (2, 1), (4, 1), (2, 2)] {
+        let dir = run_on(ranks, threads, setup, sets, setup);
+        let got = outcome(&dir, setup);
+        for ((name, a), (_, b)) in want.0.iter().zip(&got.0) {
+            let differ = a.iter().zip(b).filter(|(x, y)| x != y).count();
+            assert!(
+                a.len() == b.len() && differ == 0,
+                "{setup}, {ranks} ranks x {threads} threads: {name}: {differ} values differ"
+            );
+        }
+        assert_eq!(want.0.len(), got.0.len());
+        assert!(want.1 == got.1, "{setup}, {ranks} ranks x {threads} threads: the .ev files differ");
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    let _ = std::fs::remove_dir_all(plain);
+}
+
+#[test]
+fn sod_is_bit_identical_on_1_2_and_4_ranks() {
+    if mpirun_available() {
+        same_on_all_rank_counts("sod", &["setup.nx=32", "run.t_end=0.05", "run.dt_output=0.025"]);
+    }
+}
+
+#[test]
+fn dustybox_is_bit_identical_on_1_2_and_4_ranks() {
+    if mpirun_available() {
+        same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10"]);
+    }
+}
+
+#[test]
+fn dustywave_is_bit_identical_on_1_2_and_4_ranks() {
+    if mpirun_available() {
+        same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true"]);
+    }
+}
+
+/// The disc with everything: sink, self-gravity, drag, individual steps and their limiter.
+#[test]
+fn disc_is_bit_identical_on_1_2_and_4_ranks() {
+    if mpirun_available() {
+        same_on_all_rank_counts(
+            "disc",
+            &["setup.n_gas=1500", "setup.n_dust=1500", "run.t_end=\"40 yr\"", "run.dt_output=\"20 yr\""],
+        );
+    }
+}
+
+/// Column `name` of an `.ev` file, one value per row.
+fn ev_column(ev: &str, name: &str) -> Vec<f64> {
+    let mut lines = ev.lines();
+    let header = lines.next().unwrap();
+    let col = header
+        .split('[')
+        .skip(1)
+        .position(|c| c.split(']').next().unwrap().split_whitespace().skip(1).collect::<Vec<_>>().join(" ") == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header}"));
+    lines.map(|l| l.split_whitespace().nth(col).unwrap().parse().unwrap()).collect()
+}
+
+#[test]
+fn four_ranks_conserve_mass_and_momentum_and_keep_every_particle_once() {
+    if !mpirun_available() {
+        return;
+    }
+    // a periodic box with drag: total momentum is conserved to round-off, mass exactly
+    let dir = run_on(4, 1, "dustybox", &["run.t_end=0.1", "dust.K=10"], "conserve");
+    let ev = std::fs::read_to_string(dir.join("dustybox01.ev")).unwrap();
+    let npart = ev_column(&ev, "npart");
+    assert!(npart.iter().all(|&n| n == npart[0]), "particle count changed: {npart:?}");
+    let mdust = ev_column(&ev, "mdust001");
+    assert!(mdust.iter().all(|&m| m == mdust[0]), "dust mass changed");
+    for c in ["px", "py", "pz"] {
+        let p = ev_column(&ev, c);
+        let scale = ev_column(&ev, "pxdust001")[0].abs().max(1e-300);
+        for v in &p {
+            assert!((v - p[0]).abs() <= 1e-12 * scale, "{c} drifted from {} to {v}", p[0]);
+        }
+    }
+    // the dust moved and was slowed: the test exercises the drag
+    let pd = ev_column(&ev, "pxdust001");
+    assert!(pd.last().unwrap().abs() < 0.9 * pd[0].abs(), "dust momentum {pd:?}");
+    // every id once, none lost
+    let f = hdf5::File::open(last_snapshot(&dir, "dustybox")).unwrap();
+    let mut ids: Vec<i64> = Vec::new();
+    for g in f.member_names().unwrap().into_iter().filter(|g| g.starts_with("PartType")) {
+        ids.extend(f.group(&g).unwrap().dataset("ParticleIDs").unwrap().read_raw::<i64>().unwrap());
+    }
+    ids.sort_unstable();
+    let n = ids.len() as i64;
+    assert_eq!(ids, (1..=n).collect::<Vec<_>>(), "ids are not 1..{n} once each");
+    assert_eq!(n as f64, npart[0]);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn phantom_dumps_have_one_block_per_rank_and_the_same_particles() {
+    if !mpirun_available() {
+        return;
+    }
+    let sets = ["setup.nx=16", "run.t_end=0.02", "output.formats=[\"phantom\"]"];
+    let one = run_on(1, 1, "sod", &sets, "dump");
+    let four = run_on(4, 1, "sod", &sets, "dump");
+    let a = dustysph::io::phantom::read(&one.join("sod_00001")).unwrap();
+    let b = dustysph::io::phantom::read(&four.join("sod_00001")).unwrap();
+    assert_eq!(a.header.int("nblocks"), Some(1));
+    assert_eq!(b.header.int("nblocks"), Some(4));
+    assert_eq!(a.n_particles, b.n_particles);
+    for tag in ["x", "y", "z", "vx", "h", "u", "iorig"] {
+        let (va, vb) = (a.particle_array(tag), b.particle_array(tag));
+        assert!(va.is_some() && va.map(|v| v.to_f64()) == vb.map(|v| v.to_f64()), "{tag} differs");
+    }
+    let _ = std::fs::remove_dir_all(one);
+    let _ = std::fs::remove_dir_all(four);
+}
+
+#[test]
+fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
+    if !mpirun_available() {
+        return;
+    }
+    let sets = ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\""];
+    let straight = run_on(1, 1, "sod", &sets, "straight");
+    let want = outcome(&straight, "long").0;
+
+    let dir = scratch("restart");
+    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
+    for s in sets.iter().chain(&["run.max_steps=12"]) {
+        args.extend(["--set", s]);
+    }
+    let o = mpirun(4, &args);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("run.max_steps reached"), "{}", text(&o));
+    let o = mpirun(
+        2,
+        &["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1", "--set", "run.max_steps=0"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(dir.join("long02.ev").exists(), "the restart starts long02.ev");
+    assert!(want == snapshot_bits(&last_snapshot(&dir, "long")), "the restarted run differs from the straight one");
+    let _ = std::fs::remove_dir_all(straight);
+    let _ = std::fs::remove_dir_all(dir);
+}
