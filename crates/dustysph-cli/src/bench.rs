@@ -16,6 +16,7 @@
 //! * `bench uniform` (or any setup): `--steps` steps of the tree, density and force loops.
 
 use crate::{engine_failure, resolve, Failure};
+use dustysph::comm::Traffic;
 use dustysph::config::ConfigValue;
 use dustysph::{driver, setups, Simulation};
 use std::time::{Duration, Instant};
@@ -122,11 +123,13 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let setup_s = t0.elapsed().as_secs_f64();
     sim.timings = Default::default();
     let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
+    let traffic0 = dustysph::comm::traffic();
     let start = Instant::now();
     for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
         driver::advance_to(&mut sim, t_out).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     }
     let compute = start.elapsed().as_secs_f64();
+    let traffic = dustysph::comm::traffic();
     let dir = std::env::temp_dir().join(format!("dustysph-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| Failure { message: format!("{}: {e}", dir.display()), status: 1 })?;
     let t_io = Instant::now();
@@ -140,6 +143,13 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let report = Report {
         kernel: sim.cfg.sph.kernel.to_toml().unwrap_or_default().trim_matches('"').to_string(),
         threads: rayon::current_num_threads(),
+        ranks: sim.team.size(),
+        comm: Traffic {
+            calls: traffic.calls - traffic0.calls,
+            words_sent: traffic.words_sent - traffic0.words_sent,
+            words_received: traffic.words_received - traffic0.words_received,
+            seconds: traffic.seconds - traffic0.seconds,
+        },
         n_particles,
         t_end_yr: sim.cfg.unit_system().map(|u| t_end * u.utime / u.constants.year).unwrap_or(f64::NAN),
         wall_s: wall,
@@ -162,6 +172,10 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
 struct Report {
     kernel: String,
     threads: usize,
+    /// MPI ranks (1 without MPI).
+    ranks: usize,
+    /// Rank 0's collectives during the timed loop.
+    comm: Traffic,
     n_particles: u64,
     t_end_yr: f64,
     wall_s: f64,
@@ -181,11 +195,13 @@ impl Report {
     fn json(&self) -> String {
         let phases: Vec<String> = self.phases.iter().map(|(k, v)| format!("\"{}\": {v:.6}", key_of(k))).collect();
         format!(
-            "{{\"problem\": \"disc\", \"kernel\": \"{}\", \"threads\": {}, \"n_particles\": {}, \"t_end_yr\": {}, \
+            "{{\"problem\": \"disc\", \"kernel\": \"{}\", \"threads\": {}, \"ranks\": {}, \"n_particles\": {}, \"t_end_yr\": {}, \
              \"wall_s\": {:.6}, \"setup_s\": {:.6}, \"particle_updates\": {}, \"particle_updates_per_s\": {:.3}, \
-             \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"phases_s\": {{{}}}}}",
+             \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"comm_calls\": {}, \"comm_bytes_sent\": {}, \
+             \"comm_bytes_received\": {}, \"comm_s\": {:.6}, \"phases_s\": {{{}}}}}",
             self.kernel,
             self.threads,
+            self.ranks,
             self.n_particles,
             self.t_end_yr,
             self.wall_s,
@@ -195,16 +211,21 @@ impl Report {
             self.peak_rss_bytes,
             self.block_substeps,
             self.sink_substeps,
+            self.comm.calls,
+            8 * self.comm.words_sent,
+            8 * self.comm.words_received,
+            self.comm.seconds,
             phases.join(", ")
         )
     }
 
     fn print(&self) {
         say!(
-            "bench disc: {} particles, kernel {}, {} threads, {} yr (setup and relaxation {:.2} s, not timed)",
+            "bench disc: {} particles, kernel {}, {} threads x {} ranks, {} yr (setup and relaxation {:.2} s, not timed)",
             self.n_particles,
             self.kernel,
             self.threads,
+            self.ranks,
             self.t_end_yr,
             self.setup_s
         );
@@ -213,6 +234,15 @@ impl Report {
         say!("  updates per second      {:>12.0}", self.rate());
         say!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
         say!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
+        if self.ranks > 1 {
+            say!(
+                "  rank 0's collectives    {:>12} calls, {:.1} MB sent, {:.1} MB received, {:.3} s (transfer and waiting)",
+                self.comm.calls,
+                8e-6 * self.comm.words_sent as f64,
+                8e-6 * self.comm.words_received as f64,
+                self.comm.seconds
+            );
+        }
         say!("  time per phase:");
         for (name, s) in &self.phases {
             say!("    {name:<42} {s:>9.3} s {:>6.1}%", 100.0 * s / self.wall_s.max(1e-12));

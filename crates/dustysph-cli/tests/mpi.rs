@@ -90,8 +90,9 @@ fn run_on(ranks: usize, threads: usize, setup: &str, sets: &[&str], tag: &str) -
     out
 }
 
-/// The setup on 1, 2 and 4 ranks (and 2 ranks of 2 threads) against the plain single process.
-fn same_on_all_rank_counts(setup: &str, sets: &[&str]) {
+/// The setup on 1, 2 and 4 ranks (and 2 ranks of 2 threads) against the plain single process;
+/// returns the single process's `.ev` file.
+fn same_on_all_rank_counts(setup: &str, sets: &[&str]) -> String {
     let plain = scratch(&format!("{setup}-plain"));
     let mut args = vec!["run", setup, "--out", plain.to_str().unwrap(), "--quiet", "--threads", "1"];
     for s in sets {
@@ -115,6 +116,7 @@ fn same_on_all_rank_counts(setup: &str, sets: &[&str]) {
         let _ = std::fs::remove_dir_all(dir);
     }
     let _ = std::fs::remove_dir_all(plain);
+    want.1
 }
 
 #[test]
@@ -138,13 +140,39 @@ fn dustywave_is_bit_identical_on_1_2_and_4_ranks() {
     }
 }
 
-/// The disc with everything: sink, self-gravity, drag, individual steps and their limiter.
+/// The disc with everything: sink and its accretion, self-gravity, drag, individual steps and
+/// their limiter.
 #[test]
 fn disc_is_bit_identical_on_1_2_and_4_ranks() {
     if mpirun_available() {
-        same_on_all_rank_counts(
+        let ev = same_on_all_rank_counts(
             "disc",
             &["setup.n_gas=1500", "setup.n_dust=1500", "run.t_end=\"40 yr\"", "run.dt_output=\"20 yr\""],
+        );
+        // the star accreted: every rank removed the same particles, once each
+        let npart = ev_column(&ev, "npart");
+        assert!(npart.last() < npart.first(), "nothing was accreted: {npart:?}");
+    }
+}
+
+/// The implicit drag's conjugate gradients, shared out by pair count: a linear law with two
+/// species, then the disc's non-linear Epstein/Stokes law (Picard iterations) with individual
+/// steps; and the analytic scheme's exponential of several species.
+#[test]
+fn implicit_and_analytic_drag_are_bit_identical_on_1_2_and_4_ranks() {
+    if mpirun_available() {
+        let two = "dust.species=[{grain_size=\"1 mm\"}, {grain_size=\"1 cm\"}]";
+        same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.integration=\"implicit\"", two]);
+        same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.integration=\"analytic\"", two]);
+        same_on_all_rank_counts(
+            "disc",
+            &[
+                "setup.n_gas=1000",
+                "setup.n_dust=1000",
+                "run.t_end=\"20 yr\"",
+                "run.dt_output=\"10 yr\"",
+                "dust.integration=\"implicit\"",
+            ],
         );
     }
 }

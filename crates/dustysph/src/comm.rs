@@ -267,6 +267,47 @@ impl Team {
         work.into_iter().zip(owners).filter(|(_, (_, r))| *r == self.rank()).map(|(w, _)| w).collect()
     }
 
+    /// Contiguous index ranges of `weights`, one per rank in rank order, of about equal total
+    /// weight (an entry goes to the rank whose share holds its middle): the cut of a loop over
+    /// plain arrays (the implicit drag's pair lists) rather than tree groups.
+    pub fn cut(&self, weights: &[u64]) -> Vec<std::ops::Range<usize>> {
+        let size = self.size() as u64;
+        let total: u64 = weights.iter().sum::<u64>().max(1);
+        let mut bounds = vec![0usize; self.size() + 1];
+        let mut before = 0u64;
+        for (i, &w) in weights.iter().enumerate() {
+            let owner = (((2 * before + w) * size) / (2 * total)).min(size - 1) as usize;
+            // every rank after `owner` starts after this entry
+            for b in &mut bounds[owner + 1..] {
+                *b = i + 1;
+            }
+            before += w;
+        }
+        bounds[self.size()] = weights.len();
+        bounds.windows(2).map(|w| w[0]..w[1]).collect()
+    }
+
+    /// Give every rank the entries the others computed: `out[i]` for `i` in `ranges[r]` was
+    /// computed by rank `r`; entries of zero weight are not sent (every rank knows them: the
+    /// implicit drag's particles without pairs) (collective).
+    pub fn complete_ranges<T: Words>(&self, ranges: &[std::ops::Range<usize>], weights: &[u64], out: &mut [T]) {
+        if self.size() == 1 {
+            return;
+        }
+        let sent = |r: usize| ranges[r].clone().filter(|&i| weights[i] > 0);
+        let mut mine = Vec::new();
+        for i in sent(self.rank()) {
+            out[i].put(&mut mine);
+        }
+        for (rank, words) in self.all_gather(&mine).iter().enumerate() {
+            if rank != self.rank() {
+                for (i, w) in sent(rank).zip(words.chunks_exact(T::WORDS)) {
+                    out[i] = T::get(w);
+                }
+            }
+        }
+    }
+
     /// Give every rank the results the others computed: `out` (one entry per particle in tree
     /// order) holds this rank's share of the active particles of `tree` (`active` empty: all);
     /// on return it holds everyone's (collective).
@@ -506,6 +547,25 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&s| s == 1), "{seen:?}");
+    }
+
+    #[test]
+    fn cuts_are_contiguous_cover_everything_and_balance_the_weight() {
+        let weights: Vec<u64> = (0..1000u64).map(|i| if i % 7 == 0 { 0 } else { 1 + (i * 37) % 50 }).collect();
+        for size in [1, 2, 3, 4, 16] {
+            let team = Team::new(Arc::new(Pretend { rank: 0, size }));
+            let cut = team.cut(&weights);
+            assert_eq!(cut.len(), size);
+            assert_eq!(cut[0].start, 0);
+            assert_eq!(cut[size - 1].end, weights.len());
+            assert!(cut.windows(2).all(|w| w[0].end == w[1].start));
+            let total: u64 = weights.iter().sum();
+            for r in &cut {
+                let w: u64 = weights[r.clone()].iter().sum();
+                assert!((w as f64 - total as f64 / size as f64).abs() <= 50.0, "size {size}: {cut:?}");
+            }
+        }
+        assert_eq!(Team::serial().cut(&[]), vec![0..0]);
     }
 
     #[test]

@@ -53,6 +53,10 @@ pub(super) struct Operator {
     /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
     gas_state: Vec<Vec<Vec<PairState>>>,
     dust_state: Vec<Vec<Vec<PairState>>>,
+    /// Per phase (gas first), the pairs of each particle and the ranks' shares of the
+    /// particles by them (`comm::Team::cut`), made when first applied: the lists are complete
+    /// by then.
+    shares: std::sync::OnceLock<Vec<(Vec<u64>, Vec<std::ops::Range<usize>>)>>,
 }
 
 /// For every active particle of `from` (its pair lists, their states, the particles), append
@@ -129,7 +133,13 @@ impl Simulation {
     pub(super) fn operator(&self, v_ref: &Field) -> Operator {
         let c_iso = self.gas_c_iso();
         let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
-        let mut op = Operator { gas: Vec::new(), dust: Vec::new(), gas_state: Vec::new(), dust_state: Vec::new() };
+        let mut op = Operator {
+            gas: Vec::new(),
+            dust: Vec::new(),
+            gas_state: Vec::new(),
+            dust_state: Vec::new(),
+            shares: Default::default(),
+        };
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (d, dust) in self.dust.iter().zip(&dust_sides) {
                 let (g, gs) = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
@@ -148,6 +158,7 @@ impl Simulation {
     /// coefficient), so that the operator stays symmetric and every pair with an active member
     /// is present on both sides.
     fn complete_inactive_lists(&self, op: &mut Operator) {
+        op.shares = Default::default();
         let gas = &self.particles;
         for k in 0..self.dust.len() {
             let dust = &self.dust[k].particles;
@@ -247,14 +258,34 @@ impl Simulation {
         Ok(v_new)
     }
 
-    /// The drag accelerations of the velocity field `y` under the cached operator.
+    /// Per phase, the pairs of each particle and the ranks' shares of the particles by them.
+    fn operator_shares<'a>(&self, op: &'a Operator) -> &'a [(Vec<u64>, Vec<std::ops::Range<usize>>)] {
+        op.shares.get_or_init(|| {
+            let gas: Vec<u64> =
+                (0..self.particles.len()).map(|a| op.gas.iter().map(|l| l[a].len() as u64).sum()).collect();
+            let phases = std::iter::once(gas).chain(op.dust.iter().map(|l| l.iter().map(|p| p.len() as u64).collect()));
+            phases
+                .map(|w| {
+                    let cut = self.team.cut(&w);
+                    (w, cut)
+                })
+                .collect()
+        })
+    }
+
+    /// The drag accelerations of the velocity field `y` under the cached operator. Each rank
+    /// computes its share of the particles (by pair count), and one all-gather per phase
+    /// completes the field (`crate::comm`).
     pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
+        let shares = self.operator_shares(op);
+        let rank = self.team.rank();
         let gas_fixed = &self.particles.fixed;
+        let mine = &shares[0].1[rank];
         let gas: Vec<Vec3> = (0..y[0].len())
             .into_par_iter()
             .map(|a| {
                 let mut acc = [0.0; 3];
-                if !gas_fixed[a] {
+                if !gas_fixed[a] && mine.contains(&a) {
                     for (k, lists) in op.gas.iter().enumerate() {
                         let s = pair_accel(&lists[a], y[0][a], &y[k + 1]);
                         for d in 0..3 {
@@ -268,12 +299,22 @@ impl Simulation {
         let mut out = vec![gas];
         for (k, lists) in op.dust.iter().enumerate() {
             let fixed = &self.dust[k].particles.fixed;
+            let mine = &shares[k + 1].1[rank];
             out.push(
                 (0..y[k + 1].len())
                     .into_par_iter()
-                    .map(|j| if fixed[j] { [0.0; 3] } else { pair_accel(&lists[j], y[k + 1][j], &y[0]) })
+                    .map(|j| {
+                        if fixed[j] || !mine.contains(&j) {
+                            [0.0; 3]
+                        } else {
+                            pair_accel(&lists[j], y[k + 1][j], &y[0])
+                        }
+                    })
                     .collect(),
             );
+        }
+        for ((weights, cut), field) in shares.iter().zip(&mut out) {
+            self.team.complete_ranges(cut, weights, field);
         }
         out
     }
