@@ -187,16 +187,22 @@ fn default_threads() -> Option<usize> {
     None
 }
 
+/// The global thread pool: `threads` (default: all cores, or their share under MPI), the main
+/// thread being one of them. The main thread then runs its share of every parallel loop
+/// instead of handing the loop to a sleeping worker and waiting, which with one thread costs
+/// a cross-core hand-off per loop: 22% of the disc benchmark's time on 1 thread (8.5 s
+/// against 6.65 s for its first 60 yr); the same on 2 threads.
 fn set_threads(threads: Option<usize>) -> Result<(), Failure> {
-    if let Some(n) = threads.or_else(default_threads) {
-        if n == 0 {
-            return Err(bad_input("--threads = 0: must be at least 1".into()));
-        }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .map_err(|e| Failure { message: format!("--threads: {e}"), status: 1 })?;
+    if threads == Some(0) {
+        return Err(bad_input("--threads = 0: must be at least 1".into()));
     }
+    let n =
+        threads.or_else(default_threads).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .use_current_thread()
+        .build_global()
+        .map_err(|e| Failure { message: format!("--threads: {e}"), status: 1 })?;
     Ok(())
 }
 
