@@ -53,10 +53,23 @@ pub(super) struct Operator {
     /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
     gas_state: Vec<Vec<Vec<PairState>>>,
     dust_state: Vec<Vec<Vec<PairState>>>,
-    /// Per phase (gas first), the pairs of each particle and the ranks' shares of the
-    /// particles by them (`comm::Team::cut`), made when first applied: the lists are complete
-    /// by then.
-    shares: std::sync::OnceLock<Vec<(Vec<u64>, Vec<std::ops::Range<usize>>)>>,
+    /// Per phase (gas first), who the operator acts on, made when first applied (the lists
+    /// are complete by then).
+    shares: std::sync::OnceLock<Vec<PhaseShare>>,
+}
+
+/// The particles of one phase that the operator acts on, and how the ranks share them.
+struct PhaseShare {
+    /// Pairs of each particle.
+    weights: Vec<u64>,
+    /// Each rank's contiguous range of the particles, by pair count (`comm::Team::cut`).
+    cut: Vec<std::ops::Range<usize>>,
+    /// The particles with pairs, in index order: outside them the operator is zero, and a
+    /// solve leaves the velocities as they are, so the CG vectors are zero there and its sums
+    /// run over these only (the same sums bit for bit: the terms left out are +0).
+    support: Vec<u32>,
+    /// This rank's part of `support`.
+    mine: Vec<u32>,
 }
 
 /// For every active particle of `from` (its pair lists, their states, the particles), append
@@ -81,6 +94,13 @@ fn reverse_into_inactive(
                 to_states[j].push(rs);
             }
         }
+    }
+}
+
+/// `out[i] = v` for each `i` of `at` with its `v` of `values`.
+fn scatter(at: &[u32], values: Vec<Vec3>, out: &mut [Vec3]) {
+    for (&i, v) in at.iter().zip(values) {
+        out[i as usize] = v;
     }
 }
 
@@ -258,34 +278,47 @@ impl Simulation {
         Ok(v_new)
     }
 
-    /// Per phase, the pairs of each particle and the ranks' shares of the particles by them.
-    fn operator_shares<'a>(&self, op: &'a Operator) -> &'a [(Vec<u64>, Vec<std::ops::Range<usize>>)] {
+    /// Per phase, who the operator acts on and how the ranks share them.
+    fn operator_shares<'a>(&self, op: &'a Operator) -> &'a [PhaseShare] {
         op.shares.get_or_init(|| {
             let gas: Vec<u64> =
                 (0..self.particles.len()).map(|a| op.gas.iter().map(|l| l[a].len() as u64).sum()).collect();
             let phases = std::iter::once(gas).chain(op.dust.iter().map(|l| l.iter().map(|p| p.len() as u64).collect()));
             phases
-                .map(|w| {
-                    let cut = self.team.cut(&w);
-                    (w, cut)
+                .map(|weights: Vec<u64>| {
+                    let cut = self.team.cut(&weights);
+                    let with_pairs = |r: std::ops::Range<usize>| -> Vec<u32> {
+                        r.filter(|&i| weights[i] > 0).map(|i| i as u32).collect()
+                    };
+                    let support = with_pairs(0..weights.len());
+                    let mine = with_pairs(cut[self.team.rank()].clone());
+                    PhaseShare { weights, cut, support, mine }
                 })
                 .collect()
         })
     }
 
-    /// The drag accelerations of the velocity field `y` under the cached operator. Each rank
-    /// computes its share of the particles (by pair count), and one all-gather per phase
-    /// completes the field (`crate::comm`).
+    /// The drag accelerations of the velocity field `y` under the cached operator (zero
+    /// outside its support).
     pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
+        let mut out: Field = y.iter().map(|p| vec![[0.0; 3]; p.len()]).collect();
+        self.apply_operator_into(op, y, &mut out);
+        out
+    }
+
+    /// [`Self::apply_operator`] into `out`, writing the operator's support only. Each rank
+    /// computes its share of the support (by pair count), and one all-gather per phase
+    /// completes it (`crate::comm`).
+    fn apply_operator_into(&self, op: &Operator, y: &Field, out: &mut Field) {
         let shares = self.operator_shares(op);
-        let rank = self.team.rank();
         let gas_fixed = &self.particles.fixed;
-        let mine = &shares[0].1[rank];
-        let gas: Vec<Vec3> = (0..y[0].len())
-            .into_par_iter()
-            .map(|a| {
+        let gas: Vec<Vec3> = shares[0]
+            .mine
+            .par_iter()
+            .map(|&a| {
+                let a = a as usize;
                 let mut acc = [0.0; 3];
-                if !gas_fixed[a] && mine.contains(&a) {
+                if !gas_fixed[a] {
                     for (k, lists) in op.gas.iter().enumerate() {
                         let s = pair_accel(&lists[a], y[0][a], &y[k + 1]);
                         for d in 0..3 {
@@ -296,27 +329,50 @@ impl Simulation {
                 acc
             })
             .collect();
-        let mut out = vec![gas];
+        scatter(&shares[0].mine, gas, &mut out[0]);
         for (k, lists) in op.dust.iter().enumerate() {
             let fixed = &self.dust[k].particles.fixed;
-            let mine = &shares[k + 1].1[rank];
-            out.push(
-                (0..y[k + 1].len())
-                    .into_par_iter()
-                    .map(|j| {
-                        if fixed[j] || !mine.contains(&j) {
-                            [0.0; 3]
-                        } else {
-                            pair_accel(&lists[j], y[k + 1][j], &y[0])
-                        }
-                    })
-                    .collect(),
-            );
+            let dust: Vec<Vec3> = shares[k + 1]
+                .mine
+                .par_iter()
+                .map(|&j| {
+                    let j = j as usize;
+                    if fixed[j] {
+                        [0.0; 3]
+                    } else {
+                        pair_accel(&lists[j], y[k + 1][j], &y[0])
+                    }
+                })
+                .collect();
+            scatter(&shares[k + 1].mine, dust, &mut out[k + 1]);
         }
-        for ((weights, cut), field) in shares.iter().zip(&mut out) {
-            self.team.complete_ranges(cut, weights, field);
+        for (s, field) in shares.iter().zip(out.iter_mut()) {
+            self.team.complete_ranges(&s.cut, &s.weights, field);
         }
-        out
+    }
+
+    /// `<x, y>` over the operator's support (equal to [`dot`] when x or y vanishes outside it).
+    fn dot_on_support(&self, op: &Operator, x: &Field, y: &Field) -> f64 {
+        let mut s = 0.0;
+        for (k, share) in self.operator_shares(op).iter().enumerate() {
+            let m = &self.phase(k).m;
+            for &i in &share.support {
+                let i = i as usize;
+                s += m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2]);
+            }
+        }
+        s
+    }
+
+    /// `x ← x + s y` over the operator's support.
+    fn axpy_on_support(&self, op: &Operator, x: &mut Field, s: f64, y: &Field) {
+        for (k, share) in self.operator_shares(op).iter().enumerate() {
+            for &i in &share.support {
+                let i = i as usize;
+                let (xi, yi) = (&mut x[k][i], y[k][i]);
+                *xi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
+            }
+        }
     }
 
     /// The reconstruction's constant accelerations (zero for fixed particles).
@@ -346,10 +402,16 @@ impl Simulation {
         out
     }
 
-    /// `A p = p - Δt a_drag(p)`.
-    fn apply_a(&self, dt: f64, op: &Operator, p: &Field) -> Field {
-        let a = self.apply_operator(op, p);
-        axpy(p, -dt, &a)
+    /// `A p = p - Δt a_drag(p)` into `ap`, on the operator's support (p vanishes outside it).
+    fn apply_a_into(&self, dt: f64, op: &Operator, p: &Field, ap: &mut Field) {
+        self.apply_operator_into(op, p, ap);
+        for (k, share) in self.operator_shares(op).iter().enumerate() {
+            for &i in &share.support {
+                let i = i as usize;
+                let (a, pi) = (ap[k][i], p[k][i]);
+                ap[k][i] = [pi[0] + -dt * a[0], pi[1] + -dt * a[1], pi[2] + -dt * a[2]];
+            }
+        }
     }
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
@@ -367,20 +429,31 @@ impl Simulation {
         // r = b - A x0 = (v0 - x0) + Δt (a_drag(x0) + a_S)
         let a_drag = self.apply_operator(op, x0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
+        // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
+        // so every CG vector vanishes there and the iteration runs over the support only
         let mut r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
         let mut p = r.clone();
-        let mut rr = dot(self, &r, &r);
+        let mut ap = r.clone();
+        let mut rr = self.dot_on_support(op, &r, &r);
         for _ in 0..CG_MAX_ITER {
             if rr.sqrt() <= CG_TOL * scale {
                 return Ok(x);
             }
-            let ap = self.apply_a(dt, op, &p);
-            let alpha = rr / dot(self, &p, &ap);
-            x = axpy(&x, alpha, &p);
-            r = axpy(&r, -alpha, &ap);
-            let rr_new = dot(self, &r, &r);
-            p = axpy(&r, rr_new / rr, &p);
+            self.apply_a_into(dt, op, &p, &mut ap);
+            let alpha = rr / self.dot_on_support(op, &p, &ap);
+            self.axpy_on_support(op, &mut x, alpha, &p);
+            self.axpy_on_support(op, &mut r, -alpha, &ap);
+            let rr_new = self.dot_on_support(op, &r, &r);
+            // p ← r + β p
+            let beta = rr_new / rr;
+            for (k, share) in self.operator_shares(op).iter().enumerate() {
+                for &i in &share.support {
+                    let i = i as usize;
+                    let (ri, pi) = (r[k][i], p[k][i]);
+                    p[k][i] = [ri[0] + beta * pi[0], ri[1] + beta * pi[1], ri[2] + beta * pi[2]];
+                }
+            }
             rr = rr_new;
         }
         Err(EngineError::Setup(format!(
