@@ -413,11 +413,13 @@ fn run_simulation(
     let status = print_timings(sim, &t);
     if let Some(why) = summary.stopped {
         let cp = summary.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
-        eprintln!(
-            "stopped at t = {}: {why}; checkpoint {cp}; continue with `dustysph run --restart {}`",
-            sim.t,
-            out.display()
-        );
+        if sim.team.is_root() {
+            eprintln!(
+                "stopped at t = {}: {why}; checkpoint {cp}; continue with `dustysph run --restart {}`",
+                sim.t,
+                out.display()
+            );
+        }
         if let driver::Stop::Signal(n) = why {
             return Err(Failure { message: String::new(), status: 128 + n as u8 });
         }

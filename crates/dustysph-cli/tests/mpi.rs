@@ -245,6 +245,54 @@ fn phantom_dumps_have_one_block_per_rank_and_the_same_particles() {
     let _ = std::fs::remove_dir_all(four);
 }
 
+/// A SIGTERM to `mpirun` (as a batch system sends before its time limit) reaches every rank;
+/// they stop at the same step, rank 0 writes one checkpoint, and the run continues from it on
+/// another number of ranks as if never stopped.
+#[test]
+fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_the_run_continues() {
+    if !mpirun_available() {
+        return;
+    }
+    let sets = ["setup.nx=64", "run.t_end=0.6", "run.dt_output=0.05", "run.name=\"long\""];
+    let straight = run_on(1, 1, "sod", &sets, "sig-straight");
+    let want = outcome(&straight, "long").0;
+    let dir = scratch("sig");
+    let mut args = vec!["--oversubscribe", "--timeout", "600", "-np", "2", env!("CARGO_BIN_EXE_dustysph")];
+    args.extend(["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"]);
+    for s in sets.iter().chain(&["output.checkpoint_every=\"none\""]) {
+        args.extend(["--set", s]);
+    }
+    let mut child = Command::new("mpirun")
+        .args(&args)
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let first = dir.join("long_00001.h5");
+    let start = std::time::Instant::now();
+    while !first.exists() {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first snapshot");
+        assert!(start.elapsed().as_secs() < 300, "no first snapshot");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(!o.status.success(), "a signalled run exits non-zero: {err}");
+    assert_eq!(err.matches("terminated (SIGTERM)").count(), 1, "one report, from rank 0: {err}");
+    let checkpoints = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "checkpoint"))
+        .count();
+    assert_eq!(checkpoints, 1, "one checkpoint, at the stop");
+    let o = mpirun(4, &["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(want == snapshot_bits(&last_snapshot(&dir, "long")), "the continued run differs from the straight one");
+    let _ = std::fs::remove_dir_all(straight);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 #[test]
 fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     if !mpirun_available() {
