@@ -177,6 +177,40 @@ fn implicit_and_analytic_drag_are_bit_identical_on_1_2_and_4_ranks() {
     }
 }
 
+/// Every other setup, briefly, on 3 ranks against the single process (an uneven cut; the
+/// steady shock's inflow and outflow, the collapses' global-step gravity, the Kepler test
+/// particles as massless sinks).
+#[test]
+fn every_other_setup_is_bit_identical_on_3_ranks() {
+    if !mpirun_available() {
+        return;
+    }
+    let cases: [(&str, &[&str]); 9] = [
+        ("sedov", &["setup.nx=16", "run.t_end=0.005"]),
+        ("uniform", &["setup.nx=12", "run.t_end=0.01"]),
+        ("dustyshock", &["run.t_end=0.02"]),
+        ("dustyshock_steady", &["dust.K=10", "setup.x_downstream=0.5", "setup.nx=40", "run.t_end=0.05"]),
+        ("cold_collapse", &["setup.nx=12", "run.t_end=0.05"]),
+        ("evrard", &["setup.nx=12", "run.t_end=0.05", "timestep.individual=true"]),
+        ("kepler", &["setup.n_gas=2000", "timestep.individual=true", "run.t_end=0.5"]),
+        ("plummer", &["setup.n_gas=2000", "run.t_end=0.05"]),
+        ("dustsettle", &["run.t_end=0.5"]),
+    ];
+    for (setup, sets) in cases {
+        let plain = scratch(&format!("{setup}-alone"));
+        let mut args = vec!["run", setup, "--out", plain.to_str().unwrap(), "--quiet", "--threads", "1"];
+        for s in sets {
+            args.extend(["--set", s]);
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).output().unwrap();
+        assert!(o.status.success(), "{setup}: {}", text(&o));
+        let three = run_on(3, 1, setup, sets, setup);
+        assert!(outcome(&plain, setup) == outcome(&three, setup), "{setup}: 3 ranks differ from 1 process");
+        let _ = std::fs::remove_dir_all(plain);
+        let _ = std::fs::remove_dir_all(three);
+    }
+}
+
 /// Column `name` of an `.ev` file, one value per row.
 fn ev_column(ev: &str, name: &str) -> Vec<f64> {
     let mut lines = ev.lines();
