@@ -19,13 +19,16 @@ fn mpirun_available() -> bool {
 /// `mpirun -np ranks dustysph args` (as root where CI runs, and above the core count), killed
 /// after 10 minutes: ranks that diverged could wait on each other for ever.
 fn mpirun(ranks: usize, args: &[&str]) -> Output {
-    Command::new("mpirun")
-        .args(["--oversubscribe", "--timeout", "600", "-np", &ranks.to_string(), env!("CARGO_BIN_EXE_dustysph")])
+    mpirun_command(ranks, args).output().expect("mpirun runs")
+}
+
+fn mpirun_command(ranks: usize, args: &[&str]) -> Command {
+    let mut c = Command::new("mpirun");
+    c.args(["--oversubscribe", "--timeout", "600", "-np", &ranks.to_string(), env!("CARGO_BIN_EXE_dustysph")])
         .args(args)
         .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .output()
-        .expect("mpirun runs")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
+    c
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -291,18 +294,11 @@ fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_the_run_continues() {
     let straight = run_on(1, 1, "sod", &sets, "sig-straight");
     let want = outcome(&straight, "long").0;
     let dir = scratch("sig");
-    let mut args = vec!["--oversubscribe", "--timeout", "600", "-np", "2", env!("CARGO_BIN_EXE_dustysph")];
-    args.extend(["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"]);
+    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
     for s in sets.iter().chain(&["output.checkpoint_every=\"none\""]) {
         args.extend(["--set", s]);
     }
-    let mut child = Command::new("mpirun")
-        .args(&args)
-        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = mpirun_command(2, &args).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let first = dir.join("long_00001.h5");
     let start = std::time::Instant::now();
     while !first.exists() {
