@@ -375,6 +375,27 @@ impl Tree {
         }
     }
 
+    /// A value per node, folded over its particles: `leaf(start..end)` for the leaves, `merge`
+    /// of the children for internal nodes (children come after their parent).
+    pub fn fold_nodes<T: Copy + Default>(
+        &self,
+        leaf: impl Fn(std::ops::Range<usize>) -> T,
+        merge: impl Fn(T, T) -> T,
+    ) -> Vec<T> {
+        let mut out = vec![T::default(); self.nodes.len()];
+        for n in (0..self.nodes.len()).rev() {
+            let node = &self.nodes[n];
+            out[n] = match node.kind {
+                NodeKind::Leaf => leaf(node.start as usize..node.end as usize),
+                NodeKind::Internal { first_child, n_children } => {
+                    let c = first_child as usize;
+                    out[c + 1..c + n_children as usize].iter().fold(out[c], |acc, &v| merge(acc, v))
+                }
+            };
+        }
+        out
+    }
+
     /// The bounding box and largest h of the active particles of node `n` (all of its
     /// particles when `active` is empty), or None if none is active. A block step's query
     /// groups often hold a few active particles: walking for their box instead of the group's
@@ -452,6 +473,23 @@ impl Tree {
         domain: &Domain,
         out: &mut Candidates,
     ) {
+        self.candidates_near_box_where(lo, hi, radius, reach, x, h, domain, |_| true, out);
+    }
+
+    /// [`Tree::candidates_near_box`] skipping every node `n` with `!keep(n)` (and its
+    /// subtree): the candidates that remain keep their order.
+    pub fn candidates_near_box_where(
+        &self,
+        lo: Vec3,
+        hi: Vec3,
+        radius: f64,
+        reach: Reach,
+        x: &[Vec3],
+        h: &[f64],
+        domain: &Domain,
+        keep: impl Fn(usize) -> bool,
+        out: &mut Candidates,
+    ) {
         out.clear();
         if self.nodes.is_empty() {
             return;
@@ -475,7 +513,7 @@ impl Tree {
             while let Some(ni) = stack.pop() {
                 let node = &self.nodes[ni as usize];
                 let r = node_radius(node);
-                if box_distance2(llo, lhi, node.lo, node.hi) >= r * r {
+                if box_distance2(llo, lhi, node.lo, node.hi) >= r * r || !keep(ni as usize) {
                     continue;
                 }
                 match node.kind {

@@ -405,6 +405,17 @@ pub(super) fn neighbour_bins<K: Kernel>(
     if s.is_empty() {
         return (limited, Vec::new());
     }
+    // per node of `s`: the largest bin (who could raise a bin) and the smallest bin of a live
+    // inactive particle (who could need waking); neighbours in bins close to the group's,
+    // which the limiter keeps nearly everywhere, are skipped whole nodes at a time
+    let ranges = s_tree.fold_nodes(
+        |r| {
+            let most = s.bin[r.clone()].iter().copied().max().unwrap_or(0);
+            let least = r.filter(|&b| !s.active[b] && !s.fixed[b]).map(|b| s.bin[b]).min().unwrap_or(u8::MAX);
+            Bins { most, least }
+        },
+        |x, y| Bins { most: x.most.max(y.most), least: x.least.min(y.least) },
+    );
     let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, &t.active), t_tree, &t.active);
     let wakes: Vec<Vec<(u32, u8)>> = work
         .into_par_iter()
@@ -413,21 +424,44 @@ pub(super) fn neighbour_bins<K: Kernel>(
             |(cand, soa), (group, (lo, hi, h_active), chunk)| {
                 let node = t_tree.nodes[group as usize];
                 let mut wake = Vec::new();
+                let live = || {
+                    (node.start as usize..node.end as usize).enumerate().filter(|&(_, a)| t.active[a] && !t.fixed[a])
+                };
+                let Some(lowest) = live().map(|(_, a)| t.bin[a]).min() else { return wake };
                 let reach = Reach::Symmetric { support: K::SUPPORT };
-                s_tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &s.x, &s.h, domain, cand);
-                soa.load(cand, &s.h, &s.m);
                 let support2 = K::SUPPORT * K::SUPPORT;
-                for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                    if !t.active[a] || t.fixed[a] {
-                        continue;
-                    }
-                    // neighbours closer than R max(h_a, h_b)
+                // neighbours closer than R max(h_a, h_b), among the candidates `keep` leaves
+                let walk = |keep: &dyn Fn(usize) -> bool, cand: &mut Candidates, soa: &mut CandidateSoa| {
+                    s_tree.candidates_near_box_where(
+                        lo,
+                        hi,
+                        K::SUPPORT * h_active,
+                        reach,
+                        &s.x,
+                        &s.h,
+                        domain,
+                        keep,
+                        cand,
+                    );
+                    soa.load(cand, &s.h, &s.m);
+                };
+                // 1. each bin at least its neighbours' largest minus `offset`: only nodes with a
+                //    bin above the group's lowest plus `offset` can raise one
+                walk(&|n| ranges[n].most > lowest.saturating_add(offset), cand, soa);
+                let mut highest = 0;
+                for (k, a) in live() {
                     let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
-                    let nb = &soa.selected[..n];
-                    let mx = nb.iter().map(|&j| s.bin[cand.idx[j as usize] as usize]).max().unwrap_or(0);
-                    let bin_a = t.bin[a].max(mx.saturating_sub(offset));
-                    chunk[k] = bin_a;
-                    for &j in nb {
+                    let mx = soa.selected[..n].iter().map(|&j| s.bin[cand.idx[j as usize] as usize]).max().unwrap_or(0);
+                    chunk[k] = t.bin[a].max(mx.saturating_sub(offset));
+                    highest = highest.max(chunk[k]);
+                }
+                // 2. wake the inactive neighbours more than one bin longer: only nodes holding
+                //    an inactive particle below the group's highest bin minus one can have one
+                walk(&|n| ranges[n].least.saturating_add(1) < highest, cand, soa);
+                for (k, a) in live() {
+                    let bin_a = chunk[k];
+                    let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
+                    for &j in &soa.selected[..n] {
                         let b = cand.idx[j as usize] as usize;
                         if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < bin_a {
                             wake.push((b as u32, bin_a - 1));
@@ -442,6 +476,15 @@ pub(super) fn neighbour_bins<K: Kernel>(
     // every rank's wakes in rank order: the single-process order, as the shares are in tree order
     let wakes: Vec<u64> = wakes.into_iter().flatten().map(|(b, bin)| (u64::from(b) << 8) | u64::from(bin)).collect();
     (limited, team.concat(&wakes).into_iter().map(|w| ((w >> 8) as u32, w as u8)).collect())
+}
+
+/// The bins of a node's particles that matter to the limiter.
+#[derive(Clone, Copy, Default)]
+struct Bins {
+    /// The largest bin.
+    most: u8,
+    /// The smallest bin of a live inactive particle (`u8::MAX` if none).
+    least: u8,
 }
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
@@ -521,4 +564,88 @@ pub(super) fn velocity_gradient_pass<K: Kernel>(
     });
     team.complete(tree, &[], &mut out);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::Cubic;
+    use crate::particles::NewParticle;
+    use crate::setups::uniform::SplitMix;
+
+    /// A clump of `n` particles with smoothing lengths varying by 3×, bins 0–7 in patches (so
+    /// that whole nodes share bins, as the limiter leaves them) with scattered outliers, and
+    /// some active.
+    fn phase(n: usize, seed: u64) -> (Particles, Tree) {
+        let mut rng = SplitMix::new(seed);
+        let mut p = Particles::default();
+        for _ in 0..n {
+            let x = [rng.uniform(), rng.uniform(), 0.3 * rng.uniform()];
+            let h = 0.04 * (1.0 + 2.0 * rng.uniform());
+            p.push(NewParticle { x, v: [0.0; 3], m: 1.0, h, u: 0.0, fixed: false });
+        }
+        let tree = rebuild_tree(&mut p, 8, 32);
+        for i in 0..n {
+            let patch = ((4.0 * p.x[i][0]) as u8 + (4.0 * p.x[i][1]) as u8) % 6;
+            p.bin[i] = if rng.uniform() < 0.05 { (8.0 * rng.uniform()) as u8 } else { patch };
+            p.active[i] = rng.uniform() < 0.3;
+            p.fixed[i] = rng.uniform() < 0.02;
+        }
+        (p, tree)
+    }
+
+    /// The limiter's pass by brute force over every pair.
+    fn brute_force(t: &Particles, s: &Particles, offset: u8) -> (Vec<u8>, Vec<(u32, u8)>) {
+        let support = Cubic::SUPPORT;
+        let mut limited = t.bin.clone();
+        let mut wakes = Vec::new();
+        for a in 0..t.len() {
+            if !t.active[a] || t.fixed[a] {
+                continue;
+            }
+            let near: Vec<usize> = (0..s.len())
+                .filter(|&b| {
+                    let d = crate::vec3::sub(t.x[a], s.x[b]);
+                    let r = support * t.h[a].max(s.h[b]);
+                    crate::vec3::dot(d, d) < r * r
+                })
+                .collect();
+            let mx = near.iter().map(|&b| s.bin[b]).max().unwrap_or(0);
+            limited[a] = t.bin[a].max(mx.saturating_sub(offset));
+            for &b in &near {
+                if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < limited[a] {
+                    wakes.push((b as u32, limited[a] - 1));
+                }
+            }
+        }
+        wakes.sort_unstable();
+        (limited, wakes)
+    }
+
+    #[test]
+    fn the_pruned_limiter_pass_finds_what_every_pair_gives() {
+        let domain = Domain::open([-1.0; 3], [2.0; 3]);
+        let (gas, gas_tree) = phase(3000, 1);
+        let (dust, dust_tree) = phase(2000, 2);
+        let team = Team::serial();
+        let mut raised = 0;
+        let mut woken = 0;
+        for (t, tt, s, st) in [
+            (&gas, &gas_tree, &gas, &gas_tree),
+            (&gas, &gas_tree, &dust, &dust_tree),
+            (&dust, &dust_tree, &gas, &gas_tree),
+        ] {
+            for offset in [0, 1] {
+                let (limited, mut wakes) = neighbour_bins::<Cubic>(t, tt, s, st, &domain, offset, &team);
+                wakes.sort_unstable();
+                let (want_limited, want_wakes) = brute_force(t, s, offset);
+                assert_eq!(limited, want_limited, "offset {offset}");
+                assert_eq!(wakes, want_wakes, "offset {offset}");
+                raised += limited.iter().zip(&t.bin).filter(|(l, b)| l != b).count();
+                woken += wakes.len();
+            }
+        }
+        // the case exercises both halves of the pass
+        assert!(raised > 100 && woken > 100, "raised {raised}, woken {woken}");
+    }
 }
