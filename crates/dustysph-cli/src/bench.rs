@@ -144,12 +144,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
         kernel: sim.cfg.sph.kernel.to_toml().unwrap_or_default().trim_matches('"').to_string(),
         threads: rayon::current_num_threads(),
         ranks: sim.team.size(),
-        comm: Traffic {
-            calls: traffic.calls - traffic0.calls,
-            words_sent: traffic.words_sent - traffic0.words_sent,
-            words_received: traffic.words_received - traffic0.words_received,
-            seconds: traffic.seconds - traffic0.seconds,
-        },
+        comm: traffic.since(&traffic0),
         n_particles,
         t_end_yr: sim.cfg.unit_system().map(|u| t_end * u.utime / u.constants.year).unwrap_or(f64::NAN),
         wall_s: wall,

@@ -100,6 +100,18 @@ impl Words for u8 {
     }
 }
 
+/// A limiter wake-up: (particle, bin).
+impl Words for (u32, u8) {
+    const WORDS: usize = 1;
+    fn put(&self, out: &mut Vec<f64>) {
+        ((u64::from(self.0) << 8) | u64::from(self.1)).put(out);
+    }
+    fn get(w: &[f64]) -> Self {
+        let v = u64::get(w);
+        ((v >> 8) as u32, v as u8)
+    }
+}
+
 impl Words for Vec3 {
     const WORDS: usize = 3;
     fn put(&self, out: &mut Vec<f64>) {
@@ -133,6 +145,18 @@ pub struct Traffic {
     pub words_received: u64,
     /// Seconds spent in collectives (transfer, and waiting for slower ranks).
     pub seconds: f64,
+}
+
+impl Traffic {
+    /// The traffic between `earlier` and this.
+    pub fn since(&self, earlier: &Traffic) -> Traffic {
+        Traffic {
+            calls: self.calls - earlier.calls,
+            words_sent: self.words_sent - earlier.words_sent,
+            words_received: self.words_received - earlier.words_received,
+            seconds: self.seconds - earlier.seconds,
+        }
+    }
 }
 
 static CALLS: AtomicU64 = AtomicU64::new(0);
@@ -217,11 +241,6 @@ impl Team {
         self.all_gather(&w).iter().flat_map(|r| r.chunks_exact(T::WORDS).map(T::get)).collect()
     }
 
-    /// The largest of every rank's `x` (collective).
-    pub fn max(&self, x: f64) -> f64 {
-        self.all_gather(&[x]).iter().map(|r| r[0]).fold(f64::NEG_INFINITY, f64::max)
-    }
-
     /// Rank 0's `x`, on every rank (collective).
     pub fn from_root(&self, x: &[f64]) -> Vec<f64> {
         self.all_gather(x).swap_remove(0)
@@ -231,7 +250,7 @@ impl Team {
     /// them), the rank that computes it: the active groups cut into `size` contiguous runs of
     /// about equal active-particle count. `active` empty means every particle.
     pub fn owners(&self, tree: &Tree, active: &[bool]) -> Vec<(u32, usize)> {
-        let weights: Vec<(u32, u64)> = tree
+        let (groups, weights): (Vec<u32>, Vec<u64>) = tree
             .groups
             .iter()
             .map(|&g| {
@@ -241,18 +260,12 @@ impl Team {
                 (g, w as u64)
             })
             .filter(|&(_, w)| w > 0)
-            .collect();
-        let total: u64 = weights.iter().map(|&(_, w)| w).sum();
-        let size = self.size() as u64;
-        let mut before = 0u64;
-        weights
+            .unzip();
+        let groups = &groups;
+        self.cut(&weights)
             .into_iter()
-            .map(|(g, w)| {
-                // the group goes to the rank whose share holds its middle particle
-                let owner = ((2 * before + w) * size / (2 * total.max(1))).min(size - 1);
-                before += w;
-                (g, owner as usize)
-            })
+            .enumerate()
+            .flat_map(|(rank, r)| groups[r].iter().map(move |&g| (g, rank)))
             .collect()
     }
 
@@ -294,18 +307,7 @@ impl Team {
         if self.size() == 1 {
             return;
         }
-        let sent = |r: usize| ranges[r].clone().filter(|&i| weights[i] > 0);
-        let mut mine = Vec::new();
-        for i in sent(self.rank()) {
-            out[i].put(&mut mine);
-        }
-        for (rank, words) in self.all_gather(&mine).iter().enumerate() {
-            if rank != self.rank() {
-                for (i, w) in sent(rank).zip(words.chunks_exact(T::WORDS)) {
-                    out[i] = T::get(w);
-                }
-            }
-        }
+        self.exchange(out, |r| ranges[r].clone().filter(|&i| weights[i] > 0));
     }
 
     /// Give every rank the results the others computed: `out` (one entry per particle in tree
@@ -316,22 +318,26 @@ impl Team {
             return;
         }
         let owners = self.owners(tree, active);
-        let particles_of = |rank: usize| {
+        self.exchange(out, |rank| {
             owners.iter().filter(move |(_, r)| *r == rank).flat_map(|&(g, _)| {
                 let node = &tree.nodes[g as usize];
                 (node.start as usize..node.end as usize).filter(|&i| active.is_empty() || active[i])
             })
-        };
+        });
+    }
+
+    /// Send this rank's entries of `out` (the indices `computed_by(rank)` lists, in order) to
+    /// every rank, and fill in everyone else's (collective).
+    fn exchange<T: Words, I: Iterator<Item = usize>>(&self, out: &mut [T], computed_by: impl Fn(usize) -> I) {
         let mut mine = Vec::new();
-        for i in particles_of(self.rank()) {
+        for i in computed_by(self.rank()) {
             out[i].put(&mut mine);
         }
         for (rank, words) in self.all_gather(&mine).iter().enumerate() {
-            if rank == self.rank() {
-                continue;
-            }
-            for (i, w) in particles_of(rank).zip(words.chunks_exact(T::WORDS)) {
-                out[i] = T::get(w);
+            if rank != self.rank() {
+                for (i, w) in computed_by(rank).zip(words.chunks_exact(T::WORDS)) {
+                    out[i] = T::get(w);
+                }
             }
         }
     }

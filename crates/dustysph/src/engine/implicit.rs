@@ -375,6 +375,17 @@ impl Simulation {
         }
     }
 
+    /// `y ← x + s y` over the operator's support.
+    fn xpay_on_support(&self, op: &Operator, x: &Field, s: f64, y: &mut Field) {
+        for (k, share) in self.operator_shares(op).iter().enumerate() {
+            for &i in &share.support {
+                let i = i as usize;
+                let (xi, yi) = (x[k][i], &mut y[k][i]);
+                *yi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
+            }
+        }
+    }
+
     /// The reconstruction's constant accelerations (zero for fixed particles).
     pub(super) fn reconstruction_field(&self, op: &Operator) -> Field {
         let sum_species = |lists: &[&Vec<Vec<DragPair>>], n: usize, fixed: &[bool]| -> Vec<Vec3> {
@@ -405,13 +416,7 @@ impl Simulation {
     /// `A p = p - Δt a_drag(p)` into `ap`, on the operator's support (p vanishes outside it).
     fn apply_a_into(&self, dt: f64, op: &Operator, p: &Field, ap: &mut Field) {
         self.apply_operator_into(op, p, ap);
-        for (k, share) in self.operator_shares(op).iter().enumerate() {
-            for &i in &share.support {
-                let i = i as usize;
-                let (a, pi) = (ap[k][i], p[k][i]);
-                ap[k][i] = [pi[0] + -dt * a[0], pi[1] + -dt * a[1], pi[2] + -dt * a[2]];
-            }
-        }
+        self.xpay_on_support(op, p, -dt, ap);
     }
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
@@ -445,15 +450,7 @@ impl Simulation {
             self.axpy_on_support(op, &mut x, alpha, &p);
             self.axpy_on_support(op, &mut r, -alpha, &ap);
             let rr_new = self.dot_on_support(op, &r, &r);
-            // p ← r + β p
-            let beta = rr_new / rr;
-            for (k, share) in self.operator_shares(op).iter().enumerate() {
-                for &i in &share.support {
-                    let i = i as usize;
-                    let (ri, pi) = (r[k][i], p[k][i]);
-                    p[k][i] = [ri[0] + beta * pi[0], ri[1] + beta * pi[1], ri[2] + beta * pi[2]];
-                }
-            }
+            self.xpay_on_support(op, &r, rr_new / rr, &mut p);
             rr = rr_new;
         }
         Err(EngineError::Setup(format!(

@@ -474,8 +474,8 @@ pub(super) fn neighbour_bins<K: Kernel>(
         .collect();
     team.complete(t_tree, &t.active, &mut limited);
     // every rank's wakes in rank order: the single-process order, as the shares are in tree order
-    let wakes: Vec<u64> = wakes.into_iter().flatten().map(|(b, bin)| (u64::from(b) << 8) | u64::from(bin)).collect();
-    (limited, team.concat(&wakes).into_iter().map(|w| ((w >> 8) as u32, w as u8)).collect())
+    let wakes: Vec<(u32, u8)> = wakes.into_iter().flatten().collect();
+    (limited, team.concat(&wakes))
 }
 
 /// The bins of a node's particles that matter to the limiter.
