@@ -35,6 +35,11 @@ pub struct SofteningTable {
     force: Vec<f64>,
     /// `φ̃(q)` at `q = i dq`.
     potential: Vec<f64>,
+    /// `G₂(q) = G₁'(q)/q` and `G₃(q) = G₂'(q)/q` at `q = i dq`, with `G₁ = m(q)/q³` (the `force`
+    /// column): the radial derivatives of the softened potential that its Taylor expansion
+    /// about a node's centre of mass needs ([`softened_multipole_field`]).
+    g2: Vec<f64>,
+    g3: Vec<f64>,
 }
 
 /// Table points across the support.
@@ -77,7 +82,35 @@ impl SofteningTable {
             let g = |j: usize| force[j] * j as f64 * dq;
             potential[i] = potential[i + 1] - 0.5 * dq * (g(i) + g(i + 1));
         }
-        SofteningTable { support, dq, force, potential }
+        // G₂ = (4π ρ̂ - 3 G₁)/q², G₃ = (4π ρ̂'/q - 5 G₂)/q² with ρ̂ the unit-mass kernel density;
+        // at q = 0 (0/0) extrapolated from the next two points
+        let (mut g2, mut g3) = (vec![0.0; TABLE_POINTS + 1], vec![0.0; TABLE_POINTS + 1]);
+        for i in 1..=TABLE_POINTS {
+            let q = i as f64 * dq;
+            let (rho, drho) = (K::C_NORM * K::f(q) / total, K::C_NORM * K::df(q) / total);
+            g2[i] = (4.0 * PI * rho - 3.0 * force[i]) / (q * q);
+            g3[i] = (4.0 * PI * drho / q - 5.0 * g2[i]) / (q * q);
+        }
+        g2[0] = 2.0 * g2[1] - g2[2];
+        g3[0] = 2.0 * g3[1] - g3[2];
+        SofteningTable { support, dq, force, potential, g2, g3 }
+    }
+
+    /// `(G₁, G₂, G₃, φ̃)` at `q` for a unit-mass kernel with h = 1: the potential `φ̃` and its
+    /// radial derivatives `G₁ = φ̃'/q`, `G₂ = G₁'/q`, `G₃ = G₂'/q` (Newtonian `1/q³, -3/q⁵, 15/q⁷,
+    /// -1/q` beyond the support).
+    #[inline]
+    pub fn derivatives(&self, q: f64) -> [f64; 4] {
+        if q >= self.support {
+            let q2 = q * q;
+            let q3 = q2 * q;
+            return [1.0 / q3, -3.0 / (q3 * q2), 15.0 / (q3 * q2 * q2), -1.0 / q];
+        }
+        let f = q / self.dq;
+        let i = (f as usize).min(TABLE_POINTS - 1);
+        let w = f - i as f64;
+        let lerp = |t: &[f64]| t[i] + w * (t[i + 1] - t[i]);
+        [lerp(&self.force), lerp(&self.g2), lerp(&self.g3), lerp(&self.potential)]
     }
 
     /// `h² ∂φ/∂h = -(φ̃(q) + q² m(q)/q³)` of the unit-mass potential `φ = φ̃(r/h)/h` (zero beyond
@@ -208,20 +241,72 @@ pub fn multipole_field(g: f64, mass: f64, quad: &[f64; 6], d: Vec3) -> GravitySu
     GravitySums { a, phi: -g * (mass * r_inv + 0.5 * dqd * r_inv5) }
 }
 
+/// Field of a node's monopole and quadrupole at `d = x - x_c` with every pair kernel-softened
+/// with the same length `h` (a fixed softening): the potential `G Σ m φ(|d - δ|)` to second
+/// order in the particles' offsets `δ` from the centre of mass,
+/// `Φ = G [M φ + ½ S_ij ∂_i∂_j φ]`, with the second moment `S = (Q + tr S · 1)/3` (the trace
+/// survives because `∇²φ ≠ 0` inside the kernel) and, for a radial `φ`, `∂_iφ = g₁ d_i`,
+/// `∂_i∂_jφ = g₁ δ_ij + g₂ d_i d_j`, `∂_i∂_j∂_kφ = g₂ (δ_ij d_k + δ_ik d_j + δ_jk d_i) + g₃ d_i d_j d_k`:
+/// `a = -G [M g₁ d + g₂ (Q d/3 + (5/6) tr S d) + g₃ (dᵀQd + tr S r²) d/6]`,
+/// `Φ = G [M φ + ½ g₁ tr S + g₂ (dᵀQd + tr S r²)/6]`.
+/// Beyond the support it is [`multipole_field`] (the trace terms cancel); the remainder is third
+/// order in the node's size over `max(r, h)`.
+#[inline]
+pub fn softened_multipole_field(
+    table: &SofteningTable,
+    g: f64,
+    mo: &crate::tree::Moments,
+    d: Vec3,
+    h: f64,
+) -> GravitySums {
+    let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    let h_inv = 1.0 / h;
+    let [g1, g2, g3, phi] = table.derivatives(r2.sqrt() * h_inv);
+    let h2_inv = h_inv * h_inv;
+    let (g1, g2, g3, phi) =
+        (g1 * h2_inv * h_inv, g2 * h2_inv * h2_inv * h_inv, g3 * h2_inv * h2_inv * h2_inv * h_inv, phi * h_inv);
+    let [qxx, qyy, qzz, qxy, qxz, qyz] = mo.quad;
+    let qd = [
+        qxx * d[0] + qxy * d[1] + qxz * d[2],
+        qxy * d[0] + qyy * d[1] + qyz * d[2],
+        qxz * d[0] + qyz * d[1] + qzz * d[2],
+    ];
+    let dqd = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+    let s = dqd + mo.trace * r2;
+    let radial = mo.mass * g1 + g2 * (5.0 / 6.0) * mo.trace + g3 * s / 6.0;
+    let mut a = [0.0; 3];
+    for k in 0..3 {
+        a[k] = -g * (radial * d[k] + g2 * qd[k] / 3.0);
+    }
+    GravitySums { a, phi: g * (mo.mass * phi + 0.5 * g1 * mo.trace + g2 * s / 6.0) }
+}
+
+/// The interaction list of one query group in one source tree.
+#[derive(Default)]
+struct InteractionList {
+    /// Accepted nodes beyond the softening: Newtonian multipoles.
+    nodes: Vec<u32>,
+    /// Accepted nodes inside the softening support (fixed kernel softening only):
+    /// [`softened_multipole_field`].
+    softened: Vec<u32>,
+    /// Particle ranges summed pair by pair.
+    ranges: Vec<(u32, u32)>,
+    stack: Vec<u32>,
+}
+
 /// Walk `src` for the target group with bounding box `[lo, hi]` and largest softening `h_max`:
-/// accepted nodes (multipoles) and the particle ranges to sum directly.
-fn interaction_list(
-    src: &Source,
-    prm: &GravityParams,
-    lo: Vec3,
-    hi: Vec3,
-    h_max: f64,
-    nodes: &mut Vec<u32>,
-    ranges: &mut Vec<(u32, u32)>,
-    stack: &mut Vec<u32>,
-) {
+/// accepted nodes (multipoles) and the particle ranges to sum directly. With a fixed kernel
+/// softening every pair has the same softened potential, so a node that passes the opening
+/// criterion inside the softening support is accepted too, as a softened multipole (GADGET-2
+/// likewise evaluates accepted nodes with the softened kernel): the pairs summed directly are then
+/// those of the geometric criterion alone, whose number does not grow with the resolution,
+/// instead of every pair within the fixed support.
+fn interaction_list(src: &Source, prm: &GravityParams, lo: Vec3, hi: Vec3, h_max: f64, list: &mut InteractionList) {
+    let InteractionList { nodes, softened, ranges, stack } = list;
     nodes.clear();
+    softened.clear();
     ranges.clear();
+    let soften_nodes = prm.fixed_h.is_some() && matches!(prm.softening, Softening::Kernel(_));
     if src.tree.nodes.is_empty() {
         return;
     }
@@ -236,9 +321,13 @@ fn interaction_list(
         let d_com2 = point_box_distance2(n.moments.com, lo, hi);
         let d_box2 = box_distance2(lo, hi, n.lo, n.hi);
         let soft = prm.softening.newtonian_beyond(prm.fixed_h.unwrap_or(h_max.max(n.h_max)));
-        let accept = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2 && d_box2 > soft * soft;
-        if accept {
+        let geometric = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2;
+        if geometric && d_box2 > soft * soft {
             nodes.push(ni);
+            continue;
+        }
+        if geometric && soften_nodes {
+            softened.push(ni);
             continue;
         }
         match n.kind {
@@ -537,6 +626,21 @@ impl DirectSources {
     }
 }
 
+/// Field at `xa` of the softened nodes of an interaction list (fixed kernel softening).
+fn softened_nodes_sum(src: &Source, prm: &GravityParams, nodes: &[u32], xa: Vec3) -> GravitySums {
+    let mut f = GravitySums::default();
+    let (Softening::Kernel(table), Some(h)) = (&prm.softening, prm.fixed_h) else { return f };
+    for &ni in nodes {
+        let mo = &src.tree.nodes[ni as usize].moments;
+        let g = softened_multipole_field(table, prm.g, mo, crate::vec3::sub(xa, mo.com), h);
+        for c in 0..3 {
+            f.a[c] += g.a[c];
+        }
+        f.phi += g.phi;
+    }
+    f
+}
+
 /// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
 /// walked once per query group of the target tree. Potential includes no self term. With a
 /// non-empty `tgt_active`, only active targets are computed (the others get zeros), groups
@@ -568,8 +672,8 @@ pub fn gravity_on_groups(
     prm: &GravityParams,
 ) {
     groups.into_par_iter().for_each_init(
-        || (Vec::new(), Vec::new(), Vec::new(), Vec::new(), NodeSources::default(), DirectSources::default()),
-        |(nodes, near_nodes, ranges, stack, multipoles, direct), (gi, (lo, hi, h_max), out)| {
+        || (InteractionList::default(), Vec::new(), NodeSources::default(), DirectSources::default()),
+        |(list, near_nodes, multipoles, direct), (gi, (lo, hi, h_max), out)| {
             let g = &tgt_tree.nodes[gi as usize];
             let (start, end) = (g.start as usize, g.end as usize);
             let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
@@ -577,11 +681,11 @@ pub fn gravity_on_groups(
             let x0 = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
             let r_g2 = 0.25 * ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2));
             for src in sources {
-                interaction_list(src, prm, lo, hi, h_max, nodes, ranges, stack);
+                interaction_list(src, prm, lo, hi, h_max, list);
                 // far nodes into the group's local expansion, the others per target
                 let mut local = LocalExpansion::about(x0);
                 near_nodes.clear();
-                for &ni in nodes.iter() {
+                for &ni in list.nodes.iter() {
                     let mo = &src.tree.nodes[ni as usize].moments;
                     let far = n_targets >= TAYLOR_MIN_TARGETS
                         && r_g2
@@ -596,14 +700,15 @@ pub fn gravity_on_groups(
                     }
                 }
                 multipoles.load(src, near_nodes);
-                direct.load(src, ranges);
+                direct.load(src, &list.ranges);
                 for (k, a) in (start..end).enumerate() {
                     if !is_active(a) {
                         continue;
                     }
                     let xa = tgt_x[a];
                     let s = &mut out[k];
-                    for f in [local.at(xa), multipoles.sum(prm.g, xa), direct.sum(prm, xa, tgt_h[a])] {
+                    let softened = softened_nodes_sum(src, prm, &list.softened, xa);
+                    for f in [local.at(xa), multipoles.sum(prm.g, xa), softened, direct.sum(prm, xa, tgt_h[a])] {
                         for c in 0..3 {
                             s.a[c] += f.a[c];
                         }
@@ -711,5 +816,74 @@ mod tests {
         assert!(p1 / p2 > 7.0 && p1 / p2 < 9.0, "potential ratio {}", p1 / p2);
         // and its size: the δ³ term of 1/|r - δ|² is at most 4 (δ/r)³
         assert!(a1 < 4.0 * (2.0f64 / 13.0).powi(3), "{a1}");
+    }
+
+    /// Largest relative error of [`softened_multipole_field`] against the softened pair sum of
+    /// a fixed cluster of 24 particles scaled to size `size` (h = 1, quintic: support 3), over
+    /// targets at distances from 0.5 to 5 (inside the core, across the support, and beyond).
+    fn softened_node_error(size: f64) -> (f64, f64) {
+        let table = SofteningTable::new::<crate::kernel::Quintic>();
+        let prm = GravityParams { g: 1.3, theta: 0.5, softening: Softening::Kernel(table.clone()), fixed_h: Some(1.0) };
+        let mut rng = crate::setups::uniform::SplitMix::new(11);
+        let x: Vec<Vec3> = (0..24)
+            .map(|_| [size * (rng.uniform() - 0.5), size * (rng.uniform() - 0.3), size * (rng.uniform() - 0.6)])
+            .collect();
+        let m: Vec<f64> = (0..24).map(|_| 0.5 + rng.uniform()).collect();
+        let h = vec![1.0; x.len()];
+        let tree = Tree::build(&x, &h, &m, 64, 64);
+        let mo = tree.nodes[0].moments;
+        let (mut ea, mut ep) = (0.0f64, 0.0f64);
+        for r in [0.5, 1.0, 1.7, 2.9, 5.0] {
+            for dir in [[0.6, 0.48, -0.64], [-0.36, 0.8, 0.48], [0.0, 0.0, 1.0]] {
+                let xa = [mo.com[0] + r * dir[0], mo.com[1] + r * dir[1], mo.com[2] + r * dir[2]];
+                let (mut exact, mut phi) = ([0.0; 3], 0.0);
+                for (&xb, &mb) in x.iter().zip(&m) {
+                    let d = crate::vec3::sub(xa, xb);
+                    let (g, p) = prm.softening.pair(crate::vec3::dot(d, d), 1.0, 1.0);
+                    for k in 0..3 {
+                        exact[k] -= prm.g * mb * g * d[k];
+                    }
+                    phi += prm.g * mb * p;
+                }
+                let got = softened_multipole_field(&table, prm.g, &mo, crate::vec3::sub(xa, mo.com), 1.0);
+                ea = ea.max(crate::vec3::norm(crate::vec3::sub(got.a, exact)) / crate::vec3::norm(exact));
+                ep = ep.max((got.phi - phi).abs() / phi.abs());
+            }
+        }
+        (ea, ep)
+    }
+
+    #[test]
+    fn softened_node_field_converges_at_third_order_inside_and_beyond_the_softening() {
+        let (a1, p1) = softened_node_error(0.4);
+        let (a2, p2) = softened_node_error(0.2);
+        eprintln!("size 0.4: {a1:.2e} {p1:.2e}; size 0.2: {a2:.2e} {p2:.2e}");
+        // the quadrupole and trace terms remove the second order: the remainder falls as
+        // size³ (ratio 8; a monopole-only or wrong second-order term would leave size², ratio 4;
+        // the potential's third-order term is small here, so its ratio is 10.6)
+        assert!(a1 / a2 > 6.5 && a1 / a2 < 10.0, "acceleration ratio {}", a1 / a2);
+        assert!(p1 / p2 > 6.5, "potential ratio {}", p1 / p2);
+        assert!(a1 < 0.01 && p1 < 0.01, "{a1} {p1}");
+    }
+
+    #[test]
+    fn softened_node_field_is_the_multipole_field_beyond_the_support() {
+        let table = SofteningTable::new::<crate::kernel::Quintic>();
+        let mut rng = crate::setups::uniform::SplitMix::new(5);
+        let x: Vec<Vec3> = (0..10).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
+        let m = vec![1.0; 10];
+        let tree = Tree::build(&x, &m, &m, 64, 64);
+        let mo = tree.nodes[0].moments;
+        for d in [[3.5, 0.0, 0.0], [2.0, -2.5, 1.0], [0.0, 0.1, -7.0]] {
+            let (s, n) =
+                (softened_multipole_field(&table, 2.0, &mo, d, 1.0), multipole_field(2.0, mo.mass, &mo.quad, d));
+            assert!(
+                crate::vec3::norm(crate::vec3::sub(s.a, n.a)) < 1e-12 * crate::vec3::norm(n.a),
+                "{:?} {:?}",
+                s.a,
+                n.a
+            );
+            assert!((s.phi - n.phi).abs() < 1e-12 * n.phi.abs());
+        }
     }
 }

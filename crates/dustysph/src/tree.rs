@@ -28,12 +28,17 @@ pub struct Moments {
     /// Traceless quadrupole `Q_ij = Σ m (3 δx_i δx_j - δx² δ_ij)` as (xx, yy, zz, xy, xz, yz)
     /// [mass length²].
     pub quad: [f64; 6],
+    /// Trace of the second moment `Σ m δx²` [mass length²], which the traceless `Q` drops: it
+    /// is needed where the potential is softened (`∇²φ ≠ 0`).
+    pub trace: f64,
 }
 
-/// Add the traceless quadrupole of a point mass `m` at offset `d` to `q`.
+/// Add the traceless quadrupole of a point mass `m` at offset `d` to `q`, and its `m d²` to
+/// `trace`.
 #[inline]
-fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: Vec3) {
+fn add_point_quadrupole(q: &mut [f64; 6], trace: &mut f64, m: f64, d: Vec3) {
     let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    *trace += m * d2;
     q[0] += m * (3.0 * d[0] * d[0] - d2);
     q[1] += m * (3.0 * d[1] * d[1] - d2);
     q[2] += m * (3.0 * d[2] * d[2] - d2);
@@ -282,15 +287,16 @@ impl Tree {
                 let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
                 let com = [com[0] * inv, com[1] * inv, com[2] * inv];
                 // parallel-axis shift of each child's quadrupole to the parent's centre of mass
-                let mut quad = [0.0; 6];
+                let (mut quad, mut trace) = ([0.0; 6], 0.0);
                 for c in children {
                     for k in 0..6 {
                         quad[k] += c.moments.quad[k];
                     }
+                    trace += c.moments.trace;
                     let d = [c.moments.com[0] - com[0], c.moments.com[1] - com[1], c.moments.com[2] - com[2]];
-                    add_point_quadrupole(&mut quad, c.moments.mass, d);
+                    add_point_quadrupole(&mut quad, &mut trace, c.moments.mass, d);
                 }
-                merged.moments = Moments { mass, com, quad };
+                merged.moments = Moments { mass, com, quad, trace };
                 self.nodes[n] = merged;
             }
         }
@@ -308,9 +314,9 @@ impl Tree {
         }
         let inv = if mass > 0.0 { 1.0 / mass } else { 0.0 };
         let com = [com[0] * inv, com[1] * inv, com[2] * inv];
-        let mut quad = [0.0; 6];
+        let (mut quad, mut trace) = ([0.0; 6], 0.0);
         for i in start..end {
-            add_point_quadrupole(&mut quad, m[i], [x[i][0] - com[0], x[i][1] - com[1], x[i][2] - com[2]]);
+            add_point_quadrupole(&mut quad, &mut trace, m[i], [x[i][0] - com[0], x[i][1] - com[1], x[i][2] - com[2]]);
         }
         Node {
             lo,
@@ -319,7 +325,7 @@ impl Tree {
             end: end as u32,
             h_max,
             kind: NodeKind::Leaf,
-            moments: Moments { mass, com, quad },
+            moments: Moments { mass, com, quad, trace },
         }
     }
 

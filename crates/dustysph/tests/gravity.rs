@@ -70,7 +70,12 @@ fn params(theta: f64) -> GravityParams {
 
 /// Median, 99th percentile and maximum relative force error of the tree over every 10th particle.
 fn force_errors(c: &Cloud, theta: f64) -> (f64, f64, f64) {
-    let prm = params(theta);
+    force_errors_with(c, &params(theta))
+}
+
+/// [`force_errors`] with the given parameters.
+fn force_errors_with(c: &Cloud, prm: &GravityParams) -> (f64, f64, f64) {
+    let prm = prm.clone();
     let src = Source { tree: &c.tree, x: &c.x, m: &c.m, h: &c.h };
     let tree = tree_gravity(&c.tree, &c.x, &c.h, &[], &[src], &prm);
     let idx: Vec<usize> = (0..c.x.len()).step_by(10).collect();
@@ -122,6 +127,55 @@ fn tree_force_errors_against_direct_summation() {
         }
         // third-order convergence in θ (monopole-only: second order, ratio 2.8)
         let ratio = force_errors(c, 0.5).0 / force_errors(c, 0.3).0;
+        assert!(ratio > 4.0, "{name}: error ratio {ratio:.2} between theta 0.5 and 0.3");
+    }
+}
+
+/// With a fixed kernel softening far above the spacing (quintic, h = 0.3 on the Plummer sphere of
+/// scale radius 1 and h = 0.05 on the thin disc of radius 1: hundreds of particles inside each
+/// support), the tree accepts nodes inside the softening as softened multipoles
+/// (`gravity::softened_multipole_field`) instead of summing every pair within the support. Its
+/// errors against direct summation stay those of the Newtonian tree, and fall at third order in
+/// θ. Measured (median / 99th pct):
+///
+/// | set | θ = 0.3 | θ = 0.5 | θ = 0.7 |
+/// |---|---|---|---|
+/// | Plummer, h = 0.3 | 4.9e-5 / 2.4e-4 | 2.7e-4 / 1.2e-3 | 9.5e-4 / 3.9e-3 |
+/// | thin disc, h = 0.05 | 1.2e-4 / 8.5e-4 | 7.1e-4 / 6.1e-3 | 2.1e-3 / 1.3e-2 |
+///
+/// Opening every node inside the support instead (the walk for adaptive softening) gives
+/// 1.4e-4 / 8.2e-4 and 5.4e-4 / 3.1e-3 at θ = 0.5: the softened nodes cost a factor 1.3–2 in
+/// the error, which stays at the Newtonian tree's level of the test above. Bounds: measured + 50%.
+#[test]
+fn tree_force_errors_with_a_fixed_softening_above_the_spacing() {
+    let mut rng = SplitMix::new(7);
+    let sets = [
+        ("plummer", cloud(plummer(4000, &mut rng), 0.3), 0.3, [4.93e-5, 2.72e-4, 9.46e-4], [2.39e-4, 1.21e-3, 3.92e-3]),
+        (
+            "thin disc",
+            cloud(thin_disc(4000, &mut rng), 0.05),
+            0.05,
+            [1.16e-4, 7.1e-4, 2.07e-3],
+            [8.46e-4, 6.13e-3, 1.25e-2],
+        ),
+    ];
+    for (name, c, h, medians, p99s) in &sets {
+        let prm = |theta: f64| GravityParams {
+            g: 1.0,
+            theta,
+            softening: Softening::Kernel(SofteningTable::new::<Quintic>()),
+            fixed_h: Some(*h),
+        };
+        for (k, theta) in [0.3, 0.5, 0.7].into_iter().enumerate() {
+            let (median, p99, max) = force_errors_with(c, &prm(theta));
+            eprintln!("{name} h = {h} theta = {theta}: median {median:.2e}, 99th {p99:.2e}, max {max:.2e}");
+            assert!(
+                median < 1.5 * medians[k] && p99 < 1.5 * p99s[k],
+                "{name} theta = {theta}: median {median:.2e}, 99th {p99:.2e}"
+            );
+        }
+        let ratio = force_errors_with(c, &prm(0.5)).0 / force_errors_with(c, &prm(0.3)).0;
+        eprintln!("{name}: ratio {ratio:.2}");
         assert!(ratio > 4.0, "{name}: error ratio {ratio:.2} between theta 0.5 and 0.3");
     }
 }
