@@ -39,6 +39,10 @@ use rayon::prelude::*;
 pub const CG_TOL: f64 = 1e-12;
 /// Most CG iterations per solve.
 pub const CG_MAX_ITER: usize = 2000;
+/// CG tolerance of the first solve of a non-linear (Picard) iteration.
+pub const PICARD_FIRST_TOL: f64 = 1e-6;
+/// A Picard iteration's CG tolerance over the last relative change of the velocities.
+pub const CG_FORCING: f64 = 1e-2;
 /// Relative change of the velocities below which the non-linear (Picard) iteration stops.
 pub const PICARD_TOL: f64 = 1e-10;
 /// Most Picard iterations.
@@ -419,7 +423,8 @@ impl Simulation {
         self.xpay_on_support(op, p, -dt, ap);
     }
 
-    /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`.
+    /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`,
+    /// to the relative residual `tol`.
     /// With `x0`, CG starts from it (a Picard iteration's previous solution) instead of `v0`.
     fn solve_with_operator(
         &self,
@@ -427,6 +432,7 @@ impl Simulation {
         dt: f64,
         v0: &Field,
         x0: Option<&Field>,
+        tol: f64,
     ) -> Result<Field, EngineError> {
         let x0 = x0.unwrap_or(v0);
         let mut x = x0.clone();
@@ -442,7 +448,7 @@ impl Simulation {
         let mut ap = r.clone();
         let mut rr = self.dot_on_support(op, &r, &r);
         for _ in 0..CG_MAX_ITER {
-            if rr.sqrt() <= CG_TOL * scale {
+            if rr.sqrt() <= tol * scale {
                 return Ok(x);
             }
             self.apply_a_into(dt, op, &p, &mut ap);
@@ -473,17 +479,31 @@ impl Simulation {
     /// non-linear laws with the stopping times refreshed at the last solution until it stops
     /// changing (Picard, each solve warm-started from the last). Returns the solution and the
     /// velocities the final stopping times were taken at.
+    ///
+    /// The Picard iterations are inexact (Dembo, Eisenstat & Steihaug 1982): a solve whose
+    /// stopping times are about to be refreshed need only be as accurate as the next Picard
+    /// change, so each takes the tolerance `CG_FORCING` times the last change (at most
+    /// `PICARD_FIRST_TOL`, at least `CG_TOL`). The solve after convergence, from the final
+    /// stopping times, is converged to `CG_TOL`, as every solve used to be: the answer is the
+    /// same to the tolerances, for half the operator applications.
     fn picard_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
         let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
         let mut v_ref = v0.clone();
-        let mut v_new = self.solve_with_operator(op, dt, v0, None)?;
+        let mut tol = if nonlinear { PICARD_FIRST_TOL } else { CG_TOL };
+        let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
         if nonlinear {
-            for _ in 0..PICARD_MAX_ITER {
+            for k in 0..PICARD_MAX_ITER {
                 let change = axpy(&v_new, -1.0, &v_ref);
-                let converged = dot(self, &change, &change).sqrt() <= PICARD_TOL * dot(self, &v_new, &v_new).sqrt();
+                let change = dot(self, &change, &change).sqrt() / dot(self, &v_new, &v_new).sqrt().max(1e-300);
+                let converged = change <= PICARD_TOL;
+                tol = if converged || k + 1 == PICARD_MAX_ITER {
+                    CG_TOL
+                } else {
+                    (CG_FORCING * change).clamp(CG_TOL, tol)
+                };
                 v_ref = v_new;
                 self.refresh_operator(op, &v_ref);
-                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref))?;
+                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), tol)?;
                 if converged {
                     break;
                 }
