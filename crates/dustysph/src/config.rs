@@ -8,7 +8,7 @@
 //! Values are TOML. A dimensional value may be a bare number (code units) or a string with
 //! units, e.g. `t_end = "1000 yr"` (see [`crate::units`]).
 
-use crate::drag::{DragLaw, DragParams, DragSpeed, GasDensity, Grain, S_EFF_CGS};
+use crate::drag::{DragLaw, DragParams, DragSpeed, GasDensity, Grain, NonlinearSolver, S_EFF_CGS};
 use crate::eos::{Eos, RadiusKind};
 use crate::gravity::{GravityParams, Softening, SofteningTable};
 use crate::hydro::{HydroParams, Viscosity};
@@ -402,6 +402,7 @@ enum_config_value!(
 );
 enum_config_value!(DragSpeed, [DragSpeed::Projected, DragSpeed::Full]);
 enum_config_value!(GasDensity, [GasDensity::Pair, GasDensity::DustSite]);
+enum_config_value!(NonlinearSolver, [NonlinearSolver::Newton, NonlinearSolver::Picard]);
 enum_config_value!(StarKind, [StarKind::Sink, StarKind::Potential]);
 enum_config_value!(DustVelocity, [DustVelocity::Keplerian, DustVelocity::Nsh]);
 enum_config_value!(DiscStart, [DiscStart::Direct, DiscStart::Spheroid]);
@@ -887,6 +888,9 @@ config_section! {
         /// Phantom) or dust_site (interpolated at the dust particle: no bias of the drag toward
         /// the denser side of the kernel where the gas has a density gradient and shears).
         gas_density: GasDensity = GasDensity::Pair, "", Dim::NONE, Range::ANY;
+        /// Implicit drag with a non-linear law: newton (quadratic convergence; Picard where the
+        /// Jacobian is not symmetric: drag_speed = full or reconstruct) or picard.
+        nonlinear_solver: NonlinearSolver = NonlinearSolver::Newton, "", Dim::NONE, Range::ANY;
         /// Mid-point velocity reconstruction in the drag force (Price & Laibe 2020), which reduces
         /// the over-damping where h > c_s t_s.
         reconstruct: bool = false, "", Dim::NONE, Range::ANY;
@@ -1319,6 +1323,7 @@ impl Config {
             reconstruct: self.dust.reconstruct,
             drag_speed: self.dust.drag_speed,
             gas_density: self.dust.gas_density,
+            nonlinear_solver: self.dust.nonlinear_solver,
         }
     }
 

@@ -86,6 +86,40 @@ pub struct DragParams {
     pub drag_speed: DragSpeed,
     /// Which gas density sets the pair's stopping time.
     pub gas_density: GasDensity,
+    /// How the implicit drag solves a non-linear law.
+    pub nonlinear_solver: NonlinearSolver,
+}
+
+/// How the implicit drag solves the backward-Euler system of a non-linear law (Kwok factor,
+/// Stokes regimes), whose coefficients depend on the new velocities.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NonlinearSolver {
+    /// Newton's method with the pairwise Jacobian `c (1 + d ln c/d ln w)` (symmetric, so CG
+    /// solves it), quadratic convergence; with the full relative speed (whose Jacobian is not
+    /// symmetric) or the reconstruction, Picard.
+    #[default]
+    Newton,
+    /// Picard: freeze the stopping times at the last iterate and solve again (linear
+    /// convergence).
+    Picard,
+}
+
+/// `d ln(1/t_s) / d ln w` of a pair's stopping time at relative speed `w` in `regime`: the
+/// Kwok factor's `x/(1 + x)`, `x = (9π/128) w²/c_iso²`, in Epstein; 0, 0.4 and 1 in the
+/// linear, intermediate and quadratic Stokes regimes (`t_s ∝ w⁰, w^-0.4, w^-1`); 0 for the
+/// constant laws.
+#[inline]
+pub fn speed_exponent(regime: Regime, w: f64, c_iso: f64) -> f64 {
+    match regime {
+        Regime::Epstein | Regime::EpsteinSupersonic => {
+            let x = 9.0 * std::f64::consts::PI / 128.0 * w * w / (c_iso * c_iso);
+            x / (1.0 + x)
+        }
+        Regime::StokesIntermediate => 0.4,
+        Regime::StokesQuadratic => 1.0,
+        Regime::Constant | Regime::StokesLinear => 0.0,
+    }
 }
 
 /// The gas density in a pair's stopping time.
@@ -389,12 +423,21 @@ impl DragPair {
     /// t_s is infinite get `c = 0`.
     #[inline]
     pub fn refresh(&mut self, st: &PairState, dv: Vec3, grain: &Grain, prm: &DragParams) {
+        self.refresh_newton(st, dv, grain, prm);
+    }
+
+    /// [`DragPair::refresh`], returning the pair's Newton coefficient
+    /// `c (1 + d ln c/d ln w)`, the derivative of its drag `c(w) w` along r̂ with respect to
+    /// the projected relative velocity `w` ([`speed_exponent`]).
+    #[inline]
+    pub fn refresh_newton(&mut self, st: &PairState, dv: Vec3, grain: &Grain, prm: &DragParams) -> f64 {
         let speed = match prm.drag_speed {
             DragSpeed::Projected => crate::vec3::dot(dv, self.rhat).abs(),
             DragSpeed::Full => crate::vec3::norm(dv),
         };
-        let (t_s, _) = stopping_time(prm, grain, st.rho_g, st.rho_d, st.c_iso, speed);
+        let (t_s, regime) = stopping_time(prm, grain, st.rho_g, st.rho_d, st.c_iso, speed);
         self.c = if t_s.is_finite() { st.geom / t_s } else { 0.0 };
+        self.c * (1.0 + speed_exponent(regime, speed, st.c_iso))
     }
 
     /// The same pair seen from the partner: `r̂` reversed and this particle's mass `m_self`
@@ -459,6 +502,7 @@ mod tests {
 
     fn params(law: DragLaw) -> DragParams {
         DragParams {
+            nonlinear_solver: NonlinearSolver::Newton,
             law,
             k: 0.35,
             t_s: 0.1,
@@ -708,5 +752,30 @@ mod tests {
         let expect = -prm.k * 0.01 / rho_g;
         assert!((s.a[0] / expect - 1.0).abs() < 2e-3, "{} vs {expect}", s.a[0]);
         assert!(s.a[1].abs() < 1e-12 && s.a[2].abs() < 1e-12);
+    }
+
+    /// The Newton coefficient's exponent `d ln(1/t_s)/d ln w` against a central difference of
+    /// the stopping time itself, in every non-linear regime.
+    #[test]
+    fn speed_exponent_is_the_stopping_times_log_slope() {
+        let grain = Grain { size: 0.1, density: 1.0 };
+        let cases = [
+            (DragLaw::Epstein, 0.1, Regime::Epstein),
+            (DragLaw::Epstein, 1.0, Regime::EpsteinSupersonic),
+            (DragLaw::Epstein, 10.0, Regime::EpsteinSupersonic),
+            (DragLaw::Stokes, 1e-3, Regime::StokesLinear),
+            (DragLaw::Stokes, 0.1, Regime::StokesIntermediate),
+            (DragLaw::Stokes, 10.0, Regime::StokesQuadratic),
+        ];
+        for (law, w, regime) in cases {
+            let prm = DragParams { s_eff: 1e-3, ..params(law) };
+            let ts = |w: f64| stopping_time(&prm, &grain, 1.0, 0.5, 1.0, w);
+            let (_, r) = ts(w);
+            assert_eq!(r, regime, "{law:?} at w = {w}");
+            let eps = 1e-6;
+            let slope = -(ts(w * (1.0 + eps)).0.ln() - ts(w * (1.0 - eps)).0.ln()) / (2.0 * eps);
+            let e = speed_exponent(r, w, 1.0);
+            assert!((e - slope).abs() < 1e-6, "{law:?} at w = {w}: exponent {e} vs slope {slope}");
+        }
     }
 }

@@ -282,3 +282,44 @@ fn dustybox_nonlinear_epstein_kwok() {
     let implicit = nonlinear_errors("full", "implicit");
     assert!(implicit < 2.5e-3, "implicit, full speed: {implicit:.2e}");
 }
+
+/// Velocities after 50 implicit steps of dt = 1e-3 of a non-linear box started at Mach 3 with
+/// the projected pair speed: Epstein with the Kwok factor or quadratic Stokes (Re ≈ 10⁵ here,
+/// `t_s ∝ 1/w`), solved by `solver`.
+fn nonlinear_implicit_state(law: &str, solver: &str) -> Vec<f64> {
+    let cfg = config(
+        SetupName::Dustybox,
+        &[
+            &format!("dust.drag={law}"),
+            "dust.species=[{grain_size=1e-3, grain_density=320.0}]",
+            "setup.dv0=3.0",
+            "dust.drag_speed=projected",
+            "dust.integration=implicit",
+            &format!("dust.nonlinear_solver={solver}"),
+        ],
+    );
+    let mut sim = simulation(&cfg);
+    for _ in 0..50 {
+        sim.step(1e-3).unwrap();
+    }
+    let mut v: Vec<f64> = sim.particles.v.iter().map(|v| v[0]).collect();
+    v.extend(sim.dust[0].particles.v.iter().map(|v| v[0]));
+    eprintln!("{law} {solver}: dust - gas velocity {:.6}", sim.dust[0].particles.v[0][0] - sim.particles.v[0][0]);
+    v
+}
+
+/// Newton's method and Picard iteration solve the same non-linear backward-Euler system: over
+/// 50 steps their velocities agree to the iterations' tolerance (1e-10 per step), for the Kwok
+/// factor (weakly non-linear) and quadratic Stokes drag (`c ∝ w`, Newton coefficient 2c).
+#[test]
+fn dustybox_nonlinear_newton_and_picard_agree() {
+    for law in ["epstein", "stokes"] {
+        let (newton, picard) = (nonlinear_implicit_state(law, "newton"), nonlinear_implicit_state(law, "picard"));
+        let worst = newton.iter().zip(&picard).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / 3.0;
+        eprintln!("{law}: largest Newton - Picard velocity difference / dv0 = {worst:.2e}");
+        assert!(worst < 1e-8, "{law}: Newton and Picard differ by {worst:.2e} of dv0");
+        // and the drag acted: the relative velocity fell measurably (to 1.59 and 2.69)
+        let dv = newton[newton.len() - 1] - newton[0];
+        assert!(dv < 2.9, "{law}: relative velocity {dv}");
+    }
+}

@@ -30,7 +30,7 @@
 
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
-use crate::drag::{DragLaw, DragPair, DragScheme, PairState};
+use crate::drag::{DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairState};
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -63,6 +63,7 @@ pub(super) struct Operator {
 }
 
 /// The particles of one phase that the operator acts on, and how the ranks share them.
+#[derive(Clone)]
 struct PhaseShare {
     /// Pairs of each particle.
     weights: Vec<u64>,
@@ -205,6 +206,36 @@ impl Simulation {
             op.dust[k].par_iter_mut().zip(&op.dust_state[k]).enumerate().for_each(|(j, (pairs, states))| {
                 for (p, st) in pairs.iter_mut().zip(states) {
                     p.refresh(st, crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]), grain, &self.drag);
+                }
+            });
+        }
+    }
+
+    /// [`Self::refresh_operator`], and the same pairs in `jac` (a copy of `op`'s lists) with
+    /// their Newton coefficients `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
+    fn refresh_with_jacobian(&self, op: &mut Operator, jac: &mut Operator, v_ref: &Field) {
+        for k in 0..self.dust.len() {
+            let grain = &self.dust[k].grain;
+            let rows = op.gas[k].par_iter_mut().zip(&mut jac.gas[k]).zip(&op.gas_state[k]);
+            rows.enumerate().for_each(|(a, ((pairs, jpairs), states))| {
+                for ((p, jp), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
+                    jp.c = p.refresh_newton(
+                        st,
+                        crate::vec3::sub(v_ref[0][a], v_ref[k + 1][p.j as usize]),
+                        grain,
+                        &self.drag,
+                    );
+                }
+            });
+            let rows = op.dust[k].par_iter_mut().zip(&mut jac.dust[k]).zip(&op.dust_state[k]);
+            rows.enumerate().for_each(|(j, ((pairs, jpairs), states))| {
+                for ((p, jp), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
+                    jp.c = p.refresh_newton(
+                        st,
+                        crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]),
+                        grain,
+                        &self.drag,
+                    );
                 }
             });
         }
@@ -435,15 +466,29 @@ impl Simulation {
         tol: f64,
     ) -> Result<Field, EngineError> {
         let x0 = x0.unwrap_or(v0);
-        let mut x = x0.clone();
+        let x = x0.clone();
         // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part);
         // r = b - A x0 = (v0 - x0) + Δt (a_drag(x0) + a_S)
         let a_drag = self.apply_operator(op, x0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
         // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
         // so every CG vector vanishes there and the iteration runs over the support only
-        let mut r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
+        let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        self.cg(op, dt, x, r, scale, tol)
+    }
+
+    /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op`, from `x` with the residual `r = b - A x`
+    /// (zero outside the operator's support), until `|r| <= tol · scale`.
+    fn cg(
+        &self,
+        op: &Operator,
+        dt: f64,
+        mut x: Field,
+        mut r: Field,
+        scale: f64,
+        tol: f64,
+    ) -> Result<Field, EngineError> {
         let mut p = r.clone();
         let mut ap = r.clone();
         let mut rr = self.dot_on_support(op, &r, &r);
@@ -475,37 +520,87 @@ impl Simulation {
         Ok(())
     }
 
-    /// The backward-Euler solve from `v0` with the operator (built at `v0`), repeated for
-    /// non-linear laws with the stopping times refreshed at the last solution until it stops
-    /// changing (Picard, each solve warm-started from the last). Returns the solution and the
-    /// velocities the final stopping times were taken at.
-    ///
-    /// The Picard iterations are inexact (Dembo, Eisenstat & Steihaug 1982): a solve whose
-    /// stopping times are about to be refreshed need only be as accurate as the next Picard
-    /// change, so each takes the tolerance `CG_FORCING` times the last change (at most
-    /// `PICARD_FIRST_TOL`, at least `CG_TOL`). The solve after convergence, from the final
-    /// stopping times, is converged to `CG_TOL`, as every solve used to be: the answer is the
-    /// same to the tolerances, for half the operator applications.
+    /// The backward-Euler solve from `v0` with the operator (built at `v0`); for non-linear
+    /// laws, iterated to the solution of the non-linear system ([`Self::newton_solve`] or
+    /// [`Self::picard_solve`]). Returns the solution and the velocities the final stopping
+    /// times were taken at.
     fn picard_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
-        let nonlinear = !matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs);
+        if matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs) {
+            return Ok((self.solve_with_operator(op, dt, v0, None, CG_TOL)?, v0.clone()));
+        }
+        let newton = self.drag.nonlinear_solver == NonlinearSolver::Newton
+            && self.drag.drag_speed == DragSpeed::Projected
+            && !self.drag.reconstruct;
+        self.nonlinear_solve(op, dt, v0, newton)
+    }
+
+    /// The non-linear backward-Euler system `v + Δt M⁻¹ L(v) v = v0`, from the solve with the
+    /// stopping times at `v0`, by Newton's method or by Picard iteration; either way it stops
+    /// when the velocities change by less than `PICARD_TOL`, and the answer is then a last
+    /// solve with the stopping times refreshed at the converged velocities, converged to
+    /// `CG_TOL` (so that the heating's pair energies are exact for the velocities returned).
+    ///
+    /// **Picard** freezes the stopping times at the last iterate `v_k` and solves
+    /// `(I + Δt M⁻¹ L(v_k)) v_{k+1} = v0`: linear convergence, about a factor 20 per iteration
+    /// in the disc. **Newton** linearises the pair drag `c(w) w` along r̂ about `w_k`: with the
+    /// Jacobian `L_N` of coefficients `c (1 + d ln c/d ln w)` (symmetric and positive, so CG
+    /// solves it as it does `L`), `(I + Δt M⁻¹ L_N) v_{k+1} = v0 + Δt M⁻¹ (L_N - L) v_k`, where
+    /// `-M⁻¹ L y` is the operator's acceleration of `y`: quadratic convergence, three solves
+    /// instead of eight. Every iterate of either keeps the total momentum of `v0` (each solve
+    /// does, and the Newton right-hand side adds a pairwise, momentum-free term).
+    ///
+    /// The iterations are inexact (Dembo, Eisenstat & Steihaug 1982): a solve whose result
+    /// is about to be refreshed need only be as accurate as the next change, so Picard takes
+    /// `CG_FORCING` times the last change as its CG tolerance and Newton `CG_FORCING` times its
+    /// square (Newton's next change), within `[CG_TOL, PICARD_FIRST_TOL]`; convergence needs a
+    /// change below `PICARD_TOL` from a solve at least that tight (a loose solve may return at
+    /// once). Should Newton's change ever grow (a Stokes regime boundary), the iteration
+    /// continues by Picard.
+    fn nonlinear_solve(
+        &self,
+        op: &mut Operator,
+        dt: f64,
+        v0: &Field,
+        newton: bool,
+    ) -> Result<(Field, Field), EngineError> {
+        let mut newton = newton;
+        let mut jac = newton.then(|| Operator {
+            gas: op.gas.clone(),
+            dust: op.dust.clone(),
+            gas_state: Vec::new(),
+            dust_state: Vec::new(),
+            shares: op.shares.clone(),
+        });
         let mut v_ref = v0.clone();
-        let mut tol = if nonlinear { PICARD_FIRST_TOL } else { CG_TOL };
+        let mut tol = PICARD_FIRST_TOL;
         let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
-        if nonlinear {
-            for k in 0..PICARD_MAX_ITER {
-                let change = axpy(&v_new, -1.0, &v_ref);
-                let change = dot(self, &change, &change).sqrt() / dot(self, &v_new, &v_new).sqrt().max(1e-300);
-                let converged = change <= PICARD_TOL;
-                tol = if converged || k + 1 == PICARD_MAX_ITER {
-                    CG_TOL
-                } else {
-                    (CG_FORCING * change).clamp(CG_TOL, tol)
-                };
-                v_ref = v_new;
+        let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        let mut last_change = f64::INFINITY;
+        for k in 0..PICARD_MAX_ITER {
+            let change = axpy(&v_new, -1.0, &v_ref);
+            let change = dot(self, &change, &change).sqrt() / dot(self, &v_new, &v_new).sqrt().max(1e-300);
+            // a loose solve may stop at once (change 0) without being converged
+            let converged = change <= PICARD_TOL && tol <= PICARD_TOL;
+            newton &= change < last_change;
+            last_change = change;
+            v_ref = v_new;
+            if converged || k + 1 == PICARD_MAX_ITER {
                 self.refresh_operator(op, &v_ref);
-                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), tol)?;
-                if converged {
-                    break;
+                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), CG_TOL)?;
+                break;
+            }
+            match jac.as_mut().filter(|_| newton) {
+                Some(jac) => {
+                    tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
+                    self.refresh_with_jacobian(op, jac, &v_ref);
+                    // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
+                    let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &self.apply_operator(op, &v_ref));
+                    v_new = self.cg(jac, dt, v_ref.clone(), r, scale, tol)?;
+                }
+                None => {
+                    tol = (CG_FORCING * change).clamp(CG_TOL, tol);
+                    self.refresh_operator(op, &v_ref);
+                    v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), tol)?;
                 }
             }
         }
