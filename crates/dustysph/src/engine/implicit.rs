@@ -121,17 +121,44 @@ fn reconstruction_accel(pairs: &[DragPair]) -> Vec3 {
     acc
 }
 
-/// `-Σ c ((y_a - y_j)·r̂) r̂` over a particle's pairs (zero for fixed particles).
-fn pair_accel(pairs: &[DragPair], ya: Vec3, partner: &[Vec3]) -> Vec3 {
+/// `-Σ c ((y_a - y_j)·r̂) r̂` over a particle's pairs, with each pair's own `c` or, given
+/// `coeffs` (one per pair), those.
+#[inline]
+fn pair_accel(pairs: &[DragPair], coeffs: Option<&[f64]>, ya: Vec3, partner: &[Vec3]) -> Vec3 {
+    match coeffs {
+        None => pair_accel_by(pairs, |_, p| p.c, ya, partner),
+        Some(c) => pair_accel_by(pairs, |i, _| c[i], ya, partner),
+    }
+}
+
+#[inline(always)]
+fn pair_accel_by(pairs: &[DragPair], c: impl Fn(usize, &DragPair) -> f64, ya: Vec3, partner: &[Vec3]) -> Vec3 {
     let mut acc = [0.0; 3];
-    for p in pairs {
+    for (i, p) in pairs.iter().enumerate() {
         let yj = partner[p.j as usize];
         let w = (ya[0] - yj[0]) * p.rhat[0] + (ya[1] - yj[1]) * p.rhat[1] + (ya[2] - yj[2]) * p.rhat[2];
+        let cw = c(i, p) * w;
         for d in 0..3 {
-            acc[d] -= p.c * w * p.rhat[d];
+            acc[d] -= cw * p.rhat[d];
         }
     }
     acc
+}
+
+/// Newton coefficients `c (1 + d ln c/d ln w)` of every pair of an [`Operator`], in its
+/// layout (8 bytes a pair beside the operator's 48).
+struct Jacobian {
+    gas: Vec<Vec<Vec<f64>>>,
+    dust: Vec<Vec<Vec<f64>>>,
+}
+
+impl Jacobian {
+    fn like(op: &Operator) -> Self {
+        let zeros = |lists: &Vec<Vec<Vec<DragPair>>>| -> Vec<Vec<Vec<f64>>> {
+            lists.iter().map(|l| l.iter().map(|p| vec![0.0; p.len()]).collect()).collect()
+        };
+        Jacobian { gas: zeros(&op.gas), dust: zeros(&op.dust) }
+    }
 }
 
 pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
@@ -211,15 +238,14 @@ impl Simulation {
         }
     }
 
-    /// [`Self::refresh_operator`], and the same pairs in `jac` (a copy of `op`'s lists) with
-    /// their Newton coefficients `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
-    fn refresh_with_jacobian(&self, op: &mut Operator, jac: &mut Operator, v_ref: &Field) {
+    /// [`Self::refresh_operator`], and in `jac` every pair's Newton coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
+    fn refresh_with_jacobian(&self, op: &mut Operator, jac: &mut Jacobian, v_ref: &Field) {
         for k in 0..self.dust.len() {
             let grain = &self.dust[k].grain;
             let rows = op.gas[k].par_iter_mut().zip(&mut jac.gas[k]).zip(&op.gas_state[k]);
             rows.enumerate().for_each(|(a, ((pairs, jpairs), states))| {
-                for ((p, jp), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
-                    jp.c = p.refresh_newton(
+                for ((p, jc), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
+                    *jc = p.refresh_newton(
                         st,
                         crate::vec3::sub(v_ref[0][a], v_ref[k + 1][p.j as usize]),
                         grain,
@@ -229,8 +255,8 @@ impl Simulation {
             });
             let rows = op.dust[k].par_iter_mut().zip(&mut jac.dust[k]).zip(&op.dust_state[k]);
             rows.enumerate().for_each(|(j, ((pairs, jpairs), states))| {
-                for ((p, jp), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
-                    jp.c = p.refresh_newton(
+                for ((p, jc), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
+                    *jc = p.refresh_newton(
                         st,
                         crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]),
                         grain,
@@ -337,14 +363,15 @@ impl Simulation {
     /// outside its support).
     pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
         let mut out: Field = y.iter().map(|p| vec![[0.0; 3]; p.len()]).collect();
-        self.apply_operator_into(op, y, &mut out);
+        self.apply_operator_into(op, None, y, &mut out);
         out
     }
 
     /// [`Self::apply_operator`] into `out`, writing the operator's support only. Each rank
     /// computes its share of the support (by pair count), and one all-gather per phase
     /// completes it (`crate::comm`).
-    fn apply_operator_into(&self, op: &Operator, y: &Field, out: &mut Field) {
+    /// With `jac`, the pairs take its Newton coefficients.
+    fn apply_operator_into(&self, op: &Operator, jac: Option<&Jacobian>, y: &Field, out: &mut Field) {
         let shares = self.operator_shares(op);
         let gas_fixed = &self.particles.fixed;
         let gas: Vec<Vec3> = shares[0]
@@ -355,7 +382,7 @@ impl Simulation {
                 let mut acc = [0.0; 3];
                 if !gas_fixed[a] {
                     for (k, lists) in op.gas.iter().enumerate() {
-                        let s = pair_accel(&lists[a], y[0][a], &y[k + 1]);
+                        let s = pair_accel(&lists[a], jac.map(|j| &j.gas[k][a][..]), y[0][a], &y[k + 1]);
                         for d in 0..3 {
                             acc[d] += s[d];
                         }
@@ -375,7 +402,7 @@ impl Simulation {
                     if fixed[j] {
                         [0.0; 3]
                     } else {
-                        pair_accel(&lists[j], y[k + 1][j], &y[0])
+                        pair_accel(&lists[j], jac.map(|jc| &jc.dust[k][j][..]), y[k + 1][j], &y[0])
                     }
                 })
                 .collect();
@@ -449,8 +476,8 @@ impl Simulation {
     }
 
     /// `A p = p - Δt a_drag(p)` into `ap`, on the operator's support (p vanishes outside it).
-    fn apply_a_into(&self, dt: f64, op: &Operator, p: &Field, ap: &mut Field) {
-        self.apply_operator_into(op, p, ap);
+    fn apply_a_into(&self, dt: f64, op: &Operator, jac: Option<&Jacobian>, p: &Field, ap: &mut Field) {
+        self.apply_operator_into(op, jac, p, ap);
         self.xpay_on_support(op, p, -dt, ap);
     }
 
@@ -475,14 +502,16 @@ impl Simulation {
         // so every CG vector vanishes there and the iteration runs over the support only
         let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
-        self.cg(op, dt, x, r, scale, tol)
+        self.cg(op, None, dt, x, r, scale, tol)
     }
 
-    /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op`, from `x` with the residual `r = b - A x`
+    /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op` (with `jac`, its Newton coefficients), from `x` with the residual `r = b - A x`
     /// (zero outside the operator's support), until `|r| <= tol · scale`.
+    #[allow(clippy::too_many_arguments)]
     fn cg(
         &self,
         op: &Operator,
+        jac: Option<&Jacobian>,
         dt: f64,
         mut x: Field,
         mut r: Field,
@@ -496,7 +525,7 @@ impl Simulation {
             if rr.sqrt() <= tol * scale {
                 return Ok(x);
             }
-            self.apply_a_into(dt, op, &p, &mut ap);
+            self.apply_a_into(dt, op, jac, &p, &mut ap);
             let alpha = rr / self.dot_on_support(op, &p, &ap);
             self.axpy_on_support(op, &mut x, alpha, &p);
             self.axpy_on_support(op, &mut r, -alpha, &ap);
@@ -564,13 +593,7 @@ impl Simulation {
         newton: bool,
     ) -> Result<(Field, Field), EngineError> {
         let mut newton = newton;
-        let mut jac = newton.then(|| Operator {
-            gas: op.gas.clone(),
-            dust: op.dust.clone(),
-            gas_state: Vec::new(),
-            dust_state: Vec::new(),
-            shares: op.shares.clone(),
-        });
+        let mut jac = newton.then(|| Jacobian::like(op));
         let mut v_ref = v0.clone();
         let mut tol = PICARD_FIRST_TOL;
         let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
@@ -595,7 +618,7 @@ impl Simulation {
                     self.refresh_with_jacobian(op, jac, &v_ref);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
                     let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &self.apply_operator(op, &v_ref));
-                    v_new = self.cg(jac, dt, v_ref.clone(), r, scale, tol)?;
+                    v_new = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
