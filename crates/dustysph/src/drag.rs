@@ -404,13 +404,20 @@ pub struct DragPair {
     pub s: f64,
 }
 
-/// What a pair needs to refresh a non-linear stopping time without a neighbour search (kept
-/// apart from [`DragPair`], which the solver's iterations stream through).
+/// What a pair needs, beside its particles' [`PairMedium`], to refresh a non-linear stopping
+/// time without a neighbour search (kept apart from [`DragPair`], which the solver's
+/// iterations stream through).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairState {
     /// `c t_s = ν m_b D_ab / (ρ_a + ρ_b)`: the coefficient without the stopping time.
     pub geom: f64,
-    /// Gas density of the pair.
+}
+
+/// The gas and dust a pair's stopping time sees, from its two particles (looked up again at
+/// each refresh rather than stored with every pair).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairMedium {
+    /// Gas density of the pair ([`pair_gas_density`]).
     pub rho_g: f64,
     /// Dust density of the pair.
     pub rho_d: f64,
@@ -418,26 +425,46 @@ pub struct PairState {
     pub c_iso: f64,
 }
 
+impl PairMedium {
+    /// The medium of a pair from its gas particle's density and sound speed and its dust
+    /// particle's density and gas density at its site, as [`pair_gas_density`] chooses.
+    #[inline]
+    pub fn of(prm: &DragParams, gas_rho: f64, c_iso: f64, dust_rho: f64, dust_site_rho: f64) -> Self {
+        let rho_g = match prm.gas_density {
+            GasDensity::DustSite if dust_site_rho > 0.0 => dust_site_rho,
+            _ => gas_rho,
+        };
+        PairMedium { rho_g, rho_d: dust_rho, c_iso }
+    }
+}
+
 impl DragPair {
     /// Recompute `c = geom / t_s` with the stopping time at relative velocity `dv`; pairs whose
     /// t_s is infinite get `c = 0`.
     #[inline]
-    pub fn refresh(&mut self, st: &PairState, dv: Vec3, grain: &Grain, prm: &DragParams) {
-        self.refresh_newton(st, dv, grain, prm);
+    pub fn refresh(&mut self, st: &PairState, medium: &PairMedium, dv: Vec3, grain: &Grain, prm: &DragParams) {
+        self.refresh_newton(st, medium, dv, grain, prm);
     }
 
     /// [`DragPair::refresh`], returning the pair's Newton coefficient
     /// `c (1 + d ln c/d ln w)`, the derivative of its drag `c(w) w` along r̂ with respect to
     /// the projected relative velocity `w` ([`speed_exponent`]).
     #[inline]
-    pub fn refresh_newton(&mut self, st: &PairState, dv: Vec3, grain: &Grain, prm: &DragParams) -> f64 {
+    pub fn refresh_newton(
+        &mut self,
+        st: &PairState,
+        md: &PairMedium,
+        dv: Vec3,
+        grain: &Grain,
+        prm: &DragParams,
+    ) -> f64 {
         let speed = match prm.drag_speed {
             DragSpeed::Projected => crate::vec3::dot(dv, self.rhat).abs(),
             DragSpeed::Full => crate::vec3::norm(dv),
         };
-        let (t_s, regime) = stopping_time(prm, grain, st.rho_g, st.rho_d, st.c_iso, speed);
+        let (t_s, regime) = stopping_time(prm, grain, md.rho_g, md.rho_d, md.c_iso, speed);
         self.c = if t_s.is_finite() { st.geom / t_s } else { 0.0 };
-        self.c * (1.0 + speed_exponent(regime, speed, st.c_iso))
+        self.c * (1.0 + speed_exponent(regime, speed, md.c_iso))
     }
 
     /// The same pair seen from the partner: `r̂` reversed and this particle's mass `m_self`
@@ -446,7 +473,7 @@ impl DragPair {
         let f = m_self / m_partner;
         (
             DragPair { j, rhat: [-self.rhat[0], -self.rhat[1], -self.rhat[2]], c: self.c * f, s: self.s },
-            PairState { geom: st.geom * f, ..*st },
+            PairState { geom: st.geom * f },
         )
     }
 }
@@ -489,7 +516,7 @@ pub fn drag_pairs<'a, K: Kernel>(
             };
             let geom = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
             out.push(DragPair { j, rhat, c: geom / t_s, s });
-            state.push(PairState { geom, rho_g, rho_d: dust.rho, c_iso: gas.c_iso });
+            state.push(PairState { geom });
         }
     }
 }

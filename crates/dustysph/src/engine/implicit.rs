@@ -30,7 +30,7 @@
 
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
-use crate::drag::{DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairState};
+use crate::drag::{DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairMedium, PairState};
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -221,47 +221,51 @@ impl Simulation {
     }
 
     /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
-    /// search: the pair lists keep their geometry).
-    fn refresh_operator(&self, op: &mut Operator, v_ref: &Field) {
+    /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
+    /// coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
+    fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) {
+        let c_iso = self.gas_c_iso();
+        let gas = &self.particles;
         for k in 0..self.dust.len() {
-            let grain = &self.dust[k].grain;
-            op.gas[k].par_iter_mut().zip(&op.gas_state[k]).enumerate().for_each(|(a, (pairs, states))| {
-                for (p, st) in pairs.iter_mut().zip(states) {
-                    p.refresh(st, crate::vec3::sub(v_ref[0][a], v_ref[k + 1][p.j as usize]), grain, &self.drag);
-                }
-            });
-            op.dust[k].par_iter_mut().zip(&op.dust_state[k]).enumerate().for_each(|(j, (pairs, states))| {
-                for (p, st) in pairs.iter_mut().zip(states) {
-                    p.refresh(st, crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]), grain, &self.drag);
-                }
-            });
-        }
-    }
-
-    /// [`Self::refresh_operator`], and in `jac` every pair's Newton coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
-    fn refresh_with_jacobian(&self, op: &mut Operator, jac: &mut Jacobian, v_ref: &Field) {
-        for k in 0..self.dust.len() {
-            let grain = &self.dust[k].grain;
-            let rows = op.gas[k].par_iter_mut().zip(&mut jac.gas[k]).zip(&op.gas_state[k]);
-            rows.enumerate().for_each(|(a, ((pairs, jpairs), states))| {
-                for ((p, jc), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
-                    *jc = p.refresh_newton(
+            let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
+            let site = |j: usize| dust.rho_gas_site.get(j).copied().unwrap_or(0.0);
+            let medium = |a: usize, j: usize| PairMedium::of(&self.drag, gas.rho[a], c_iso[a], dust.rho[j], site(j));
+            let mut scratch = Vec::new();
+            let jac_gas = jac.as_deref_mut().map_or(&mut scratch, |j| &mut j.gas[k]);
+            jac_gas.resize_with(op.gas[k].len(), Vec::new);
+            let rows = op.gas[k].par_iter_mut().zip(jac_gas).zip(&op.gas_state[k]);
+            rows.enumerate().for_each(|(a, ((pairs, jc), states))| {
+                for (i, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
+                    let j = p.j as usize;
+                    let c_n = p.refresh_newton(
                         st,
-                        crate::vec3::sub(v_ref[0][a], v_ref[k + 1][p.j as usize]),
+                        &medium(a, j),
+                        crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]),
                         grain,
                         &self.drag,
                     );
+                    if let Some(c) = jc.get_mut(i) {
+                        *c = c_n;
+                    }
                 }
             });
-            let rows = op.dust[k].par_iter_mut().zip(&mut jac.dust[k]).zip(&op.dust_state[k]);
-            rows.enumerate().for_each(|(j, ((pairs, jpairs), states))| {
-                for ((p, jc), st) in pairs.iter_mut().zip(jpairs.iter_mut()).zip(states) {
-                    *jc = p.refresh_newton(
+            let mut scratch = Vec::new();
+            let jac_dust = jac.as_deref_mut().map_or(&mut scratch, |j| &mut j.dust[k]);
+            jac_dust.resize_with(op.dust[k].len(), Vec::new);
+            let rows = op.dust[k].par_iter_mut().zip(jac_dust).zip(&op.dust_state[k]);
+            rows.enumerate().for_each(|(j, ((pairs, jc), states))| {
+                for (i, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
+                    let a = p.j as usize;
+                    let c_n = p.refresh_newton(
                         st,
-                        crate::vec3::sub(v_ref[k + 1][j], v_ref[0][p.j as usize]),
+                        &medium(a, j),
+                        crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]),
                         grain,
                         &self.drag,
                     );
+                    if let Some(c) = jc.get_mut(i) {
+                        *c = c_n;
+                    }
                 }
             });
         }
@@ -608,21 +612,21 @@ impl Simulation {
             last_change = change;
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
-                self.refresh_operator(op, &v_ref);
+                self.refresh_operator(op, None, &v_ref);
                 v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), CG_TOL)?;
                 break;
             }
             match jac.as_mut().filter(|_| newton) {
                 Some(jac) => {
                     tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
-                    self.refresh_with_jacobian(op, jac, &v_ref);
+                    self.refresh_operator(op, Some(jac), &v_ref);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
                     let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &self.apply_operator(op, &v_ref));
                     v_new = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
-                    self.refresh_operator(op, &v_ref);
+                    self.refresh_operator(op, None, &v_ref);
                     v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), tol)?;
                 }
             }
