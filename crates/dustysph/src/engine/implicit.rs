@@ -87,18 +87,27 @@ fn reverse_into_inactive(
 ) {
     let (pairs, states, p) = from;
     let (to_pairs, to_states, q) = to;
-    for a in 0..p.len() {
-        if !p.active[a] {
-            continue;
-        }
-        for (pair, st) in pairs[a].iter().zip(&states[a]) {
-            let j = pair.j as usize;
-            if !q.active[j] {
-                let (rp, rs) = pair.reversed(st, a as u32, p.m[a], q.m[j]);
-                to_pairs[j].push(rp);
-                to_states[j].push(rs);
+    // the reversed pairs found in parallel, then appended in particle order (as a serial
+    // sweep would: the lists, and so every sum over them, do not depend on the threads)
+    let found: Vec<Vec<(u32, DragPair, PairState)>> = (0..p.len())
+        .into_par_iter()
+        .map(|a| {
+            if !p.active[a] {
+                return Vec::new();
             }
-        }
+            let inactive = pairs[a].iter().zip(&states[a]).filter(|(pair, _)| !q.active[pair.j as usize]);
+            inactive
+                .map(|(pair, st)| {
+                    let j = pair.j;
+                    let (rp, rs) = pair.reversed(st, a as u32, p.m[a], q.m[j as usize]);
+                    (j, rp, rs)
+                })
+                .collect()
+        })
+        .collect();
+    for (j, rp, rs) in found.into_iter().flatten() {
+        to_pairs[j as usize].push(rp);
+        to_states[j as usize].push(rs);
     }
 }
 
