@@ -399,9 +399,6 @@ pub struct DragPair {
     pub rhat: Vec3,
     /// Coefficient [1/time].
     pub c: f64,
-    /// The reconstruction's limited mid-point correction `MC(S_a, S_b)` of the pair's relative
-    /// velocity (0 without reconstruction) [length/time].
-    pub s: f64,
 }
 
 /// What a pair needs, beside its particles' [`PairMedium`], to refresh a non-linear stopping
@@ -472,14 +469,16 @@ impl DragPair {
     pub fn reversed(&self, st: &PairState, j: u32, m_self: f64, m_partner: f64) -> (DragPair, PairState) {
         let f = m_self / m_partner;
         (
-            DragPair { j, rhat: [-self.rhat[0], -self.rhat[1], -self.rhat[2]], c: self.c * f, s: self.s },
+            DragPair { j, rhat: [-self.rhat[0], -self.rhat[1], -self.rhat[2]], c: self.c * f },
             PairState { geom: st.geom * f },
         )
     }
 }
 
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
-/// `v_ref`), for partners `nb` given with their indices.
+/// `v_ref`), for partners `nb` given with their indices; with the reconstruction, each pair's
+/// limited mid-point correction `MC(S_a, S_b)` of its relative velocity [length/time] in
+/// `recon` (untouched without: the solver's pairs carry nothing they do not use).
 pub fn drag_pairs<'a, K: Kernel>(
     a: &DragView,
     nb: impl IntoIterator<Item = (u32, &'a DragView)>,
@@ -488,9 +487,11 @@ pub fn drag_pairs<'a, K: Kernel>(
     prm: &DragParams,
     out: &mut Vec<DragPair>,
     state: &mut Vec<PairState>,
+    recon: &mut Vec<f64>,
 ) {
     out.clear();
     state.clear();
+    recon.clear();
     for (j, b) in nb {
         let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
@@ -509,13 +510,11 @@ pub fn drag_pairs<'a, K: Kernel>(
         let rho_g = pair_gas_density(prm, gas, dust);
         let (t_s, _) = stopping_time(prm, grain, rho_g, dust.rho, gas.c_iso, speed);
         if t_s.is_finite() {
-            let s = if prm.reconstruct {
-                mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat))
-            } else {
-                0.0
-            };
+            if prm.reconstruct {
+                recon.push(mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat)));
+            }
             let geom = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
-            out.push(DragPair { j, rhat, c: geom / t_s, s });
+            out.push(DragPair { j, rhat, c: geom / t_s });
             state.push(PairState { geom });
         }
     }
@@ -689,6 +688,7 @@ mod tests {
             &grain,
             &prm,
             &mut pairs,
+            &mut Vec::new(),
             &mut Vec::new(),
         );
         let mut a = [0.0; 3];

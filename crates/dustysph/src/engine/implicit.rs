@@ -57,6 +57,9 @@ pub(super) struct Operator {
     /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
     gas_state: Vec<Vec<Vec<PairState>>>,
     dust_state: Vec<Vec<Vec<PairState>>>,
+    /// Per pair, the reconstruction's mid-point correction (empty lists without it).
+    gas_recon: Vec<Vec<Vec<f64>>>,
+    dust_recon: Vec<Vec<Vec<f64>>>,
     /// Per phase (gas first), who the operator acts on, made when first applied (the lists
     /// are complete by then).
     shares: std::sync::OnceLock<Vec<PhaseShare>>,
@@ -82,32 +85,38 @@ struct PhaseShare {
 /// (`complete_inactive_lists`).
 #[allow(clippy::type_complexity)]
 fn reverse_into_inactive(
-    from: (&[Vec<DragPair>], &[Vec<PairState>], &Particles),
-    to: (&mut [Vec<DragPair>], &mut [Vec<PairState>], &Particles),
+    from: (&[Vec<DragPair>], &[Vec<PairState>], &[Vec<f64>], &Particles),
+    to: (&mut [Vec<DragPair>], &mut [Vec<PairState>], &mut [Vec<f64>], &Particles),
 ) {
-    let (pairs, states, p) = from;
-    let (to_pairs, to_states, q) = to;
+    let (pairs, states, recon, p) = from;
+    let (to_pairs, to_states, to_recon, q) = to;
+    let reconstruct = recon.iter().any(|r| !r.is_empty());
     // the reversed pairs found in parallel, then appended in particle order (as a serial
     // sweep would: the lists, and so every sum over them, do not depend on the threads)
-    let found: Vec<Vec<(u32, DragPair, PairState)>> = (0..p.len())
+    let found: Vec<Vec<(u32, DragPair, PairState, f64)>> = (0..p.len())
         .into_par_iter()
         .map(|a| {
             if !p.active[a] {
                 return Vec::new();
             }
-            let inactive = pairs[a].iter().zip(&states[a]).filter(|(pair, _)| !q.active[pair.j as usize]);
+            let s = |i: usize| if reconstruct { recon[a][i] } else { 0.0 };
+            let inactive =
+                pairs[a].iter().zip(&states[a]).enumerate().filter(|(_, (pair, _))| !q.active[pair.j as usize]);
             inactive
-                .map(|(pair, st)| {
+                .map(|(i, (pair, st))| {
                     let j = pair.j;
                     let (rp, rs) = pair.reversed(st, a as u32, p.m[a], q.m[j as usize]);
-                    (j, rp, rs)
+                    (j, rp, rs, s(i))
                 })
                 .collect()
         })
         .collect();
-    for (j, rp, rs) in found.into_iter().flatten() {
+    for (j, rp, rs, s) in found.into_iter().flatten() {
         to_pairs[j as usize].push(rp);
         to_states[j as usize].push(rs);
+        if reconstruct {
+            to_recon[j as usize].push(s);
+        }
     }
 }
 
@@ -120,11 +129,11 @@ fn scatter(at: &[u32], values: Vec<Vec3>, out: &mut [Vec3]) {
 
 /// `Σ c S r̂` over a particle's pairs: the constant part of the reconstructed drag
 /// `-c ((v_a - v_j)·r̂ - S) r̂` (antisymmetric pair by pair, so momentum-free).
-fn reconstruction_accel(pairs: &[DragPair]) -> Vec3 {
+fn reconstruction_accel(pairs: &[DragPair], recon: &[f64]) -> Vec3 {
     let mut acc = [0.0; 3];
-    for p in pairs {
+    for (p, s) in pairs.iter().zip(recon) {
         for d in 0..3 {
-            acc[d] += p.c * p.s * p.rhat[d];
+            acc[d] += p.c * s * p.rhat[d];
         }
     }
     acc
@@ -199,16 +208,20 @@ impl Simulation {
             dust: Vec::new(),
             gas_state: Vec::new(),
             dust_state: Vec::new(),
+            gas_recon: Vec::new(),
+            dust_recon: Vec::new(),
             shares: Default::default(),
         };
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (d, dust) in self.dust.iter().zip(&dust_sides) {
-                let (g, gs) = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
-                let (dd, ds) = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
-                op.gas.push(g);
-                op.gas_state.push(gs);
-                op.dust.push(dd);
-                op.dust_state.push(ds);
+                let g = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
+                let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
+                op.gas.push(g.pairs);
+                op.gas_state.push(g.states);
+                op.gas_recon.push(g.recon);
+                op.dust.push(dd.pairs);
+                op.dust_state.push(dd.states);
+                op.dust_recon.push(dd.recon);
             }
         });
         op
@@ -224,8 +237,14 @@ impl Simulation {
         for k in 0..self.dust.len() {
             let dust = &self.dust[k].particles;
             // gas -> dust first: the dust -> gas pass then sees only the dust's own pairs
-            reverse_into_inactive((&op.gas[k], &op.gas_state[k], gas), (&mut op.dust[k], &mut op.dust_state[k], dust));
-            reverse_into_inactive((&op.dust[k], &op.dust_state[k], dust), (&mut op.gas[k], &mut op.gas_state[k], gas));
+            reverse_into_inactive(
+                (&op.gas[k], &op.gas_state[k], &op.gas_recon[k], gas),
+                (&mut op.dust[k], &mut op.dust_state[k], &mut op.dust_recon[k], dust),
+            );
+            reverse_into_inactive(
+                (&op.dust[k], &op.dust_state[k], &op.dust_recon[k], dust),
+                (&mut op.gas[k], &mut op.gas_state[k], &mut op.gas_recon[k], gas),
+            );
         }
     }
 
@@ -463,13 +482,14 @@ impl Simulation {
 
     /// The reconstruction's constant accelerations (zero for fixed particles).
     pub(super) fn reconstruction_field(&self, op: &Operator) -> Field {
-        let sum_species = |lists: &[&Vec<Vec<DragPair>>], n: usize, fixed: &[bool]| -> Vec<Vec3> {
+        type Lists<'a> = (&'a Vec<Vec<DragPair>>, &'a Vec<Vec<f64>>);
+        let sum_species = |lists: &[Lists], n: usize, fixed: &[bool]| -> Vec<Vec3> {
             (0..n)
                 .map(|a| {
                     let mut acc = [0.0; 3];
                     if !fixed[a] {
-                        for l in lists {
-                            let s = reconstruction_accel(&l[a]);
+                        for (l, recon) in lists {
+                            let s = reconstruction_accel(&l[a], &recon[a]);
                             for d in 0..3 {
                                 acc[d] += s[d];
                             }
@@ -479,11 +499,11 @@ impl Simulation {
                 })
                 .collect()
         };
-        let gas_lists: Vec<&Vec<Vec<DragPair>>> = op.gas.iter().collect();
+        let gas_lists: Vec<Lists> = op.gas.iter().zip(&op.gas_recon).collect();
         let mut out = vec![sum_species(&gas_lists, self.particles.len(), &self.particles.fixed)];
         for (k, l) in op.dust.iter().enumerate() {
             let p = &self.dust[k].particles;
-            out.push(sum_species(&[l], p.len(), &p.fixed));
+            out.push(sum_species(&[(l, &op.dust_recon[k])], p.len(), &p.fixed));
         }
         out
     }

@@ -375,15 +375,30 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     domain: &Domain,
     grain: &Grain,
     prm: &DragParams,
-) -> (Vec<Vec<DragPair>>, Vec<Vec<PairState>>) {
+) -> PairLists {
     let alone = Team::serial();
-    over_drag_partners::<K, _>(targets, sources, false, domain, &alone, (Vec::new(), Vec::new()), |a, partners| {
-        let (mut pairs, mut state) = (Vec::new(), Vec::new());
-        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state);
-        (pairs, state)
-    })
-    .into_iter()
-    .unzip()
+    let empty = (Vec::new(), Vec::new(), Vec::new());
+    let lists = over_drag_partners::<K, _>(targets, sources, false, domain, &alone, empty, |a, partners| {
+        let (mut pairs, mut state, mut recon) = (Vec::new(), Vec::new(), Vec::new());
+        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state, &mut recon);
+        (pairs, state, recon)
+    });
+    let mut out = PairLists::default();
+    for (p, s, r) in lists {
+        out.pairs.push(p);
+        out.states.push(s);
+        out.recon.push(r);
+    }
+    out
+}
+
+/// The drag operator's pairs of every particle of one phase with one other: the pairs, their
+/// refresh states and (with the reconstruction only) their mid-point corrections.
+#[derive(Default)]
+pub(super) struct PairLists {
+    pub pairs: Vec<Vec<DragPair>>,
+    pub states: Vec<Vec<PairState>>,
+    pub recon: Vec<Vec<f64>>,
 }
 
 /// The time-step limiter's neighbour pass (Saitoh & Makino 2009) from the particles `t` (tree
