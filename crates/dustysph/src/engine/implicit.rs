@@ -39,7 +39,7 @@ use rayon::prelude::*;
 pub const CG_TOL: f64 = 1e-12;
 /// Most CG iterations per solve.
 pub const CG_MAX_ITER: usize = 2000;
-/// CG tolerance of the first solve of a non-linear (Picard) iteration.
+/// CG tolerance of the first solve of a non-linear (Newton or Picard) iteration.
 pub const PICARD_FIRST_TOL: f64 = 1e-6;
 /// A Picard iteration's CG tolerance over the last relative change of the velocities.
 pub const CG_FORCING: f64 = 1e-2;
@@ -66,7 +66,6 @@ pub(super) struct Operator {
 }
 
 /// The particles of one phase that the operator acts on, and how the ranks share them.
-#[derive(Clone)]
 struct PhaseShare {
     /// Pairs of each particle.
     weights: Vec<u64>,
@@ -164,7 +163,7 @@ fn pair_accel_by(pairs: &[DragPair], c: impl Fn(usize, &DragPair) -> f64, ya: Ve
 }
 
 /// Newton coefficients `c (1 + d ln c/d ln w)` of every pair of an [`Operator`], in its
-/// layout (8 bytes a pair beside the operator's 48).
+/// layout (8 bytes a pair beside the operator's 40 + 8).
 struct Jacobian {
     gas: Vec<Vec<Vec<f64>>>,
     dust: Vec<Vec<Vec<f64>>>,
@@ -359,7 +358,7 @@ impl Simulation {
         let mut op = self.operator(&v0);
         self.complete_inactive_lists(&mut op);
         self.scale_by_pair_steps(&mut op, tick, tau);
-        let (v_new, _) = self.picard_solve(&mut op, 1.0, &v0)?;
+        let (v_new, _) = self.backward_euler_solve(&mut op, 1.0, &v0)?;
         if self.eos.evolves_u() {
             let du = self.pair_heating(&op, &v_new, &midpoint(&v0, &v_new));
             for (i, d) in du.iter().enumerate() {
@@ -538,8 +537,9 @@ impl Simulation {
         self.cg(op, None, dt, x, r, scale, tol)
     }
 
-    /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op` (with `jac`, its Newton coefficients), from `x` with the residual `r = b - A x`
-    /// (zero outside the operator's support), until `|r| <= tol · scale`.
+    /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op` (with `jac`, its Newton coefficients),
+    /// from `x` with the residual `r = b - A x` (zero outside the operator's support), until
+    /// `|r| <= tol · scale`.
     #[allow(clippy::too_many_arguments)]
     fn cg(
         &self,
@@ -576,17 +576,17 @@ impl Simulation {
     pub(super) fn implicit_drag(&mut self, dt: f64) -> Result<(), EngineError> {
         let v0 = self.velocity_field();
         let mut op = self.operator(&v0);
-        let (v_new, v_ref) = self.picard_solve(&mut op, dt, &v0)?;
+        let (v_new, v_ref) = self.backward_euler_solve(&mut op, dt, &v0)?;
         let w = v_new.clone();
         self.finish_operator_drag(dt, &w, &v_ref, &v0, v_new);
         Ok(())
     }
 
     /// The backward-Euler solve from `v0` with the operator (built at `v0`); for non-linear
-    /// laws, iterated to the solution of the non-linear system ([`Self::newton_solve`] or
-    /// [`Self::picard_solve`]). Returns the solution and the velocities the final stopping
-    /// times were taken at.
-    fn picard_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
+    /// laws, iterated to the solution of the non-linear system by Newton's method or Picard
+    /// iteration ([`Self::nonlinear_solve`]). Returns the solution and the velocities the
+    /// final stopping times were taken at.
+    fn backward_euler_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
         if matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs) {
             return Ok((self.solve_with_operator(op, dt, v0, None, CG_TOL)?, v0.clone()));
         }
