@@ -266,9 +266,16 @@ pub struct DragView {
 /// The gas density of the pair (gas, dust) in its stopping time.
 #[inline]
 pub fn pair_gas_density(prm: &DragParams, gas: &DragView, dust: &DragView) -> f64 {
+    gas_density_choice(prm, gas.rho, dust.rho_gas_site)
+}
+
+/// [`pair_gas_density`] from the gas particle's density and the gas density at the dust
+/// particle (0 where it is not kept).
+#[inline]
+fn gas_density_choice(prm: &DragParams, gas_rho: f64, dust_site_rho: f64) -> f64 {
     match prm.gas_density {
-        GasDensity::DustSite if dust.rho_gas_site > 0.0 => dust.rho_gas_site,
-        _ => gas.rho,
+        GasDensity::DustSite if dust_site_rho > 0.0 => dust_site_rho,
+        _ => gas_rho,
     }
 }
 
@@ -427,34 +434,17 @@ impl PairMedium {
     /// particle's density and gas density at its site, as [`pair_gas_density`] chooses.
     #[inline]
     pub fn of(prm: &DragParams, gas_rho: f64, c_iso: f64, dust_rho: f64, dust_site_rho: f64) -> Self {
-        let rho_g = match prm.gas_density {
-            GasDensity::DustSite if dust_site_rho > 0.0 => dust_site_rho,
-            _ => gas_rho,
-        };
-        PairMedium { rho_g, rho_d: dust_rho, c_iso }
+        PairMedium { rho_g: gas_density_choice(prm, gas_rho, dust_site_rho), rho_d: dust_rho, c_iso }
     }
 }
 
 impl DragPair {
-    /// Recompute `c = geom / t_s` with the stopping time at relative velocity `dv`; pairs whose
-    /// t_s is infinite get `c = 0`.
-    #[inline]
-    pub fn refresh(&mut self, st: &PairState, medium: &PairMedium, dv: Vec3, grain: &Grain, prm: &DragParams) {
-        self.refresh_newton(st, medium, dv, grain, prm);
-    }
-
-    /// [`DragPair::refresh`], returning the pair's Newton coefficient
+    /// Recompute `c = geom / t_s` with the stopping time at relative velocity `dv` (pairs whose
+    /// t_s is infinite get `c = 0`), returning the pair's Newton coefficient
     /// `c (1 + d ln c/d ln w)`, the derivative of its drag `c(w) w` along r̂ with respect to
     /// the projected relative velocity `w` ([`speed_exponent`]).
     #[inline]
-    pub fn refresh_newton(
-        &mut self,
-        st: &PairState,
-        md: &PairMedium,
-        dv: Vec3,
-        grain: &Grain,
-        prm: &DragParams,
-    ) -> f64 {
+    pub fn refresh(&mut self, st: &PairState, md: &PairMedium, dv: Vec3, grain: &Grain, prm: &DragParams) -> f64 {
         let speed = match prm.drag_speed {
             DragSpeed::Projected => crate::vec3::dot(dv, self.rhat).abs(),
             DragSpeed::Full => crate::vec3::norm(dv),

@@ -106,10 +106,7 @@ impl SofteningTable {
             let q3 = q2 * q;
             return [1.0 / q3, -3.0 / (q3 * q2), 15.0 / (q3 * q2 * q2), -1.0 / q];
         }
-        let f = q / self.dq;
-        let i = (f as usize).min(TABLE_POINTS - 1);
-        let w = f - i as f64;
-        let lerp = |t: &[f64]| t[i] + w * (t[i + 1] - t[i]);
+        let lerp = self.interpolation(q);
         [lerp(&self.force), lerp(&self.g2), lerp(&self.g3), lerp(&self.potential)]
     }
 
@@ -130,13 +127,17 @@ impl SofteningTable {
         if q >= self.support {
             return (1.0 / (q * q * q), -1.0 / q);
         }
+        let lerp = self.interpolation(q);
+        (lerp(&self.force), lerp(&self.potential))
+    }
+
+    /// Linear interpolation in a table column at `q` inside the support.
+    #[inline]
+    fn interpolation(&self, q: f64) -> impl Fn(&[f64]) -> f64 {
         let f = q / self.dq;
         let i = (f as usize).min(TABLE_POINTS - 1);
         let w = f - i as f64;
-        (
-            self.force[i] + w * (self.force[i + 1] - self.force[i]),
-            self.potential[i] + w * (self.potential[i + 1] - self.potential[i]),
-        )
+        move |t: &[f64]| t[i] + w * (t[i + 1] - t[i])
     }
 }
 
@@ -219,6 +220,29 @@ pub struct GravitySums {
     pub phi: f64,
 }
 
+impl GravitySums {
+    /// Add `other`'s acceleration and potential.
+    #[inline]
+    fn add(&mut self, other: GravitySums) {
+        for c in 0..3 {
+            self.a[c] += other.a[c];
+        }
+        self.phi += other.phi;
+    }
+}
+
+/// `(Q d, dᵀ Q d)` of a quadrupole stored as (xx, yy, zz, xy, xz, yz).
+#[inline]
+fn quadrupole_contractions(quad: &[f64; 6], d: Vec3) -> (Vec3, f64) {
+    let [qxx, qyy, qzz, qxy, qxz, qyz] = *quad;
+    let qd = [
+        qxx * d[0] + qxy * d[1] + qxz * d[2],
+        qxy * d[0] + qyy * d[1] + qyz * d[2],
+        qxz * d[0] + qyz * d[1] + qzz * d[2],
+    ];
+    (qd, d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2])
+}
+
 /// Field of a node's monopole + quadrupole at separation `d = x - x_c`.
 #[inline]
 pub fn multipole_field(g: f64, mass: f64, quad: &[f64; 6], d: Vec3) -> GravitySums {
@@ -227,13 +251,7 @@ pub fn multipole_field(g: f64, mass: f64, quad: &[f64; 6], d: Vec3) -> GravitySu
     let r_inv2 = r_inv * r_inv;
     let r_inv3 = r_inv * r_inv2;
     let r_inv5 = r_inv3 * r_inv2;
-    let [qxx, qyy, qzz, qxy, qxz, qyz] = *quad;
-    let qd = [
-        qxx * d[0] + qxy * d[1] + qxz * d[2],
-        qxy * d[0] + qyy * d[1] + qyz * d[2],
-        qxz * d[0] + qyz * d[1] + qzz * d[2],
-    ];
-    let dqd = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+    let (qd, dqd) = quadrupole_contractions(quad, d);
     let mut a = [0.0; 3];
     for k in 0..3 {
         a[k] = g * (-mass * r_inv3 * d[k] + qd[k] * r_inv5 - 2.5 * dqd * r_inv5 * r_inv2 * d[k]);
@@ -265,13 +283,7 @@ pub fn softened_multipole_field(
     let h2_inv = h_inv * h_inv;
     let (g1, g2, g3, phi) =
         (g1 * h2_inv * h_inv, g2 * h2_inv * h2_inv * h_inv, g3 * h2_inv * h2_inv * h2_inv * h_inv, phi * h_inv);
-    let [qxx, qyy, qzz, qxy, qxz, qyz] = mo.quad;
-    let qd = [
-        qxx * d[0] + qxy * d[1] + qxz * d[2],
-        qxy * d[0] + qyy * d[1] + qyz * d[2],
-        qxz * d[0] + qyz * d[1] + qzz * d[2],
-    ];
-    let dqd = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+    let (qd, dqd) = quadrupole_contractions(&mo.quad, d);
     let s = dqd + mo.trace * r2;
     let radial = mo.mass * g1 + g2 * (5.0 / 6.0) * mo.trace + g3 * s / 6.0;
     let mut a = [0.0; 3];
@@ -632,11 +644,7 @@ fn softened_nodes_sum(src: &Source, prm: &GravityParams, nodes: &[u32], xa: Vec3
     let (Softening::Kernel(table), Some(h)) = (&prm.softening, prm.fixed_h) else { return f };
     for &ni in nodes {
         let mo = &src.tree.nodes[ni as usize].moments;
-        let g = softened_multipole_field(table, prm.g, mo, crate::vec3::sub(xa, mo.com), h);
-        for c in 0..3 {
-            f.a[c] += g.a[c];
-        }
-        f.phi += g.phi;
+        f.add(softened_multipole_field(table, prm.g, mo, crate::vec3::sub(xa, mo.com), h));
     }
     f
 }
@@ -709,10 +717,7 @@ pub fn gravity_on_groups(
                     let s = &mut out[k];
                     let softened = softened_nodes_sum(src, prm, &list.softened, xa);
                     for f in [local.at(xa), multipoles.sum(prm.g, xa), softened, direct.sum(prm, xa, tgt_h[a])] {
-                        for c in 0..3 {
-                            s.a[c] += f.a[c];
-                        }
-                        s.phi += f.phi;
+                        s.add(f);
                     }
                 }
             }

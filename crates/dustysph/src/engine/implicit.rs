@@ -119,6 +119,31 @@ fn reverse_into_inactive(
     }
 }
 
+/// [`DragPair::refresh`] of every pair of one side's lists, `pair(i, j)` giving the medium and
+/// relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
+/// coefficient into it (same layout).
+fn refresh_lists(
+    lists: &mut [Vec<DragPair>],
+    states: &[Vec<PairState>],
+    jac: Option<&mut Vec<Vec<f64>>>,
+    grain: &crate::drag::Grain,
+    prm: &crate::drag::DragParams,
+    pair: impl Fn(usize, usize) -> (PairMedium, Vec3) + Sync,
+) {
+    let mut none = Vec::new();
+    let jac = jac.unwrap_or(&mut none);
+    jac.resize_with(lists.len(), Vec::new);
+    lists.par_iter_mut().zip(jac).zip(states).enumerate().for_each(|(i, ((pairs, jc), states))| {
+        for (n, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
+            let (md, dv) = pair(i, p.j as usize);
+            let c_n = p.refresh(st, &md, dv, grain, prm);
+            if let Some(c) = jc.get_mut(n) {
+                *c = c_n;
+            }
+        }
+    });
+}
+
 /// `out[i] = v` for each `i` of `at` with its `v` of `values`.
 fn scatter(at: &[u32], values: Vec<Vec3>, out: &mut [Vec3]) {
     for (&i, v) in at.iter().zip(values) {
@@ -249,7 +274,7 @@ impl Simulation {
 
     /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
     /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
-    /// coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh_newton`]).
+    /// coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh`]).
     fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
@@ -257,44 +282,13 @@ impl Simulation {
             let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
             let site = |j: usize| dust.rho_gas_site.get(j).copied().unwrap_or(0.0);
             let medium = |a: usize, j: usize| PairMedium::of(&self.drag, gas.rho[a], c_iso[a], dust.rho[j], site(j));
-            let mut scratch = Vec::new();
-            let jac_gas = jac.as_deref_mut().map_or(&mut scratch, |j| &mut j.gas[k]);
-            jac_gas.resize_with(op.gas[k].len(), Vec::new);
-            let rows = op.gas[k].par_iter_mut().zip(jac_gas).zip(&op.gas_state[k]);
-            rows.enumerate().for_each(|(a, ((pairs, jc), states))| {
-                for (i, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
-                    let j = p.j as usize;
-                    let c_n = p.refresh_newton(
-                        st,
-                        &medium(a, j),
-                        crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]),
-                        grain,
-                        &self.drag,
-                    );
-                    if let Some(c) = jc.get_mut(i) {
-                        *c = c_n;
-                    }
-                }
-            });
-            let mut scratch = Vec::new();
-            let jac_dust = jac.as_deref_mut().map_or(&mut scratch, |j| &mut j.dust[k]);
-            jac_dust.resize_with(op.dust[k].len(), Vec::new);
-            let rows = op.dust[k].par_iter_mut().zip(jac_dust).zip(&op.dust_state[k]);
-            rows.enumerate().for_each(|(j, ((pairs, jc), states))| {
-                for (i, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
-                    let a = p.j as usize;
-                    let c_n = p.refresh_newton(
-                        st,
-                        &medium(a, j),
-                        crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]),
-                        grain,
-                        &self.drag,
-                    );
-                    if let Some(c) = jc.get_mut(i) {
-                        *c = c_n;
-                    }
-                }
-            });
+            // gas a with dust partner j, then dust j with gas partner a
+            let gas_side = |a: usize, j: usize| (medium(a, j), crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]));
+            let dust_side = |j: usize, a: usize| (medium(a, j), crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]));
+            let jac_gas = jac.as_deref_mut().map(|j| &mut j.gas[k]);
+            refresh_lists(&mut op.gas[k], &op.gas_state[k], jac_gas, grain, &self.drag, gas_side);
+            let jac_dust = jac.as_deref_mut().map(|j| &mut j.dust[k]);
+            refresh_lists(&mut op.dust[k], &op.dust_state[k], jac_dust, grain, &self.drag, dust_side);
         }
     }
 
