@@ -20,9 +20,9 @@
 
 use crate::kernel::Kernel;
 use crate::lanes::{padding, total, Neighbours, FAR, LANES};
+use crate::schedule::for_each_group;
 use crate::tree::{box_distance2, point_box_distance2, GroupWork, NodeKind, Tree};
 use crate::vec3::Vec3;
-use rayon::prelude::*;
 use std::f64::consts::PI;
 
 /// Tabulated dimensionless softened force and potential of a unit-mass kernel with h = 1.
@@ -679,7 +679,10 @@ pub fn gravity_on_groups(
     sources: &[Source],
     prm: &GravityParams,
 ) {
-    groups.into_par_iter().for_each_init(
+    for_each_group(
+        groups,
+        tgt_tree,
+        tgt_active,
         || (InteractionList::default(), Vec::new(), NodeSources::default(), DirectSources::default()),
         |(list, near_nodes, multipoles, direct), (gi, (lo, hi, h_max), out)| {
             let g = &tgt_tree.nodes[gi as usize];

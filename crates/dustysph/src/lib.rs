@@ -29,6 +29,7 @@ pub mod kernel;
 pub mod lanes;
 pub mod particles;
 pub mod riemann;
+pub mod schedule;
 pub mod setups;
 pub mod sinks;
 pub mod special;

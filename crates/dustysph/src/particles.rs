@@ -75,6 +75,9 @@ pub struct NewParticle {
     pub fixed: bool,
 }
 
+/// Fewest entries one thread gathers in [`Particles::permute`].
+const PERMUTE_CHUNK: usize = 4096;
+
 impl Particles {
     /// Number of particles.
     pub fn len(&self) -> usize {
@@ -110,10 +113,13 @@ impl Particles {
 
     /// Reorder every array so that new index `i` holds old index `perm[i]`.
     pub fn permute(&mut self, perm: &[u32]) {
+        if perm.iter().enumerate().all(|(i, &j)| i == j as usize) && perm.len() == self.id.len() {
+            return; // already in this order (a rebuild soon after the last)
+        }
         fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, perm: &[u32]) {
             use rayon::prelude::*;
             let old = std::mem::take(v);
-            *v = perm.par_iter().map(|&i| old[i as usize]).collect();
+            *v = perm.par_iter().with_min_len(PERMUTE_CHUNK).map(|&i| old[i as usize]).collect();
         }
         let site = self.rho_gas_site.len() == self.id.len();
         apply(&mut self.id, perm);

@@ -141,13 +141,21 @@ pub fn morton_order(x: &[Vec3]) -> Vec<u32> {
     morton_sort(x).0
 }
 
+/// Below this many particles the Morton sort runs on one thread (a parallel sort of a nearly
+/// sorted small set costs more in its merges than it saves).
+const PARALLEL_SORT_MIN: usize = 200_000;
+
 /// The Morton-sorting permutation and the keys in sorted order.
 pub fn morton_sort(x: &[Vec3]) -> (Vec<u32>, Vec<u64>) {
-    let keys = morton_keys(x);
-    let mut order: Vec<u32> = (0..x.len() as u32).collect();
-    order.par_sort_unstable_by_key(|&i| (keys[i as usize], i));
-    let sorted = order.par_iter().map(|&i| keys[i as usize]).collect();
-    (order, sorted)
+    // (key, index) pairs are distinct, so every sort gives this one order; particles re-sorted a
+    // few steps ago are nearly in order, which pattern-defeating quicksort finishes by insertion
+    let mut pairs: Vec<(u64, u32)> = morton_keys(x).into_iter().zip(0..x.len() as u32).collect();
+    if pairs.len() < PARALLEL_SORT_MIN {
+        pairs.sort_unstable();
+    } else {
+        pairs.par_sort_unstable();
+    }
+    pairs.into_iter().map(|(k, i)| (i, k)).unzip()
 }
 
 /// Squared distance between two boxes (0 if they overlap).

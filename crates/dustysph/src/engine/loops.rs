@@ -12,9 +12,9 @@ use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
 use crate::lanes::Neighbours;
 use crate::particles::Particles;
+use crate::schedule::{for_each_group, map_groups};
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
 use crate::vec3::Vec3;
-use rayon::prelude::*;
 
 /// Headroom of the density search radius over the group's largest h from the last step.
 const H_SEARCH_MARGIN: f64 = 1.05;
@@ -101,62 +101,61 @@ pub(super) fn density_pass<K: Kernel>(
         let p = &*p;
         let tree = &*tree;
         let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
-        let failures: Vec<EngineError> = work
-            .into_par_iter()
-            .map_init(
-                || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
-                |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
-                    let node = tree.nodes[group as usize];
-                    // headroom: h changes little per step, so one walk usually suffices
-                    let mut h_search = (H_SEARCH_MARGIN * h_active).min(h_limit);
-                    loop {
-                        let r_search = K::SUPPORT * h_search;
-                        tree.candidates_near_box(lo, hi, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
-                        soa.load(cand, &p.h, &p.m);
-                        let mut need: Option<(u64, f64)> = None;
-                        for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                            if !p.active[a] {
-                                continue;
-                            }
-                            // this particle's neighbours within the search radius, gathered once
-                            // for all Newton-Raphson iterations
-                            let n = soa.select(p.x[a], r_search * r_search, 0.0);
-                            nb.clear();
-                            for &j in &soa.selected[..n] {
-                                nb.push(cand.pos[j as usize], soa.m[j as usize]);
-                            }
-                            nb.pad();
-                            match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, nb) {
-                                Ok(r) => chunk[k] = r,
-                                // a boundary particle short of neighbours even at the limit
-                                // (a reservoir's far edge) keeps h at the limit: only live
-                                // particles must resolve their h-ρ relation
-                                Err(DensityError::NeedsLargerSearch(_))
-                                    if (p.fixed[a] || cap_live) && h_search >= h_limit =>
-                                {
-                                    chunk[k] = density_at_h::<K>(p.x[a], h_limit, nb);
-                                    chunk[k].neighbours = CAPPED;
-                                }
-                                Err(DensityError::NeedsLargerSearch(h)) => {
-                                    if need.is_none_or(|(_, hn)| h > hn) {
-                                        need = Some((p.id[a], h));
-                                    }
-                                }
-                            }
+        let failures: Vec<Option<EngineError>> = map_groups(
+            work,
+            tree,
+            &p.active,
+            || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
+            |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
+                let node = tree.nodes[group as usize];
+                // headroom: h changes little per step, so one walk usually suffices
+                let mut h_search = (H_SEARCH_MARGIN * h_active).min(h_limit);
+                loop {
+                    let r_search = K::SUPPORT * h_search;
+                    tree.candidates_near_box(lo, hi, r_search, Reach::Gather, &p.x, &p.h, domain, cand);
+                    soa.load(cand, &p.h, &p.m);
+                    let mut need: Option<(u64, f64)> = None;
+                    for (k, a) in (node.start as usize..node.end as usize).enumerate() {
+                        if !p.active[a] {
+                            continue;
                         }
-                        match need {
-                            None => return None,
-                            Some((id, h)) if h_search >= h_limit => {
-                                return Some(EngineError::SmoothingLength { id, h, h_limit })
+                        // this particle's neighbours within the search radius, gathered once
+                        // for all Newton-Raphson iterations
+                        let n = soa.select(p.x[a], r_search * r_search, 0.0);
+                        nb.clear();
+                        for &j in &soa.selected[..n] {
+                            nb.push(cand.pos[j as usize], soa.m[j as usize]);
+                        }
+                        nb.pad();
+                        match solve_h::<K>(p.x[a], p.m[a], p.h[a], hfact, tolh, h_search, nb) {
+                            Ok(r) => chunk[k] = r,
+                            // a boundary particle short of neighbours even at the limit
+                            // (a reservoir's far edge) keeps h at the limit: only live
+                            // particles must resolve their h-ρ relation
+                            Err(DensityError::NeedsLargerSearch(_))
+                                if (p.fixed[a] || cap_live) && h_search >= h_limit =>
+                            {
+                                chunk[k] = density_at_h::<K>(p.x[a], h_limit, nb);
+                                chunk[k].neighbours = CAPPED;
                             }
-                            Some((_, h)) => h_search = (1.1 * h).min(h_limit),
+                            Err(DensityError::NeedsLargerSearch(h)) => {
+                                if need.is_none_or(|(_, hn)| h > hn) {
+                                    need = Some((p.id[a], h));
+                                }
+                            }
                         }
                     }
-                },
-            )
-            .flatten()
-            .collect();
-        if let Some(e) = first_failure(team, failures.into_iter().next()) {
+                    match need {
+                        None => return None,
+                        Some((id, h)) if h_search >= h_limit => {
+                            return Some(EngineError::SmoothingLength { id, h, h_limit })
+                        }
+                        Some((_, h)) => h_search = (1.1 * h).min(h_limit),
+                    }
+                }
+            },
+        );
+        if let Some(e) = first_failure(team, failures.into_iter().flatten().next()) {
             return Err(e);
         }
     }
@@ -214,7 +213,10 @@ pub(super) fn hydro_pass<K: Kernel>(
     };
     let mut out = vec![HydroSums::default(); p.len()];
     let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
-    work.into_par_iter().for_each_init(
+    for_each_group(
+        work,
+        tree,
+        &p.active,
         || (Candidates::default(), CandidateSoa::default(), Vec::<HydroView>::new()),
         |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
@@ -301,7 +303,10 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
     let tree = targets.tree;
     let active = if all { &[] } else { &tp.active[..] };
     let work = team.share(tree.active_groups(&mut out, &tp.x, &tp.h, active), tree, active);
-    work.into_par_iter().for_each_init(
+    for_each_group(
+        work,
+        tree,
+        active,
         || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
         |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
@@ -432,61 +437,50 @@ pub(super) fn neighbour_bins<K: Kernel>(
         |x, y| Bins { most: x.most.max(y.most), least: x.least.min(y.least) },
     );
     let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, &t.active), t_tree, &t.active);
-    let wakes: Vec<Vec<(u32, u8)>> = work
-        .into_par_iter()
-        .map_init(
-            || (Candidates::default(), CandidateSoa::default()),
-            |(cand, soa), (group, (lo, hi, h_active), chunk)| {
-                let node = t_tree.nodes[group as usize];
-                let mut wake = Vec::new();
-                let live = || {
-                    (node.start as usize..node.end as usize).enumerate().filter(|&(_, a)| t.active[a] && !t.fixed[a])
-                };
-                let Some(lowest) = live().map(|(_, a)| t.bin[a]).min() else { return wake };
-                let reach = Reach::Symmetric { support: K::SUPPORT };
-                let support2 = K::SUPPORT * K::SUPPORT;
-                // neighbours closer than R max(h_a, h_b), among the candidates `keep` leaves
-                let walk = |keep: &dyn Fn(usize) -> bool, cand: &mut Candidates, soa: &mut CandidateSoa| {
-                    s_tree.candidates_near_box_where(
-                        lo,
-                        hi,
-                        K::SUPPORT * h_active,
-                        reach,
-                        &s.x,
-                        &s.h,
-                        domain,
-                        keep,
-                        cand,
-                    );
-                    soa.load(cand, &s.h, &s.m);
-                };
-                // 1. each bin at least its neighbours' largest minus `offset`: only nodes with a
-                //    bin above the group's lowest plus `offset` can raise one
-                walk(&|n| ranges[n].most > lowest.saturating_add(offset), cand, soa);
-                let mut highest = 0;
-                for (k, a) in live() {
-                    let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
-                    let mx = soa.selected[..n].iter().map(|&j| s.bin[cand.idx[j as usize] as usize]).max().unwrap_or(0);
-                    chunk[k] = t.bin[a].max(mx.saturating_sub(offset));
-                    highest = highest.max(chunk[k]);
-                }
-                // 2. wake the inactive neighbours more than one bin longer: only nodes holding
-                //    an inactive particle below the group's highest bin minus one can have one
-                walk(&|n| ranges[n].least.saturating_add(1) < highest, cand, soa);
-                for (k, a) in live() {
-                    let bin_a = chunk[k];
-                    let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
-                    for &j in &soa.selected[..n] {
-                        let b = cand.idx[j as usize] as usize;
-                        if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < bin_a {
-                            wake.push((b as u32, bin_a - 1));
-                        }
+    let wakes: Vec<Vec<(u32, u8)>> = map_groups(
+        work,
+        t_tree,
+        &t.active,
+        || (Candidates::default(), CandidateSoa::default()),
+        |(cand, soa), (group, (lo, hi, h_active), chunk)| {
+            let node = t_tree.nodes[group as usize];
+            let mut wake = Vec::new();
+            let live =
+                || (node.start as usize..node.end as usize).enumerate().filter(|&(_, a)| t.active[a] && !t.fixed[a]);
+            let Some(lowest) = live().map(|(_, a)| t.bin[a]).min() else { return wake };
+            let reach = Reach::Symmetric { support: K::SUPPORT };
+            let support2 = K::SUPPORT * K::SUPPORT;
+            // neighbours closer than R max(h_a, h_b), among the candidates `keep` leaves
+            let walk = |keep: &dyn Fn(usize) -> bool, cand: &mut Candidates, soa: &mut CandidateSoa| {
+                s_tree.candidates_near_box_where(lo, hi, K::SUPPORT * h_active, reach, &s.x, &s.h, domain, keep, cand);
+                soa.load(cand, &s.h, &s.m);
+            };
+            // 1. each bin at least its neighbours' largest minus `offset`: only nodes with a
+            //    bin above the group's lowest plus `offset` can raise one
+            walk(&|n| ranges[n].most > lowest.saturating_add(offset), cand, soa);
+            let mut highest = 0;
+            for (k, a) in live() {
+                let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
+                let mx = soa.selected[..n].iter().map(|&j| s.bin[cand.idx[j as usize] as usize]).max().unwrap_or(0);
+                chunk[k] = t.bin[a].max(mx.saturating_sub(offset));
+                highest = highest.max(chunk[k]);
+            }
+            // 2. wake the inactive neighbours more than one bin longer: only nodes holding
+            //    an inactive particle below the group's highest bin minus one can have one
+            walk(&|n| ranges[n].least.saturating_add(1) < highest, cand, soa);
+            for (k, a) in live() {
+                let bin_a = chunk[k];
+                let n = soa.select(t.x[a], support2 * t.h[a] * t.h[a], support2);
+                for &j in &soa.selected[..n] {
+                    let b = cand.idx[j as usize] as usize;
+                    if !s.active[b] && !s.fixed[b] && s.bin[b] + 1 < bin_a {
+                        wake.push((b as u32, bin_a - 1));
                     }
                 }
-                wake
-            },
-        )
-        .collect();
+            }
+            wake
+        },
+    );
     team.complete(t_tree, &t.active, &mut limited);
     // every rank's wakes in rank order: the single-process order, as the shares are in tree order
     let wakes: Vec<(u32, u8)> = wakes.into_iter().flatten().collect();
@@ -517,7 +511,7 @@ pub(super) fn softening_term_pass<K: Kernel>(
 ) -> Vec<f64> {
     let mut out = if p.soft.len() == p.len() { p.soft.clone() } else { vec![0.0; p.len()] };
     let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
-    work.into_par_iter().for_each_init(Candidates::default, |cand, (group, (lo, hi, h_active), chunk)| {
+    for_each_group(work, tree, &p.active, Candidates::default, |cand, (group, (lo, hi, h_active), chunk)| {
         let node = tree.nodes[group as usize];
         tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, Reach::Gather, &p.x, &p.h, domain, cand);
         for (k, a) in (node.start as usize..node.end as usize).enumerate() {
@@ -553,7 +547,7 @@ pub(super) fn velocity_gradient_pass<K: Kernel>(
 ) -> Vec<[[f64; 3]; 3]> {
     let mut out = vec![[[0.0; 3]; 3]; p.len()];
     let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &[]), tree, &[]);
-    work.into_par_iter().for_each_init(Candidates::default, |cand, (group, _, chunk)| {
+    for_each_group(work, tree, &[], Candidates::default, |cand, (group, _, chunk)| {
         let node = tree.nodes[group as usize];
         tree.candidates(group as usize, K::SUPPORT * node.h_max, Reach::Gather, &p.x, &p.h, domain, cand);
         for (k, a) in (node.start as usize..node.end as usize).enumerate() {

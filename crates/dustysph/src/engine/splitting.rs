@@ -296,44 +296,38 @@ impl Simulation {
         let n_phases = 1 + self.dust.len();
         for k in 0..n_phases {
             let p = self.phase(k);
-            let mut keep = vec![true; p.len()];
-            // (mass, position, velocity, capturing sink; None: the external mass)
-            let mut taken: Vec<(f64, Vec3, Vec3, Option<usize>)> = Vec::new();
-            let mut gone = Vec::new();
-            for i in 0..p.len() {
-                if p.fixed[i] {
-                    continue;
-                }
-                let record = Accreted { id: p.id[i], phase: k, x: p.x[i], v: p.v[i], m: p.m[i], h: p.h[i] };
-                if ext && dot(p.x[i], p.x[i]) < r_ext * r_ext {
-                    keep[i] = false;
-                    taken.push((p.m[i], p.x[i], p.v[i], None));
-                    gone.push(record);
-                    continue;
-                }
-                let mut best: Option<(usize, f64)> = None;
-                for s in 0..self.sinks.len() {
-                    let d = [
-                        p.x[i][0] - self.sinks.x[s][0],
-                        p.x[i][1] - self.sinks.x[s][1],
-                        p.x[i][2] - self.sinks.x[s][2],
-                    ];
-                    let dv = [
-                        p.v[i][0] - self.sinks.v[s][0],
-                        p.v[i][1] - self.sinks.v[s][1],
-                        p.v[i][2] - self.sinks.v[s][2],
-                    ];
-                    if let Capture::Yes(e) = capture(1.0, self.sinks.m[s], self.sinks.r_acc[s], d, dv) {
-                        if best.is_none_or(|(_, b)| e < b) {
-                            best = Some((s, e));
+            let sinks = &self.sinks;
+            // (particle, capturing sink; None: the external mass), in particle order
+            let hits: Vec<(usize, Option<usize>)> = (0..p.len())
+                .into_par_iter()
+                .with_min_len(1024)
+                .filter_map(|i| {
+                    if p.fixed[i] {
+                        return None;
+                    }
+                    if ext && dot(p.x[i], p.x[i]) < r_ext * r_ext {
+                        return Some((i, None));
+                    }
+                    let mut best: Option<(usize, f64)> = None;
+                    for s in 0..sinks.len() {
+                        let d = [p.x[i][0] - sinks.x[s][0], p.x[i][1] - sinks.x[s][1], p.x[i][2] - sinks.x[s][2]];
+                        let dv = [p.v[i][0] - sinks.v[s][0], p.v[i][1] - sinks.v[s][1], p.v[i][2] - sinks.v[s][2]];
+                        if let Capture::Yes(e) = capture(1.0, sinks.m[s], sinks.r_acc[s], d, dv) {
+                            if best.is_none_or(|(_, b)| e < b) {
+                                best = Some((s, e));
+                            }
                         }
                     }
-                }
-                if let Some((s, _)) = best {
-                    keep[i] = false;
-                    taken.push((p.m[i], p.x[i], p.v[i], Some(s)));
-                    gone.push(record);
-                }
+                    best.map(|(s, _)| (i, Some(s)))
+                })
+                .collect();
+            let mut keep = vec![true; p.len()];
+            let mut taken: Vec<(f64, Vec3, Vec3, Option<usize>)> = Vec::new();
+            let mut gone = Vec::new();
+            for (i, sink) in hits {
+                keep[i] = false;
+                taken.push((p.m[i], p.x[i], p.v[i], sink));
+                gone.push(Accreted { id: p.id[i], phase: k, x: p.x[i], v: p.v[i], m: p.m[i], h: p.h[i] });
             }
             if taken.is_empty() {
                 continue;
