@@ -141,6 +141,9 @@ pub fn morton_order(x: &[Vec3]) -> Vec<u32> {
     morton_sort(x).0
 }
 
+/// Fewest leaves per task of [`Tree::fold_nodes`]'s parallel leaf pass.
+const FOLD_LEAVES_PER_TASK: usize = 128;
+
 /// Below this many particles the Morton sort runs on one thread (a parallel sort of a nearly
 /// sorted small set costs more in its merges than it saves).
 const PARALLEL_SORT_MIN: usize = 200_000;
@@ -378,34 +381,37 @@ impl Tree {
 
     /// Recompute every node's `h_max` from new smoothing lengths (children come after parents).
     pub fn refresh_h_max(&mut self, h: &[f64]) {
-        for n in (0..self.nodes.len()).rev() {
-            let node = self.nodes[n];
-            self.nodes[n].h_max = match node.kind {
-                NodeKind::Leaf => h[node.start as usize..node.end as usize].iter().cloned().fold(0.0, f64::max),
-                NodeKind::Internal { first_child, n_children } => (first_child..first_child + n_children as u32)
-                    .map(|c| self.nodes[c as usize].h_max)
-                    .fold(0.0, f64::max),
-            };
+        let h_max = self.fold_nodes(|r| h[r].iter().cloned().fold(0.0, f64::max), f64::max);
+        for (node, h) in self.nodes.iter_mut().zip(h_max) {
+            node.h_max = h;
         }
     }
 
-    /// A value per node, folded over its particles: `leaf(start..end)` for the leaves, `merge`
-    /// of the children for internal nodes (children come after their parent).
-    pub fn fold_nodes<T: Copy + Default>(
+    /// A value per node, folded over its particles: `leaf(start..end)` for the leaves (in
+    /// parallel), `merge` of the children for internal nodes (children come after their parent).
+    pub fn fold_nodes<T: Copy + Default + Send + Sync>(
         &self,
-        leaf: impl Fn(std::ops::Range<usize>) -> T,
+        leaf: impl Fn(std::ops::Range<usize>) -> T + Sync,
         merge: impl Fn(T, T) -> T,
     ) -> Vec<T> {
         let mut out = vec![T::default(); self.nodes.len()];
+        let leaf_values: Vec<T> = self
+            .leaves
+            .par_iter()
+            .with_min_len(FOLD_LEAVES_PER_TASK)
+            .map(|&l| {
+                let node = &self.nodes[l as usize];
+                leaf(node.start as usize..node.end as usize)
+            })
+            .collect();
+        for (&l, v) in self.leaves.iter().zip(leaf_values) {
+            out[l as usize] = v;
+        }
         for n in (0..self.nodes.len()).rev() {
-            let node = &self.nodes[n];
-            out[n] = match node.kind {
-                NodeKind::Leaf => leaf(node.start as usize..node.end as usize),
-                NodeKind::Internal { first_child, n_children } => {
-                    let c = first_child as usize;
-                    out[c + 1..c + n_children as usize].iter().fold(out[c], |acc, &v| merge(acc, v))
-                }
-            };
+            if let NodeKind::Internal { first_child, n_children } = self.nodes[n].kind {
+                let c = first_child as usize;
+                out[n] = out[c + 1..c + n_children as usize].iter().fold(out[c], |acc, &v| merge(acc, v));
+            }
         }
         out
     }
