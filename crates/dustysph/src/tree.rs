@@ -141,6 +141,9 @@ pub fn morton_order(x: &[Vec3]) -> Vec<u32> {
     morton_sort(x).0
 }
 
+/// Fewest groups per task of [`Tree::active_groups`]'s parallel extent pass.
+const EXTENT_GROUPS_PER_TASK: usize = 32;
+
 /// Fewest leaves per task of [`Tree::fold_nodes`]'s parallel leaf pass.
 const FOLD_LEAVES_PER_TASK: usize = 128;
 
@@ -451,11 +454,17 @@ impl Tree {
         h: &[f64],
         active: &[bool],
     ) -> Vec<GroupWork<'a, T>> {
+        let extents: Vec<Option<(Vec3, Vec3, f64)>> = self
+            .groups
+            .par_iter()
+            .with_min_len(EXTENT_GROUPS_PER_TASK)
+            .map(|&g| self.active_extent(g as usize, x, h, active))
+            .collect();
         let mut work = Vec::with_capacity(self.groups.len());
-        for &g in &self.groups {
+        for (&g, extent) in self.groups.iter().zip(extents) {
             let node = &self.nodes[g as usize];
             let (head, tail) = out.split_at_mut((node.end - node.start) as usize);
-            if let Some(extent) = self.active_extent(g as usize, x, h, active) {
+            if let Some(extent) = extent {
                 work.push((g, extent, head));
             }
             out = tail;

@@ -23,6 +23,7 @@
 use super::{EngineError, Simulation};
 use crate::config::DragIntegration;
 use crate::vec3::Vec3;
+use rayon::prelude::*;
 
 /// Velocities and internal energies at the last kick of every phase (gas first).
 struct KickState {
@@ -45,6 +46,9 @@ fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
     }
     b.min(max_bins) as u8
 }
+
+/// Fewest particles per task of the step end's parallel passes over every particle.
+const PARTICLES_PER_TASK: usize = 4096;
 
 /// Step ends refit rather than rebuild the trees for at most this many in a row.
 const MAX_REFITS: u32 = 8;
@@ -194,19 +198,27 @@ impl Simulation {
     fn predict(&mut self, tick: u64, tau: f64) -> KickState {
         let evolve_u = self.eos.evolves_u();
         let saved = KickState { v: self.velocity_field(), u: self.particles.u.clone() };
+        let lead = |ticks: &[u64; 2]| (tick as f64 - 0.5 * (ticks[0] + ticks[1]) as f64) * tau;
         for (k, p) in self.phases_mut().enumerate() {
-            for i in 0..p.len() {
-                if p.fixed[i] {
-                    continue;
-                }
-                let [t0, t1] = p.step_ticks[i];
-                let lead = (tick as f64 - 0.5 * (t0 + t1) as f64) * tau;
-                for d in 0..3 {
-                    p.v[i][d] += lead * p.a[i][d];
-                }
-                if evolve_u && k == 0 {
-                    p.u[i] += lead * p.du_dt[i];
-                }
+            (&mut p.v, &p.a, &p.step_ticks, &p.fixed).into_par_iter().with_min_len(PARTICLES_PER_TASK).for_each(
+                |(v, a, ticks, &fixed)| {
+                    if !fixed {
+                        let lead = lead(ticks);
+                        for d in 0..3 {
+                            v[d] += lead * a[d];
+                        }
+                    }
+                },
+            );
+            if evolve_u && k == 0 {
+                (&mut p.u, &p.du_dt, &p.step_ticks, &p.fixed)
+                    .into_par_iter()
+                    .with_min_len(PARTICLES_PER_TASK)
+                    .for_each(|(u, du, ticks, &fixed)| {
+                        if !fixed {
+                            *u += lead(ticks) * du;
+                        }
+                    });
             }
         }
         saved
@@ -250,15 +262,24 @@ impl Simulation {
     /// (With `velocities` false only the internal energies.)
     fn restore_inactive(&mut self, saved: &KickState, velocities: bool) {
         for (k, p) in self.phases_mut().enumerate() {
-            for i in 0..p.len() {
-                if !p.active[i] && !p.fixed[i] {
-                    if velocities {
-                        p.v[i] = saved.v[k][i];
-                    }
-                    if k == 0 {
-                        p.u[i] = saved.u[i];
-                    }
-                }
+            let keep = |active: bool, fixed: bool| !active && !fixed;
+            if velocities {
+                (&mut p.v, &saved.v[k], &p.active, &p.fixed).into_par_iter().with_min_len(PARTICLES_PER_TASK).for_each(
+                    |(v, v_saved, &active, &fixed)| {
+                        if keep(active, fixed) {
+                            *v = *v_saved;
+                        }
+                    },
+                );
+            }
+            if k == 0 {
+                (&mut p.u, &saved.u, &p.active, &p.fixed).into_par_iter().with_min_len(PARTICLES_PER_TASK).for_each(
+                    |(u, u_saved, &active, &fixed)| {
+                        if keep(active, fixed) {
+                            *u = *u_saved;
+                        }
+                    },
+                );
             }
         }
     }

@@ -320,6 +320,9 @@ impl Correction {
     }
 }
 
+/// Fewest particles per task of the force bookkeeping's parallel passes.
+const PARTICLES_PER_TASK: usize = 4096;
+
 /// Store new accelerations (and du/dt) of the active particles of one phase, correcting
 /// predicted v and u (step 6) when `correct` gives the step.
 fn apply_accelerations(
@@ -941,28 +944,35 @@ impl Simulation {
         let mut c = Correction::default();
         // gas: hydro plus drag from every species
         let n = self.particles.len();
-        let mut a_gas: Vec<Vec3> = hydro.iter().map(|s| s.a).collect();
-        if let Some(g) = self.a_grav.first() {
-            for (a, g) in a_gas.iter_mut().zip(g) {
-                for d in 0..3 {
-                    a[d] += g[d];
-                }
-            }
-        }
-        let mut du_gas: Vec<f64> = hydro.iter().map(|s| s.du_dt).collect();
-        let mut ts_gas = vec![f64::INFINITY; n];
-        self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
-        for species in gas_drag {
-            for (i, s) in species.iter().enumerate() {
-                if explicit_drag {
+        // in one parallel pass per particle, summed in the order hydro, self-gravity, species
+        let grav = self.a_grav.first();
+        let (a_gas, du_gas): (Vec<Vec3>, Vec<f64>) = (0..n)
+            .into_par_iter()
+            .with_min_len(PARTICLES_PER_TASK)
+            .map(|i| {
+                let (mut a, mut du) = (hydro[i].a, hydro[i].du_dt);
+                if let Some(g) = grav {
                     for d in 0..3 {
-                        a_gas[i][d] += s.a[d];
+                        a[d] += g[i][d];
                     }
-                    du_gas[i] += s.du_dt;
                 }
-                ts_gas[i] = ts_gas[i].min(s.t_s_min);
-            }
-        }
+                if explicit_drag {
+                    for species in gas_drag {
+                        for d in 0..3 {
+                            a[d] += species[i].a[d];
+                        }
+                        du += species[i].du_dt;
+                    }
+                }
+                (a, du)
+            })
+            .unzip();
+        let ts_gas: Vec<f64> = (0..n)
+            .into_par_iter()
+            .with_min_len(PARTICLES_PER_TASK)
+            .map(|i| gas_drag.iter().fold(f64::INFINITY, |t, sp| t.min(sp[i].t_s_min)))
+            .collect();
+        self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
         {
             let p = &mut self.particles;
             for i in 0..n {
