@@ -19,6 +19,7 @@ use crate::{engine_failure, resolve, Failure};
 use dustysph::comm::Traffic;
 use dustysph::config::ConfigValue;
 use dustysph::{driver, setups, Simulation};
+use std::io::IsTerminal;
 use std::time::{Duration, Instant};
 
 /// The arguments of `dustysph bench`.
@@ -125,8 +126,22 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
     let traffic0 = dustysph::comm::traffic();
     let start = Instant::now();
+    // progress on a terminal only (a log or a pipe gets the report alone); rank 0 speaks
+    let progress = std::io::stderr().is_terminal() && sim.team.is_root();
+    let yr = sim.cfg.unit_system().map(|u| u.utime / u.constants.year).unwrap_or(1.0);
     for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
         driver::advance_to(&mut sim, t_out).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
+        if progress {
+            let (done, updates) = (sim.t * yr, sim.updates - updates0);
+            eprint!(
+                "\r  {done:.0} of {:.0} yr, {updates} updates, {:.1} s  ",
+                t_end * yr,
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+    if progress {
+        eprintln!();
     }
     let compute = start.elapsed().as_secs_f64();
     let traffic = dustysph::comm::traffic();

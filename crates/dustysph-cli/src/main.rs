@@ -288,8 +288,11 @@ const RESTART_KEYS: [&str; 5] = ["run.t_end", "run.dt_output", "run.max_steps", 
 /// `dustysph run --restart DIR`: continue from the newest checkpoint in DIR.
 fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
     let (mut sim, resume) = driver::resume(dir).map_err(bad_input)?;
-    for skipped in &resume.skipped {
-        eprintln!("warning: skipped a damaged checkpoint: {skipped}");
+    // every rank reads the checkpoints; one reports what it skipped
+    if dustysph::comm::world().is_root() {
+        for skipped in &resume.skipped {
+            eprintln!("warning: skipped a damaged checkpoint: {skipped}");
+        }
     }
     if !sets.is_empty() {
         let mut table = toml::Table::new();

@@ -229,6 +229,17 @@ pub fn parse_unit_expr(expr: &str, c: &Constants) -> Result<(f64, Dim), String> 
     Ok((factor, dim))
 }
 
+/// `text` split into its leading number and the rest: at the first space (`"60 yr"`), or else
+/// after the longest leading number (`"60yr"`, `"2.4g/cm^3"`, `"1e-5m"`).
+fn split_number(text: &str) -> (&str, &str) {
+    let split = text.find(|ch: char| ch.is_whitespace()).unwrap_or(text.len());
+    if text[..split].parse::<f64>().is_ok() {
+        return text.split_at(split);
+    }
+    let numeric = text.find(|ch: char| !(ch.is_ascii_digit() || "+-.eE".contains(ch))).unwrap_or(text.len());
+    (1..=numeric).rev().find(|&end| text[..end].parse::<f64>().is_ok()).map_or((text, ""), |end| text.split_at(end))
+}
+
 /// Parse `"<number> <unit>"` (or a bare number, meaning code units) into code units, checking that
 /// the unit has dimension `want`.
 /// Times may also be given in orbits at a radius, `"10 orbits @ 100 au"`: the Keplerian period
@@ -251,8 +262,7 @@ pub fn parse_quantity(text: &str, want: Dim, units: &UnitSystem) -> Result<f64, 
             return Ok(n * 2.0 * std::f64::consts::PI * (r * r * r).sqrt());
         }
     }
-    let split = text.find(|ch: char| ch.is_whitespace()).unwrap_or(text.len());
-    let (num, unit) = text.split_at(split);
+    let (num, unit) = split_number(text);
     let value: f64 = num.parse().map_err(|_| format!("`{text}` does not start with a number"))?;
     let unit = unit.trim();
     if unit.is_empty() {
@@ -268,6 +278,20 @@ pub fn parse_quantity(text: &str, want: Dim, units: &UnitSystem) -> Result<f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_unit_may_follow_its_number_without_a_space() {
+        let u = UnitSystem::default();
+        let spaced = parse_quantity("60 yr", Dim::TIME, &u).unwrap();
+        assert_eq!(parse_quantity("60yr", Dim::TIME, &u), Ok(spaced));
+        assert_eq!(parse_quantity("2.4g/cm^3", Dim::DENSITY, &u), parse_quantity("2.4 g/cm^3", Dim::DENSITY, &u));
+        assert_eq!(parse_quantity("1e-5m", Dim::LENGTH, &u), parse_quantity("1e-5 m", Dim::LENGTH, &u));
+        assert_eq!(parse_quantity("1.5e3", Dim::LENGTH, &u), Ok(1.5e3));
+        let err = parse_quantity("yr60", Dim::TIME, &u).unwrap_err();
+        assert!(err.contains("does not start with a number"), "{err}");
+        let err = parse_quantity("60yrs", Dim::TIME, &u).unwrap_err();
+        assert!(!err.contains("does not start with a number"), "the number is read, the unit is not: {err}");
+    }
 
     #[test]
     fn g_is_one_in_code_units() {
