@@ -229,28 +229,44 @@ impl Simulation {
     /// (for tolv). Inactive particles are not touched.
     fn close_steps(&mut self, saved: &KickState, tau: f64) -> f64 {
         let evolve_u = self.eos.evolves_u();
+        let half = |ticks: &[u64; 2]| 0.5 * (ticks[1] - ticks[0]) as f64 * tau;
+        let larger = |x: (f64, f64), y: (f64, f64)| (x.0.max(y.0), x.1.max(y.1));
         let (mut dv_max, mut v_max, mut du_max, mut u_max) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for (k, p) in self.phases_mut().enumerate() {
-            for i in 0..p.len() {
-                if !p.active[i] || p.fixed[i] {
-                    continue;
-                }
-                let [t0, t1] = p.step_ticks[i];
-                let half = 0.5 * (t1 - t0) as f64 * tau;
-                let mut dv2 = 0.0;
-                for d in 0..3 {
-                    let v = saved.v[k][i][d] + half * p.a[i][d];
-                    dv2 += (v - p.v[i][d]).powi(2);
-                    p.v[i][d] = v;
-                }
-                dv_max = dv_max.max(dv2.sqrt());
-                v_max = v_max.max(crate::vec3::norm(p.v[i]));
-                if evolve_u && k == 0 {
-                    let u = saved.u[i] + half * p.du_dt[i];
-                    du_max = du_max.max((u - p.u[i]).abs());
-                    u_max = u_max.max(u.abs());
-                    p.u[i] = u;
-                }
+            // (largest change from the prediction, largest new value): maxima, in any order
+            let (dv, v) = (&mut p.v, &saved.v[k], &p.a, &p.step_ticks, &p.active, &p.fixed)
+                .into_par_iter()
+                .with_min_len(PARTICLES_PER_TASK)
+                .map(|(v, v_kick, a, ticks, &active, &fixed)| {
+                    if !active || fixed {
+                        return (0.0, 0.0);
+                    }
+                    let half = half(ticks);
+                    let mut dv2 = 0.0;
+                    for d in 0..3 {
+                        let new = v_kick[d] + half * a[d];
+                        dv2 += (new - v[d]).powi(2);
+                        v[d] = new;
+                    }
+                    (dv2.sqrt(), crate::vec3::norm(*v))
+                })
+                .reduce(|| (0.0, 0.0), larger);
+            (dv_max, v_max) = larger((dv_max, v_max), (dv, v));
+            if evolve_u && k == 0 {
+                let (du, u) = (&mut p.u, &saved.u, &p.du_dt, &p.step_ticks, &p.active, &p.fixed)
+                    .into_par_iter()
+                    .with_min_len(PARTICLES_PER_TASK)
+                    .map(|(u, u_kick, du_dt, ticks, &active, &fixed)| {
+                        if !active || fixed {
+                            return (0.0, 0.0);
+                        }
+                        let new = u_kick + half(ticks) * du_dt;
+                        let change = (new - *u).abs();
+                        *u = new;
+                        (change, new.abs())
+                    })
+                    .reduce(|| (0.0, 0.0), larger);
+                (du_max, u_max) = larger((du_max, u_max), (du, u));
             }
         }
         v_max = self.sound_speed.iter().fold(v_max, |m, &c| m.max(c));

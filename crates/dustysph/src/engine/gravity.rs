@@ -5,6 +5,7 @@ use super::loops;
 use super::Simulation;
 use crate::gravity::{gravity_on_groups, GravitySums, Softening, Source};
 use crate::vec3::Vec3;
+use rayon::prelude::*;
 
 impl Simulation {
     /// The softening length of every particle of every phase (gas first).
@@ -63,12 +64,12 @@ impl Simulation {
         };
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {
-            for (i, g) in s.iter().enumerate() {
-                if p.active[i] {
-                    p.phi[i] = g.phi;
+            (&mut p.phi, &s, &p.active).into_par_iter().with_min_len(4096).for_each(|(phi, g, &active)| {
+                if active {
+                    *phi = g.phi;
                 }
-            }
-            out.push(s.iter().map(|g| g.a).collect());
+            });
+            out.push(s.par_iter().with_min_len(4096).map(|g| g.a).collect());
         }
         out
     }

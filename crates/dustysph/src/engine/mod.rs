@@ -990,17 +990,23 @@ impl Simulation {
         // dust: drag and self-gravity
         for (k, d) in self.dust.iter_mut().enumerate() {
             let m = d.particles.len();
-            let (mut a, t_s): (Vec<Vec3>, Vec<f64>) = match dust_drag.get(k) {
-                Some(s) => s.iter().map(|s| (if explicit_drag { s.a } else { [0.0; 3] }, s.t_s_min)).unzip(),
-                None => (vec![[0.0; 3]; m], vec![f64::INFINITY; m]),
-            };
-            if let Some(g) = self.a_grav.get(k + 1) {
-                for (a, g) in a.iter_mut().zip(g) {
-                    for c in 0..3 {
-                        a[c] += g[c];
+            let (drag, grav) = (dust_drag.get(k), self.a_grav.get(k + 1));
+            let (a, t_s): (Vec<Vec3>, Vec<f64>) = (0..m)
+                .into_par_iter()
+                .with_min_len(PARTICLES_PER_TASK)
+                .map(|i| {
+                    let (mut a, t_s) = match drag {
+                        Some(s) => (if explicit_drag { s[i].a } else { [0.0; 3] }, s[i].t_s_min),
+                        None => ([0.0; 3], f64::INFINITY),
+                    };
+                    if let Some(g) = grav {
+                        for c in 0..3 {
+                            a[c] += g[i][c];
+                        }
                     }
-                }
-            }
+                    (a, t_s)
+                })
+                .unzip();
             let p = &mut d.particles;
             for i in 0..m {
                 if p.fixed[i] || !p.active[i] {
