@@ -1,7 +1,7 @@
 //! The typed configuration: every key, its meaning, unit, default and valid range.
 //!
 //! One struct per section (`[units]`, `[run]`, `[setup]`, `[sph]`, `[viscosity]`, `[eos]`,
-//! `[timestep]`), declared once with [`config_section!`]; the same declaration gives the parser
+//! `[timestep]`), declared once with `config_section!`; the same declaration gives the parser
 //! (with key paths and closest-key suggestions in errors), the validation, the annotated listing
 //! of `dustysph params`, and the flattened `Section:key` strings stored in snapshots.
 //!
@@ -709,7 +709,7 @@ config_section! {
 config_section! {
     /// Run control and output times.
     RunConfig "run" {
-        /// Run name: prefix of every output file (<name>_00000.h5, <name>01.ev).
+        /// Run name: prefix of every output file (NAME_00000.h5, NAME01.ev).
         name: String = "sod".into(), "", Dim::NONE, Range::ANY;
         /// End time of the run.
         t_end: f64 = 0.2, "code time (or a string with units, e.g. \"1000 yr\")", Dim::TIME, Range::gt(0.0);
@@ -953,7 +953,7 @@ config_section! {
 config_section! {
     /// What is written: snapshot formats and checkpoints for restarts.
     OutputConfig "output" {
-        /// Snapshot formats: "hdf5" (<name>_NNNNN.h5, SWIFT-flavoured) and "phantom" (<name>_NNNNN,
+        /// Snapshot formats: "hdf5" (NAME_NNNNN.h5, SWIFT-flavoured) and "phantom" (NAME_NNNNN,
         /// Phantom's native full dump, read by sarracen, splash, plonk and Phantom itself).
         formats: Vec<OutputFormat> = vec![OutputFormat::Hdf5, OutputFormat::Phantom], "", Dim::NONE, Range::ANY;
         /// Checkpoint interval: wall-clock time ("30 min", "2 h") or steps ("500 steps"); "none"

@@ -19,7 +19,7 @@ use crate::vec3::Vec3;
 /// Result of the h–ρ solve for one particle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DensityResult {
-    /// Smoothing length [length].
+    /// Smoothing length \[length\].
     pub h: f64,
     /// Density [mass/length^3].
     pub rho: f64,

@@ -9,9 +9,9 @@ use crate::vec3::Vec3;
 /// An axis-aligned box with per-dimension periodicity.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Domain {
-    /// Lower corner [length].
+    /// Lower corner \[length\].
     pub lo: Vec3,
-    /// Upper corner [length].
+    /// Upper corner \[length\].
     pub hi: Vec3,
     /// Periodic in x, y, z.
     pub periodic: [bool; 3],
@@ -28,7 +28,7 @@ impl Domain {
         Domain { lo, hi, periodic: [true; 3] }
     }
 
-    /// Side lengths [length].
+    /// Side lengths \[length\].
     pub fn size(&self) -> Vec3 {
         [self.hi[0] - self.lo[0], self.hi[1] - self.lo[1], self.hi[2] - self.lo[2]]
     }
@@ -88,9 +88,9 @@ impl Domain {
 /// shock in its own frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FlowBoundary {
-    /// Inflow plane [length].
+    /// Inflow plane \[length\].
     pub x_in: f64,
-    /// Outflow plane [length].
+    /// Outflow plane \[length\].
     pub x_out: f64,
 }
 

@@ -73,7 +73,7 @@ pub struct DragParams {
     pub law: DragLaw,
     /// Drag coefficient K for `constant_k` [mass/length³/time].
     pub k: f64,
-    /// Stopping time for `constant_ts` [time].
+    /// Stopping time for `constant_ts` \[time\].
     pub t_s: f64,
     /// `v_th / c_iso`: sqrt(8/π) physically, 1 in the original code's form.
     pub epstein_prefactor: f64,
@@ -177,7 +177,7 @@ fn project_gradient(g: &[[f64; 3]; 3], d: Vec3, rhat: Vec3) -> f64 {
 /// One dust species' grains.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grain {
-    /// Grain radius s [length].
+    /// Grain radius s \[length\].
     pub size: f64,
     /// Intrinsic (material) density ρ_s [mass/length³].
     pub density: f64,
@@ -193,7 +193,7 @@ pub fn kwok_factor(dv: f64, c_iso: f64) -> f64 {
     (1.0 + 9.0 * std::f64::consts::PI / 128.0 * dv * dv / (c_iso * c_iso)).sqrt()
 }
 
-/// Stopping time `t_s` [time] of a gas–dust pair and the regime that gave it.
+/// Stopping time `t_s` \[time\] of a gas–dust pair and the regime that gave it.
 pub fn stopping_time(prm: &DragParams, grain: &Grain, rho_g: f64, rho_d: f64, c_iso: f64, dv: f64) -> (f64, Regime) {
     let rho = rho_g + rho_d;
     match prm.law {
@@ -237,17 +237,17 @@ fn stokes(prm: &DragParams, grain: &Grain, rho_g: f64, rho: f64, c_iso: f64, dv:
 /// What the drag loop needs to know about one particle of either phase.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DragView {
-    /// Position (periodic image applied) [length].
+    /// Position (periodic image applied) \[length\].
     pub x: Vec3,
     /// Velocity [length/time].
     pub v: Vec3,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: f64,
-    /// Smoothing length [length].
+    /// Smoothing length \[length\].
     pub h: f64,
     /// Density of its own phase [mass/length³].
     pub rho: f64,
-    /// Isothermal sound speed of the gas (gas particles only) [velocity].
+    /// Isothermal sound speed of the gas (gas particles only) \[velocity\].
     pub c_iso: f64,
     /// Non-drag acceleration (hydro, gravity) [length/time²], for the analytic scheme.
     pub a: Vec3,
@@ -290,7 +290,7 @@ pub enum DragScheme {
     /// `s1 = (1 - e^{-dt/τ})/dt`, `s2 = [τ (1 - e^{-dt/τ}) - dt]/dt`, `τ = t_s`,
     /// `Δa = (a_a - a_j)·r̂` the non-drag accelerations. Exact in a uniform box for any dt.
     Analytic {
-        /// The step [time].
+        /// The step \[time\].
         dt: f64,
         /// Heat with the mid-step velocities `v_mid` (after the kick is known), which makes the
         /// heating each pair's exact share of the kinetic energy lost; otherwise the pair's
@@ -313,7 +313,7 @@ pub struct DragSums {
     pub a: Vec3,
     /// Drag heating (gas particles) [energy/mass/time].
     pub du_dt: f64,
-    /// Smallest pair stopping time [time] (infinite without partners).
+    /// Smallest pair stopping time \[time\] (infinite without partners).
     pub t_s_min: f64,
 }
 

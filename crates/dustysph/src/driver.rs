@@ -280,7 +280,7 @@ pub fn simulation_of(cp: &Checkpoint) -> Result<(Simulation, usize), String> {
 struct Checkpointer {
     next_index: u64,
     last: Instant,
-    /// Longest wall time one checkpoint took [s].
+    /// Longest wall time one checkpoint took \[s\].
     cost: f64,
 }
 

@@ -5,7 +5,7 @@
 //!   (vertically isothermal disc, the default) or the spherical radius (Phantom `ieos = 3`);
 //! * adiabatic: `P = (γ - 1) ρ u`, `c_s = sqrt(γ P/ρ)`; u is evolved.
 //!
-//! Units: c_0 [velocity], R_0 [length], P [pressure], u [energy/mass].
+//! Units: c_0 \[velocity\], R_0 \[length\], P \[pressure\], u [energy/mass].
 
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
@@ -26,14 +26,14 @@ pub enum RadiusKind {
 pub enum Eos {
     /// Constant sound speed.
     Isothermal {
-        /// Sound speed [velocity].
+        /// Sound speed \[velocity\].
         c0: f64,
     },
     /// Sound speed a power law of radius.
     LocallyIsothermal {
-        /// Sound speed at `r0` [velocity].
+        /// Sound speed at `r0` \[velocity\].
         c0: f64,
-        /// Reference radius [length].
+        /// Reference radius \[length\].
         r0: f64,
         /// Power-law index q of `c_s ∝ R^-q`.
         q: f64,
@@ -48,7 +48,7 @@ pub enum Eos {
 }
 
 impl Eos {
-    /// Pressure [pressure] and sound speed [velocity] of gas with density `rho`, specific
+    /// Pressure \[pressure\] and sound speed \[velocity\] of gas with density `rho`, specific
     /// internal energy `u` at position `x`.
     #[inline]
     pub fn pressure_sound_speed(&self, rho: f64, u: f64, x: Vec3) -> (f64, f64) {

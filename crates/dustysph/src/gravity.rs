@@ -147,7 +147,7 @@ pub enum Softening {
     /// Kernel softening with each particle's own h (adaptive) or a fixed h: the tree's `h` array
     /// holds the softening length of each particle in kernel units.
     Kernel(SofteningTable),
-    /// Plummer with a fixed ε [length].
+    /// Plummer with a fixed ε \[length\].
     Plummer(f64),
 }
 

@@ -68,21 +68,21 @@ pub const ETA2: f64 = 0.01;
 /// What the force loop needs to know about one particle (gathered per leaf into a local buffer).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct HydroView {
-    /// Position (periodic image already applied) [length].
+    /// Position (periodic image already applied) \[length\].
     pub x: Vec3,
     /// Velocity [length/time].
     pub v: Vec3,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: f64,
-    /// Smoothing length [length].
+    /// Smoothing length \[length\].
     pub h: f64,
     /// Density [mass/length^3].
     pub rho: f64,
     /// Grad-h term Ω.
     pub omega: f64,
-    /// Pressure [pressure].
+    /// Pressure \[pressure\].
     pub p: f64,
-    /// Sound speed [velocity].
+    /// Sound speed \[velocity\].
     pub c_s: f64,
     /// Specific internal energy [energy/mass].
     pub u: f64,
@@ -126,7 +126,7 @@ pub struct HydroSums {
     pub a: Vec3,
     /// du/dt [energy/mass/time].
     pub du_dt: f64,
-    /// Largest `max(c_a, c_b) + β max(-v_ab·r̂_ab, 0)` over neighbours [velocity] (Courant
+    /// Largest `max(c_a, c_b) + β max(-v_ab·r̂_ab, 0)` over neighbours \[velocity\] (Courant
     /// condition; `max(c_a, c_b)` rather than Phantom's `c_a` so that a cold particle next to hot
     /// gas, as at a blast front, sees the signal coming).
     pub v_sig_max: f64,

@@ -11,7 +11,7 @@ use crate::vec3::Vec3;
 pub struct Particles {
     /// Unique particle id (1-based, as in Phantom's `iorig`).
     pub id: Vec<u64>,
-    /// Position [length].
+    /// Position \[length\].
     pub x: Vec<Vec3>,
     /// Velocity [length/time].
     pub v: Vec<Vec3>,
@@ -23,9 +23,9 @@ pub struct Particles {
     pub a_ext: Vec<Vec3>,
     /// Self-gravity potential per unit mass at the last force evaluation [energy/mass].
     pub phi: Vec<f64>,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: Vec<f64>,
-    /// Smoothing length h (Phantom convention: cubic support 2h) [length].
+    /// Smoothing length h (Phantom convention: cubic support 2h) \[length\].
     pub h: Vec<f64>,
     /// SPH density [mass/length^3].
     pub rho: Vec<f64>,
@@ -46,7 +46,7 @@ pub struct Particles {
     /// Start and end of the current step, in ticks of `Δt_block / 2^max_bins` from the start
     /// of the block (individual block steps).
     pub step_ticks: Vec<[u64; 2]>,
-    /// The time step the criteria allow this particle at its last force evaluation [time].
+    /// The time step the criteria allow this particle at its last force evaluation \[time\].
     pub dt_want: Vec<f64>,
     /// Adaptive-softening correction `G ζ/(2Ω)` at the last density evaluation (0 without it).
     pub soft: Vec<f64>,
@@ -54,20 +54,20 @@ pub struct Particles {
     /// reconstruction needs it (empty otherwise).
     pub grad_v: Vec<[[f64; 3]; 3]>,
     /// Gas density at each dust particle at its last density evaluation
-    /// (`dust.gas_density = "dust_site"`; empty otherwise and for the gas) [density].
+    /// (`dust.gas_density = "dust_site"`; empty otherwise and for the gas) \[density\].
     pub rho_gas_site: Vec<f64>,
 }
 
 /// One particle's initial state, used by setups to build a [`Particles`] set.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NewParticle {
-    /// Position [length].
+    /// Position \[length\].
     pub x: Vec3,
     /// Velocity [length/time].
     pub v: Vec3,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: f64,
-    /// Initial guess for h [length].
+    /// Initial guess for h \[length\].
     pub h: f64,
     /// Specific internal energy [energy/mass].
     pub u: f64,

@@ -25,9 +25,9 @@ pub const F_ACC: f64 = 0.8;
 pub struct Sinks {
     /// Unique id (continuing after the gas and dust ids).
     pub id: Vec<u64>,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: Vec<f64>,
-    /// Position [length].
+    /// Position \[length\].
     pub x: Vec<Vec3>,
     /// Velocity [length/time].
     pub v: Vec<Vec3>,
@@ -35,11 +35,11 @@ pub struct Sinks {
     pub a: Vec<Vec3>,
     /// Spin angular momentum [mass length²/time].
     pub spin: Vec<Vec3>,
-    /// Accretion radius h_acc [length].
+    /// Accretion radius h_acc \[length\].
     pub r_acc: Vec<f64>,
-    /// Radius of kernel softening of its gravity [length] (0: unsoftened).
+    /// Radius of kernel softening of its gravity \[length\] (0: unsoftened).
     pub softening: Vec<f64>,
-    /// Mass accreted so far [mass].
+    /// Mass accreted so far \[mass\].
     pub accreted_mass: Vec<f64>,
     /// Particles accreted so far.
     pub accreted_count: Vec<u64>,

@@ -9,7 +9,7 @@
 
 use crate::vec3::{norm, Vec3};
 
-/// Courant limit [time].
+/// Courant limit \[time\].
 #[inline]
 pub fn courant_dt(h: f64, c_s: f64, v_sig_max: f64, alpha: f64, c_cour: f64) -> f64 {
     let v = v_sig_max.max(c_s) * alpha.max(1.0);
@@ -20,7 +20,7 @@ pub fn courant_dt(h: f64, c_s: f64, v_sig_max: f64, alpha: f64, c_cour: f64) -> 
     }
 }
 
-/// Force limit [time].
+/// Force limit \[time\].
 #[inline]
 pub fn force_dt(h: f64, a: Vec3, c_force: f64) -> f64 {
     let an = norm(a);

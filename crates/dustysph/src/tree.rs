@@ -21,9 +21,9 @@ use rayon::prelude::*;
 /// Mass moments of a node, about its centre of mass.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Moments {
-    /// Total mass [mass].
+    /// Total mass \[mass\].
     pub mass: f64,
-    /// Centre of mass [length].
+    /// Centre of mass \[length\].
     pub com: Vec3,
     /// Traceless quadrupole `Q_ij = Σ m (3 δx_i δx_j - δx² δ_ij)` as (xx, yy, zz, xy, xz, yz)
     /// [mass length²].
@@ -64,15 +64,15 @@ pub enum NodeKind {
 /// One tree node.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Node {
-    /// Tight bounding box, lower corner [length].
+    /// Tight bounding box, lower corner \[length\].
     pub lo: Vec3,
-    /// Tight bounding box, upper corner [length].
+    /// Tight bounding box, upper corner \[length\].
     pub hi: Vec3,
     /// First particle index.
     pub start: u32,
     /// One past the last particle index.
     pub end: u32,
-    /// Largest smoothing length inside [length].
+    /// Largest smoothing length inside \[length\].
     pub h_max: f64,
     /// Leaf or internal.
     pub kind: NodeKind,

@@ -16,19 +16,19 @@ use std::fmt;
 pub struct Constants {
     /// Gravitational constant [cm^3 g^-1 s^-2].
     pub g: f64,
-    /// Astronomical unit [cm].
+    /// Astronomical unit \[cm\].
     pub au: f64,
-    /// Solar mass [g].
+    /// Solar mass \[g\].
     pub msun: f64,
-    /// Year [s].
+    /// Year \[s\].
     pub year: f64,
-    /// Parsec [cm].
+    /// Parsec \[cm\].
     pub pc: f64,
-    /// Jupiter mass [g].
+    /// Jupiter mass \[g\].
     pub mjup: f64,
-    /// Earth mass [g].
+    /// Earth mass \[g\].
     pub mearth: f64,
-    /// Solar radius [cm].
+    /// Solar radius \[cm\].
     pub rsun: f64,
 }
 
@@ -120,11 +120,11 @@ impl fmt::Display for Dim {
 /// The code-unit system: cgs values of the code units of length, mass and time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UnitSystem {
-    /// Code length unit [cm].
+    /// Code length unit \[cm\].
     pub udist: f64,
-    /// Code mass unit [g].
+    /// Code mass unit \[g\].
     pub umass: f64,
-    /// Code time unit [s], derived so that G = 1.
+    /// Code time unit \[s\], derived so that G = 1.
     pub utime: f64,
     /// The constants used.
     pub constants: Constants,

@@ -126,12 +126,12 @@ pub struct LoopTimings {
 /// Conserved and monitored totals (gas and dust together unless said otherwise).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Totals {
-    /// Kinetic energy [energy].
+    /// Kinetic energy \[energy\].
     pub ekin: f64,
-    /// Thermal energy of the gas [energy].
+    /// Thermal energy of the gas \[energy\].
     pub etherm: f64,
     /// Gravitational potential energy: self-gravity (½ Σ m φ), particles in the sinks' and the
-    /// external mass's field, and the sinks' mutual energy [energy].
+    /// external mass's field, and the sinks' mutual energy \[energy\].
     pub epot: f64,
     /// Linear momentum [mass length/time].
     pub momentum: Vec3,
@@ -147,7 +147,7 @@ pub struct Totals {
     pub com: Vec3,
     /// Total mass (particles and sinks).
     pub mass: f64,
-    /// Mass in sinks [mass].
+    /// Mass in sinks \[mass\].
     pub sink_mass: f64,
     /// Mass of each dust species.
     pub dust_mass: Vec<f64>,
@@ -161,7 +161,7 @@ pub struct DustSpecies {
     pub grain: Grain,
     /// The dust particles (in tree order).
     pub particles: Particles,
-    /// Smallest pair stopping time of each particle at the last force evaluation [time].
+    /// Smallest pair stopping time of each particle at the last force evaluation \[time\].
     pub t_s: Vec<f64>,
     tree: Tree,
 }
@@ -174,13 +174,13 @@ pub struct Accreted {
     pub id: u64,
     /// Its phase: 0 gas, k + 1 dust species k.
     pub phase: usize,
-    /// Position at accretion [length].
+    /// Position at accretion \[length\].
     pub x: Vec3,
     /// Velocity at accretion [length/time].
     pub v: Vec3,
-    /// Mass [mass].
+    /// Mass \[mass\].
     pub m: f64,
-    /// Smoothing length at accretion (> 0) [length].
+    /// Smoothing length at accretion (> 0) \[length\].
     pub h: f64,
 }
 
@@ -218,15 +218,15 @@ pub struct Simulation {
     pub correction_error: f64,
     /// Force re-evaluations made for `tolv` so far.
     pub reevaluations: u64,
-    /// The explicit drag limit `0.9 min t_s` at the last force evaluation [time].
+    /// The explicit drag limit `0.9 min t_s` at the last force evaluation \[time\].
     pub dt_drag: f64,
-    /// Smallest pair stopping time of each gas particle with each dust species [time].
+    /// Smallest pair stopping time of each gas particle with each dust species \[time\].
     pub gas_t_s: Vec<Vec<f64>>,
     /// Sink particles.
     pub sinks: Sinks,
     /// Self-gravity parameters (None: off).
     pub gravity: Option<GravityParams>,
-    /// Mass removed by the external point mass's accretion radius [mass].
+    /// Mass removed by the external point mass's accretion radius \[mass\].
     pub external_accreted: f64,
     /// Every particle accreted so far, in order of accretion.
     pub accreted: Vec<Accreted>,

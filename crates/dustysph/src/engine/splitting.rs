@@ -215,7 +215,7 @@ impl Simulation {
     }
 
     /// Potential energy of the particles in the point masses' field plus the sinks' mutual
-    /// potential energy [energy].
+    /// potential energy \[energy\].
     pub(super) fn point_mass_energy(&self) -> f64 {
         let pm = self.point_masses();
         let column = self.column();

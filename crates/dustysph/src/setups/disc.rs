@@ -229,7 +229,7 @@ pub struct Equilibrium {
 /// The spheroid start's plan: how long the gas spins down, and the dust to add on it then.
 #[derive(Clone, Copy, Debug)]
 pub struct SpinDown {
-    /// Duration of the gas-only spin-down [time].
+    /// Duration of the gas-only spin-down \[time\].
     pub duration: f64,
     /// Dust particles of each species.
     pub n_dust: usize,
