@@ -68,6 +68,14 @@ fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// The machine's load averages over 1, 5 and 15 minutes (`/proc/loadavg`; None elsewhere):
+/// on a shared machine a timing means little without them.
+fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
+
 /// The disc benchmark's configuration keys (before the user's `--set`).
 fn disc_keys(args: &BenchArgs) -> Vec<String> {
     let kernel = args.kernel.clone().unwrap_or_else(|| "quintic".into());
@@ -166,6 +174,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
         setup_s,
         updates,
         peak_rss_bytes: peak_rss_bytes().unwrap_or(0),
+        load: load_average(),
         block_substeps: sim.block_substeps,
         sink_substeps: sim.substeps,
         phases: phases(&sim.timings, io, wall),
@@ -192,6 +201,8 @@ struct Report {
     setup_s: f64,
     updates: u64,
     peak_rss_bytes: u64,
+    /// Load averages (1, 5, 15 min) when the timed loop ended.
+    load: Option<[f64; 3]>,
     block_substeps: u64,
     sink_substeps: u64,
     phases: Vec<(&'static str, f64)>,
@@ -208,7 +219,7 @@ impl Report {
             "{{\"problem\": \"disc\", \"kernel\": \"{}\", \"threads\": {}, \"ranks\": {}, \"n_particles\": {}, \"t_end_yr\": {}, \
              \"wall_s\": {:.6}, \"setup_s\": {:.6}, \"particle_updates\": {}, \"particle_updates_per_s\": {:.3}, \
              \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"comm_calls\": {}, \"comm_bytes_sent\": {}, \
-             \"comm_bytes_received\": {}, \"comm_s\": {:.6}, \"phases_s\": {{{}}}}}",
+             \"comm_bytes_received\": {}, \"comm_s\": {:.6}, \"load_average\": {}, \"phases_s\": {{{}}}}}",
             self.kernel,
             self.threads,
             self.ranks,
@@ -225,6 +236,7 @@ impl Report {
             8 * self.comm.words_sent,
             8 * self.comm.words_received,
             self.comm.seconds,
+            self.load.map_or("null".to_string(), |l| format!("[{}, {}, {}]", l[0], l[1], l[2])),
             phases.join(", ")
         )
     }
@@ -244,6 +256,9 @@ impl Report {
         say!("  updates per second      {:>12.0}", self.rate());
         say!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
         say!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
+        if let Some([l1, l5, l15]) = self.load {
+            say!("  machine load (1/5/15 min) {l1:>10.2} {l5:.2} {l15:.2}");
+        }
         if self.ranks > 1 {
             say!(
                 "  rank 0's collectives    {:>12} calls, {:.1} MB sent, {:.1} MB received, {:.3} s (transfer and waiting)",

@@ -538,6 +538,7 @@ fn bench_disc_prints_one_line_of_json_with_the_contract_keys() {
         "\"particle_updates\"",
         "\"particle_updates_per_s\"",
         "\"peak_rss_bytes\"",
+        "\"load_average\": [",
         "\"t_end_yr\": 1",
     ] {
         assert!(line.contains(key), "{key} missing from {line}");
