@@ -20,7 +20,7 @@
 //! consistent. Only active particles are recomputed (densities, hydro, drag, self-gravity
 //! targets); the tree is rebuilt at every step end, since every particle has moved.
 
-use super::{EngineError, Simulation};
+use super::{EngineError, Simulation, PARTICLES_PER_TASK};
 use crate::config::DragIntegration;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -46,9 +46,6 @@ fn bin_for(dt: f64, block: f64, max_bins: u32) -> u8 {
     }
     b.min(max_bins) as u8
 }
-
-/// Fewest particles per task of the step end's parallel passes over every particle.
-const PARTICLES_PER_TASK: usize = 4096;
 
 /// Step ends refit rather than rebuild the trees for at most this many in a row.
 const MAX_REFITS: u32 = 8;

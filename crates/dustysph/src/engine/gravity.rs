@@ -2,7 +2,7 @@
 //! trees as the neighbour search; the result joins the slow accelerations of the leapfrog.
 
 use super::loops;
-use super::Simulation;
+use super::{Simulation, PARTICLES_PER_TASK};
 use crate::gravity::{gravity_on_groups, GravitySums, Softening, Source};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -64,12 +64,14 @@ impl Simulation {
         };
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {
-            (&mut p.phi, &s, &p.active).into_par_iter().with_min_len(4096).for_each(|(phi, g, &active)| {
-                if active {
-                    *phi = g.phi;
-                }
-            });
-            out.push(s.par_iter().with_min_len(4096).map(|g| g.a).collect());
+            (&mut p.phi, &s, &p.active).into_par_iter().with_min_len(PARTICLES_PER_TASK).for_each(
+                |(phi, g, &active)| {
+                    if active {
+                        *phi = g.phi;
+                    }
+                },
+            );
+            out.push(s.par_iter().with_min_len(PARTICLES_PER_TASK).map(|g| g.a).collect());
         }
         out
     }

@@ -320,7 +320,8 @@ impl Correction {
     }
 }
 
-/// Fewest particles per task of the force bookkeeping's parallel passes.
+/// Fewest particles per task of the engine's parallel passes over every particle (the step
+/// end's kicks and restores, the force bookkeeping, the self-gravity write-back).
 const PARTICLES_PER_TASK: usize = 4096;
 
 /// Store new accelerations (and du/dt) of the active particles of one phase, correcting
