@@ -13,7 +13,7 @@
 //! The stored ρ and Ω are the sums at the stored h, so they are mutually consistent.
 
 use crate::kernel::Kernel;
-use crate::lanes::Neighbours;
+use crate::lanes::{Neighbours, LANES};
 use crate::vec3::Vec3;
 
 /// Result of the h–ρ solve for one particle.
@@ -42,21 +42,43 @@ pub enum DensityError {
 /// One running sum in neighbour order, not `crate::lanes`' partial sums: the lanes' order
 /// changes ρ by round-off, and `tests/dustsettle.rs`'s one-orbit height of 1152 grains moves by
 /// about 0.01 H with it (0.621 / 0.612 / 0.606 H for 1 / 8 / 4 lanes), against a bound with
-/// 0.008 H to spare; the lanes would gain about 4% of the disc benchmark.
+/// 0.008 H to spare; the lanes would gain about 4% of the disc benchmark. The terms themselves
+/// (the square root and the kernel) are computed `LANES` at a time, which the compiler
+/// vectorises, and then added in neighbour order: the same operations in the same order as one
+/// loop, so the same bits, at a third of the cost.
 #[inline]
 pub fn density_sums<K: Kernel>(xa: Vec3, h: f64, nb: &Neighbours) -> (f64, f64, u32) {
     let h_inv = 1.0 / h;
     let r2_max = (K::SUPPORT * h) * (K::SUPPORT * h);
     let (mut w_sum, mut dwdh_sum, mut n) = (0.0, 0.0, 0u32);
     // branch-free: the kernels vanish outside their support
-    for (((&x, &y), &z), &mb) in nb.x.iter().zip(&nb.y).zip(&nb.z).zip(&nb.m) {
+    let term = |x: f64, y: f64, z: f64, mb: f64| {
         let dx = [xa[0] - x, xa[1] - y, xa[2] - z];
         let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
         let q = r2.sqrt() * h_inv;
         let (f, df) = (K::f(q), K::df(q));
-        w_sum += mb * f;
-        dwdh_sum -= mb * (3.0 * f + q * df);
-        n += u32::from(r2 < r2_max);
+        (mb * f, mb * (3.0 * f + q * df), u32::from(r2 < r2_max))
+    };
+    let len = nb.x.len();
+    let full = len - len % LANES;
+    for base in (0..full).step_by(LANES) {
+        let r = base..base + LANES;
+        let (x, y, z, m) = (&nb.x[r.clone()], &nb.y[r.clone()], &nb.z[r.clone()], &nb.m[r]);
+        let (mut w, mut dw, mut inside) = ([0.0; LANES], [0.0; LANES], [0u32; LANES]);
+        for l in 0..LANES {
+            (w[l], dw[l], inside[l]) = term(x[l], y[l], z[l], m[l]);
+        }
+        for l in 0..LANES {
+            w_sum += w[l];
+            dwdh_sum -= dw[l];
+            n += inside[l];
+        }
+    }
+    for j in full..len {
+        let (w, dw, inside) = term(nb.x[j], nb.y[j], nb.z[j], nb.m[j]);
+        w_sum += w;
+        dwdh_sum -= dw;
+        n += inside;
     }
     let h3_inv = h_inv * h_inv * h_inv;
     (K::C_NORM * h3_inv * w_sum, K::C_NORM * h3_inv * h_inv * dwdh_sum, n)

@@ -597,7 +597,9 @@ impl DirectSources {
                 for base in (0..n).step_by(LANES) {
                     let r = base..base + LANES;
                     let (x, y, z, m, h2) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &m[r.clone()], &h2[r.clone()]);
-                    let is_near = &mut is_near[r];
+                    // the flags go through a local array: storing them into the slice from the
+                    // lane loop kept the whole loop scalar
+                    let mut near_l = [false; LANES];
                     for l in 0..LANES {
                         let (dx, dy, dz) = (xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]);
                         let r2 = dx * dx + dy * dy + dz * dz;
@@ -610,8 +612,9 @@ impl DirectSources {
                         sy[l] -= g * dy;
                         sz[l] -= g * dz;
                         sp[l] -= w * s;
-                        is_near[l] = near;
+                        near_l[l] = near;
                     }
+                    is_near[r].copy_from_slice(&near_l);
                 }
                 (ax, ay, az, phi) = (total(&sx), total(&sy), total(&sz), total(&sp));
                 let mut count = 0;
