@@ -27,6 +27,7 @@
 //! the kick, then the heating with the mid-step velocities), so energy stays exact.
 
 use crate::kernel::Kernel;
+use crate::lanes::LANES;
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -319,6 +320,12 @@ pub struct DragSums {
 
 /// Drag on particle `a` from partners `nb` of the other phase; `a_is_gas` says which member of
 /// each pair is the gas (its density and sound speed enter t_s).
+///
+/// The partners are taken `LANES` at a time: the geometry, the drag kernel and (for the Epstein
+/// regime with the projected speed and no reconstruction, the common case) the stopping time are
+/// computed for the whole chunk in a pass the compiler vectorises ([`PairLanes`]); the rest,
+/// and the sums, follow in neighbour order. Every value is the same expression as in a single
+/// loop, so the result is the same to the bit.
 #[inline]
 pub fn drag_sums<'a, K: Kernel>(
     a: &DragView,
@@ -329,18 +336,116 @@ pub fn drag_sums<'a, K: Kernel>(
     scheme: DragScheme,
 ) -> DragSums {
     let mut s = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
+    let mut chunk: [&DragView; LANES] = [a; LANES];
+    let mut count = 0;
     for b in nb {
-        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
-        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let h = a.h.max(b.h);
-        if r2 == 0.0 || r2 >= (K::SUPPORT * h).powi(2) {
+        chunk[count] = b;
+        count += 1;
+        if count == LANES {
+            drag_chunk::<K>(a, &chunk, LANES, a_is_gas, grain, prm, scheme, &mut s);
+            count = 0;
+        }
+    }
+    if count > 0 {
+        drag_chunk::<K>(a, &chunk, count, a_is_gas, grain, prm, scheme, &mut s);
+    }
+    s
+}
+
+/// Whether [`PairLanes`]' Epstein stopping time is the pair's: the projected speed without
+/// reconstruction sets it, and the scheme takes the particles' own velocities.
+fn epstein_in_lanes(prm: &DragParams, scheme: DragScheme) -> bool {
+    matches!(prm.law, DragLaw::Epstein | DragLaw::EpsteinStokes)
+        && !prm.reconstruct
+        && prm.drag_speed == DragSpeed::Projected
+        && matches!(scheme, DragScheme::Explicit | DragScheme::Analytic { .. })
+}
+
+/// What a chunk of `LANES` pairs of particle `a` needs before its sums, computed lane by lane
+/// without branches (lanes past the chunk's partners, and coincident or out-of-reach pairs, are
+/// marked invalid).
+struct PairLanes {
+    valid: [bool; LANES],
+    r: [f64; LANES],
+    h: [f64; LANES],
+    rhat: [Vec3; LANES],
+    w_pair: [f64; LANES],
+    /// `ν m_b D_ab / (ρ_a + ρ_b)`.
+    coef: [f64; LANES],
+    /// The Epstein stopping time at the projected speed, and whether the pair is in that regime.
+    t_epstein: [f64; LANES],
+    is_epstein: [bool; LANES],
+}
+
+impl PairLanes {
+    fn new<K: Kernel>(a: &DragView, chunk: &[&DragView; LANES], count: usize, a_is_gas: bool, grain: &Grain, prm: &DragParams) -> Self {
+        // the partners' fields, lane by lane (a far massless point past `count`)
+        let mut b = [[0.0; 11]; LANES];
+        for (l, row) in b.iter_mut().enumerate() {
+            *row = if l < count {
+                let v = chunk[l];
+                [v.x[0], v.x[1], v.x[2], v.v[0], v.v[1], v.v[2], v.h, v.m, v.rho, v.c_iso, v.rho_gas_site]
+            } else {
+                [crate::lanes::FAR, crate::lanes::FAR, crate::lanes::FAR, 0.0, 0.0, 0.0, a.h, 0.0, 1.0, 1.0, 0.0]
+            };
+        }
+        let mut out = PairLanes {
+            valid: [false; LANES],
+            r: [0.0; LANES],
+            h: [0.0; LANES],
+            rhat: [[0.0; 3]; LANES],
+            w_pair: [0.0; LANES],
+            coef: [0.0; LANES],
+            t_epstein: [0.0; LANES],
+            is_epstein: [false; LANES],
+        };
+        let only_epstein = prm.law == DragLaw::Epstein;
+        for l in 0..LANES {
+            let [bx, by, bz, bvx, bvy, bvz, bh, bm, brho, bc, bsite] = b[l];
+            let dx = [a.x[0] - bx, a.x[1] - by, a.x[2] - bz];
+            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            let h = a.h.max(bh);
+            out.valid[l] = r2 != 0.0 && r2 < (K::SUPPORT * h).powi(2);
+            let r = r2.sqrt();
+            let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
+            let w_pair = (a.v[0] - bvx) * rhat[0] + (a.v[1] - bvy) * rhat[1] + (a.v[2] - bvz) * rhat[2];
+            let (rho_g, rho_d, c_iso) = if a_is_gas {
+                (gas_density_choice(prm, a.rho, bsite), brho, a.c_iso)
+            } else {
+                (gas_density_choice(prm, brho, a.rho_gas_site), a.rho, bc)
+            };
+            out.t_epstein[l] = epstein(prm, grain, rho_g + rho_d, c_iso, w_pair.abs()).0;
+            out.is_epstein[l] = only_epstein || grain.size < 2.25 * (prm.s_eff / rho_g);
+            out.coef[l] = 3.0 * bm * K::drag(r, h) / (a.rho + brho);
+            (out.r[l], out.h[l], out.rhat[l], out.w_pair[l]) = (r, h, rhat, w_pair);
+        }
+        out
+    }
+}
+
+/// Add the drag of the first `count` partners in `chunk` to `s`, in their order.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn drag_chunk<K: Kernel>(
+    a: &DragView,
+    chunk: &[&DragView; LANES],
+    count: usize,
+    a_is_gas: bool,
+    grain: &Grain,
+    prm: &DragParams,
+    scheme: DragScheme,
+    s: &mut DragSums,
+) {
+    let lanes = PairLanes::new::<K>(a, chunk, count, a_is_gas, grain, prm);
+    let epstein_lanes = epstein_in_lanes(prm, scheme);
+    for (l, b) in chunk.iter().take(count).enumerate() {
+        if !lanes.valid[l] {
             continue; // D(0) = 0: coincident pairs exert no drag
         }
-        let r = r2.sqrt();
-        let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
+        let (r, rhat, w_pair) = (lanes.r[l], lanes.rhat[l], lanes.w_pair[l]);
+        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let proj =
             |va: Vec3, vb: Vec3| (va[0] - vb[0]) * rhat[0] + (va[1] - vb[1]) * rhat[1] + (va[2] - vb[2]) * rhat[2];
-        let w_pair = proj(a.v, b.v);
         // mid-point reconstruction: w* = w - MC(S_a, S_b), S = r̂·(∇v)·r_ab (symmetric in a, b,
         // so the force stays antisymmetric); the heating keeps the raw w
         let w = if prm.reconstruct {
@@ -348,21 +453,25 @@ pub fn drag_sums<'a, K: Kernel>(
         } else {
             w_pair
         };
-        let (va, vb) = match scheme {
-            DragScheme::Linear | DragScheme::ImplicitHeating => (a.v_ref, b.v_ref),
-            _ => (a.v, b.v),
+        let t_s = if epstein_lanes && lanes.is_epstein[l] {
+            lanes.t_epstein[l]
+        } else {
+            let (va, vb) = match scheme {
+                DragScheme::Linear | DragScheme::ImplicitHeating => (a.v_ref, b.v_ref),
+                _ => (a.v, b.v),
+            };
+            let speed = match prm.drag_speed {
+                DragSpeed::Projected
+                    if prm.reconstruct && !matches!(scheme, DragScheme::Linear | DragScheme::ImplicitHeating) =>
+                {
+                    w.abs()
+                }
+                DragSpeed::Projected => proj(va, vb).abs(),
+                DragSpeed::Full => crate::vec3::norm(crate::vec3::sub(va, vb)),
+            };
+            let (gas, dust) = if a_is_gas { (a, *b) } else { (*b, a) };
+            stopping_time(prm, grain, pair_gas_density(prm, gas, dust), dust.rho, gas.c_iso, speed).0
         };
-        let speed = match prm.drag_speed {
-            DragSpeed::Projected
-                if prm.reconstruct && !matches!(scheme, DragScheme::Linear | DragScheme::ImplicitHeating) =>
-            {
-                w.abs()
-            }
-            DragSpeed::Projected => proj(va, vb).abs(),
-            DragSpeed::Full => crate::vec3::norm(crate::vec3::sub(va, vb)),
-        };
-        let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let (t_s, _) = stopping_time(prm, grain, pair_gas_density(prm, gas, dust), dust.rho, gas.c_iso, speed);
         s.t_s_min = s.t_s_min.min(t_s);
         if !t_s.is_finite() {
             continue;
@@ -384,7 +493,8 @@ pub fn drag_sums<'a, K: Kernel>(
             DragScheme::ImplicitHeating => (w / t_s, proj(a.v_mid, b.v_mid)),
         };
         // ν m_b D_ab / (ρ_a + ρ_b), ν = 3
-        let coef = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
+        let coef = lanes.coef[l];
+        debug_assert!(r > 0.0 && lanes.h[l] > 0.0);
         for d in 0..3 {
             s.a[d] -= coef * rate * rhat[d];
         }
@@ -392,7 +502,6 @@ pub fn drag_sums<'a, K: Kernel>(
             s.du_dt += coef * rate * w_mean;
         }
     }
-    s
 }
 
 /// One pair of the linear drag operator: the partner's index, `r̂` (from the partner to this
