@@ -30,6 +30,7 @@
 //! momentum and (for evolved u) total energy are conserved to round-off by the pair sums.
 
 use crate::kernel::Kernel;
+use crate::lanes::LANES;
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -134,6 +135,10 @@ pub struct HydroSums {
 
 /// Accumulate the force on particle `a` over neighbours `nb` (a itself may be among them, and
 /// particles out of both kernels' reach are skipped).
+///
+/// The neighbours are taken `LANES` at a time: each pair's terms are computed for the whole chunk
+/// in a pass the compiler vectorises ([`PairTerms`]), then added in neighbour order. Every value
+/// is the same expression as in a single loop, so the sums are the same to the bit.
 #[inline]
 pub fn force_sums<'a, K: Kernel>(
     a: &HydroView,
@@ -141,66 +146,149 @@ pub fn force_sums<'a, K: Kernel>(
     prm: &HydroParams,
 ) -> HydroSums {
     let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
-    let grad_a = K::C_NORM * a.h_inv.powi(4);
+    let mut chunk: [&HydroView; LANES] = [a; LANES];
+    let mut count = 0;
     for b in nb {
-        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
-        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        if r2 == 0.0 {
-            continue; // self
+        chunk[count] = b;
+        count += 1;
+        if count == LANES {
+            PairTerms::new::<K>(a, &chunk, LANES, prm).add_to(&mut s, LANES, prm);
+            count = 0;
         }
-        let r = r2.sqrt();
-        let r_inv = 1.0 / r;
-        let rhat = [dx[0] * r_inv, dx[1] * r_inv, dx[2] * r_inv];
-        // F_ab(h_a), F_ab(h_b): zero outside each kernel's support (truncated-power kernels)
-        let f_a = grad_a * K::df(r * a.h_inv);
-        let f_b = K::C_NORM * b.h_inv.powi(4) * K::df(r * b.h_inv);
-        let dv = [a.v[0] - b.v[0], a.v[1] - b.v[1], a.v[2] - b.v[2]];
-        let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
-        // v_ab·r̂_ab for approaching pairs, 0 for receding ones: the viscosity terms vanish
-        // for receding pairs without a branch
-        let proj_in = proj.min(0.0);
-        s.v_sig_max = s.v_sig_max.max(a.c_s.max(b.c_s) - prm.beta * proj_in);
-        // with disc viscosity the linear term acts on receding pairs too
-        let proj_in = if prm.all_pairs { proj } else { proj_in };
-        // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
-        let (mut term_a, mut term_b) = ((a.p_term + a.soft_term) * f_a, (b.p_term + b.soft_term) * f_b);
-        let mut du = a.p_term * f_a * proj;
-        match prm.viscosity {
-            Viscosity::SignalVelocity => {
-                // q^a_ab / (Ω_a ρ_a²) = -½ v_sig,a (v_ab·r̂_ab) / (Ω_a ρ_a)
-                let vsig_a = prm.alpha * a.c_s - prm.beta * proj_in.min(0.0);
-                let vsig_b = prm.alpha * b.c_s - prm.beta * proj_in.min(0.0);
-                let qa_term = -0.5 * vsig_a * proj_in * a.omega_rho_inv * f_a;
-                term_a += qa_term;
-                term_b += -0.5 * vsig_b * proj_in * b.omega_rho_inv * f_b;
-                du += qa_term * proj;
-            }
-            Viscosity::MonaghanGingold => {
-                let h_bar = 0.5 * (a.h + b.h);
-                let mu = h_bar * proj_in * r / (r2 + ETA2 * h_bar * h_bar);
-                let c_bar = 0.5 * (a.c_s + b.c_s);
-                let rho_bar = 0.5 * (a.rho + b.rho);
-                let pi_ab = (-prm.alpha * c_bar * mu + prm.beta * mu * mu) / rho_bar;
-                let f_bar = 0.5 * (f_a + f_b);
-                term_a += 0.5 * pi_ab * f_bar;
-                term_b += 0.5 * pi_ab * f_bar;
-                du += 0.5 * pi_ab * f_bar * proj;
-            }
-        }
-        let fm = -b.m * (term_a + term_b);
-        s.a[0] += fm * rhat[0];
-        s.a[1] += fm * rhat[1];
-        s.a[2] += fm * rhat[2];
-        if prm.evolve_u {
-            if prm.alpha_u > 0.0 {
-                let v_sig_u = ((a.p - b.p).abs() / (0.5 * (a.rho + b.rho))).sqrt();
-                du += prm.alpha_u * v_sig_u * (a.u - b.u) * 0.5 * (f_a * a.omega_rho_inv + f_b * b.omega_rho_inv);
-            }
-            s.du_dt += b.m * du;
-        }
+    }
+    if count > 0 {
+        PairTerms::new::<K>(a, &chunk, count, prm).add_to(&mut s, count, prm);
     }
     s
 }
+
+/// The terms of `LANES` pairs of one particle, computed lane by lane without branches.
+struct PairTerms {
+    /// Not the particle itself.
+    valid: [bool; LANES],
+    /// `max(c_a, c_b) - β min(v_ab·r̂, 0)`.
+    v_sig: [f64; LANES],
+    /// The acceleration terms `fm r̂`.
+    acc: [Vec3; LANES],
+    /// `m_b du`.
+    du: [f64; LANES],
+}
+
+impl PairTerms {
+    fn new<K: Kernel>(a: &HydroView, chunk: &[&HydroView; LANES], count: usize, prm: &HydroParams) -> Self {
+        // the neighbours' fields, lane by lane (a far massless point past `count`)
+        let mut b = [[0.0; 15]; LANES];
+        for (l, row) in b.iter_mut().enumerate() {
+            let v = if l < count { chunk[l] } else { &PADDING };
+            *row = [
+                v.x[0],
+                v.x[1],
+                v.x[2],
+                v.v[0],
+                v.v[1],
+                v.v[2],
+                v.m,
+                v.h,
+                v.h_inv,
+                v.rho,
+                v.p,
+                v.c_s,
+                v.u,
+                v.p_term + v.soft_term,
+                v.omega_rho_inv,
+            ];
+        }
+        let mut out = PairTerms { valid: [false; LANES], v_sig: [0.0; LANES], acc: [[0.0; 3]; LANES], du: [0.0; LANES] };
+        let grad_a = K::C_NORM * a.h_inv.powi(4);
+        for l in 0..LANES {
+            let [bx, by, bz, bvx, bvy, bvz, bm, bh, bh_inv, brho, bp, bc, bu, b_force_term, b_omega_rho_inv] = b[l];
+            let dx = [a.x[0] - bx, a.x[1] - by, a.x[2] - bz];
+            let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
+            out.valid[l] = r2 != 0.0;
+            let r = r2.sqrt();
+            let r_inv = 1.0 / r;
+            let rhat = [dx[0] * r_inv, dx[1] * r_inv, dx[2] * r_inv];
+            // F_ab(h_a), F_ab(h_b): zero outside each kernel's support (truncated-power kernels)
+            let f_a = grad_a * K::df(r * a.h_inv);
+            let f_b = K::C_NORM * bh_inv.powi(4) * K::df(r * bh_inv);
+            let dv = [a.v[0] - bvx, a.v[1] - bvy, a.v[2] - bvz];
+            let proj = dv[0] * rhat[0] + dv[1] * rhat[1] + dv[2] * rhat[2];
+            // v_ab·r̂_ab for approaching pairs, 0 for receding ones: the viscosity terms vanish
+            // for receding pairs without a branch
+            let proj_in = proj.min(0.0);
+            out.v_sig[l] = a.c_s.max(bc) - prm.beta * proj_in;
+            // with disc viscosity the linear term acts on receding pairs too
+            let proj_in = if prm.all_pairs { proj } else { proj_in };
+            // pressure (+ signal-velocity viscosity) terms: eq. in the module doc
+            let (mut term_a, mut term_b) = ((a.p_term + a.soft_term) * f_a, b_force_term * f_b);
+            let mut du = a.p_term * f_a * proj;
+            match prm.viscosity {
+                Viscosity::SignalVelocity => {
+                    // q^a_ab / (Ω_a ρ_a²) = -½ v_sig,a (v_ab·r̂_ab) / (Ω_a ρ_a)
+                    let vsig_a = prm.alpha * a.c_s - prm.beta * proj_in.min(0.0);
+                    let vsig_b = prm.alpha * bc - prm.beta * proj_in.min(0.0);
+                    let qa_term = -0.5 * vsig_a * proj_in * a.omega_rho_inv * f_a;
+                    term_a += qa_term;
+                    term_b += -0.5 * vsig_b * proj_in * b_omega_rho_inv * f_b;
+                    du += qa_term * proj;
+                }
+                Viscosity::MonaghanGingold => {
+                    let h_bar = 0.5 * (a.h + bh);
+                    let mu = h_bar * proj_in * r / (r2 + ETA2 * h_bar * h_bar);
+                    let c_bar = 0.5 * (a.c_s + bc);
+                    let rho_bar = 0.5 * (a.rho + brho);
+                    let pi_ab = (-prm.alpha * c_bar * mu + prm.beta * mu * mu) / rho_bar;
+                    let f_bar = 0.5 * (f_a + f_b);
+                    term_a += 0.5 * pi_ab * f_bar;
+                    term_b += 0.5 * pi_ab * f_bar;
+                    du += 0.5 * pi_ab * f_bar * proj;
+                }
+            }
+            let fm = -bm * (term_a + term_b);
+            out.acc[l] = [fm * rhat[0], fm * rhat[1], fm * rhat[2]];
+            if prm.alpha_u > 0.0 {
+                let v_sig_u = ((a.p - bp).abs() / (0.5 * (a.rho + brho))).sqrt();
+                du += prm.alpha_u * v_sig_u * (a.u - bu) * 0.5 * (f_a * a.omega_rho_inv + f_b * b_omega_rho_inv);
+            }
+            out.du[l] = bm * du;
+        }
+        out
+    }
+
+    /// Add the first `count` terms to `s`, in neighbour order.
+    #[inline]
+    fn add_to(&self, s: &mut HydroSums, count: usize, prm: &HydroParams) {
+        for l in 0..count {
+            if !self.valid[l] {
+                continue; // self
+            }
+            s.v_sig_max = s.v_sig_max.max(self.v_sig[l]);
+            for d in 0..3 {
+                s.a[d] += self.acc[l][d];
+            }
+            if prm.evolve_u {
+                s.du_dt += self.du[l];
+            }
+        }
+    }
+}
+
+/// A massless point far away, for the lanes past a chunk's last neighbour.
+const PADDING: HydroView = HydroView {
+    x: [crate::lanes::FAR; 3],
+    v: [0.0; 3],
+    m: 0.0,
+    h: 1.0,
+    rho: 1.0,
+    omega: 1.0,
+    p: 0.0,
+    c_s: 0.0,
+    u: 0.0,
+    h_inv: 1.0,
+    p_term: 0.0,
+    omega_rho_inv: 1.0,
+    soft_term: 0.0,
+};
 
 #[cfg(test)]
 mod tests {
