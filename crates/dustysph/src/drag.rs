@@ -378,7 +378,14 @@ struct PairLanes {
 }
 
 impl PairLanes {
-    fn new<K: Kernel>(a: &DragView, chunk: &[&DragView; LANES], count: usize, a_is_gas: bool, grain: &Grain, prm: &DragParams) -> Self {
+    fn new<K: Kernel>(
+        a: &DragView,
+        chunk: &[&DragView; LANES],
+        count: usize,
+        a_is_gas: bool,
+        grain: &Grain,
+        prm: &DragParams,
+    ) -> Self {
         // the partners' fields, lane by lane (a far massless point past `count`)
         let mut b = [[0.0; 11]; LANES];
         for (l, row) in b.iter_mut().enumerate() {

@@ -198,7 +198,8 @@ impl PairTerms {
                 v.omega_rho_inv,
             ];
         }
-        let mut out = PairTerms { valid: [false; LANES], v_sig: [0.0; LANES], acc: [[0.0; 3]; LANES], du: [0.0; LANES] };
+        let mut out =
+            PairTerms { valid: [false; LANES], v_sig: [0.0; LANES], acc: [[0.0; 3]; LANES], du: [0.0; LANES] };
         let grad_a = K::C_NORM * a.h_inv.powi(4);
         for l in 0..LANES {
             let [bx, by, bz, bvx, bvy, bvz, bm, bh, bh_inv, brho, bp, bc, bu, b_force_term, b_omega_rho_inv] = b[l];
