@@ -131,6 +131,27 @@ impl SofteningTable {
         (lerp(&self.force), lerp(&self.potential))
     }
 
+    /// [`SofteningTable::eval`] of `LANES` values at once, without branches, so that the
+    /// compiler vectorises it (the table reads become gathers): the same expressions, so the
+    /// same bits.
+    #[inline]
+    pub fn eval_lanes(&self, q: &[f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+        let force: &[f64; TABLE_POINTS + 1] = self.force.as_slice().try_into().expect("table length");
+        let potential: &[f64; TABLE_POINTS + 1] = self.potential.as_slice().try_into().expect("table length");
+        let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
+        for l in 0..LANES {
+            let f = q[l] / self.dq;
+            let i = (f as usize).min(TABLE_POINTS - 1);
+            let w = f - i as f64;
+            let (gi, pi) =
+                (force[i] + w * (force[i + 1] - force[i]), potential[i] + w * (potential[i + 1] - potential[i]));
+            let inside = q[l] < self.support;
+            g[l] = if inside { gi } else { 1.0 / (q[l] * q[l] * q[l]) };
+            p[l] = if inside { pi } else { -1.0 / q[l] };
+        }
+        (g, p)
+    }
+
     /// Linear interpolation in a table column at `q` inside the support.
     #[inline]
     fn interpolation(&self, q: f64) -> impl Fn(&[f64]) -> f64 {
@@ -622,23 +643,60 @@ impl DirectSources {
                     self.near[count] = j as u32;
                     count += usize::from(is_near[j]);
                 }
-                for &j in &self.near[..count] {
-                    let j = j as usize;
-                    let (dx, dy, dz) = (xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]);
-                    let r2 = dx * dx + dy * dy + dz * dz;
-                    if r2 == 0.0 {
-                        continue; // self (or coincident): no force, no self energy
+                // the pairs inside a softening radius: `Softening::pair` of `LANES` pairs at a
+                // time (the same expressions), then the sums in pair order
+                for chunk in self.near[..count].chunks(LANES) {
+                    let (mut d, mut mb, mut hb) = ([[0.0; 3]; LANES], [0.0; LANES], [ha; LANES]);
+                    for (l, &j) in chunk.iter().enumerate() {
+                        let j = j as usize;
+                        d[l] = [xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]];
+                        (mb[l], hb[l]) = (m[j], h2[j].sqrt());
                     }
-                    let (g, p) = prm.softening.pair(r2, ha, h2[j].sqrt());
-                    ax -= m[j] * g * dx;
-                    ay -= m[j] * g * dy;
-                    az -= m[j] * g * dz;
-                    phi += m[j] * p;
+                    let (mut r2, mut r) = ([0.0; LANES], [0.0; LANES]);
+                    for l in 0..LANES {
+                        r2[l] = d[l][0] * d[l][0] + d[l][1] * d[l][1] + d[l][2] * d[l][2];
+                        r[l] = r2[l].sqrt();
+                    }
+                    let (g, p) = softened_pairs(table, &r, ha, &hb);
+                    for (l, dl) in d.iter().enumerate().take(chunk.len()) {
+                        if r2[l] == 0.0 {
+                            continue; // self (or coincident): no force, no self energy
+                        }
+                        ax -= mb[l] * g[l] * dl[0];
+                        ay -= mb[l] * g[l] * dl[1];
+                        az -= mb[l] * g[l] * dl[2];
+                        phi += mb[l] * p[l];
+                    }
                 }
             }
         }
         GravitySums { a: [prm.g * ax, prm.g * ay, prm.g * az], phi: prm.g * phi }
     }
+}
+
+/// [`Softening::pair`] (kernel softening) of `LANES` pairs at separations `r` with softening
+/// lengths `h_a` and `h_b`: the same expressions, evaluated for every lane.
+#[inline]
+fn softened_pairs(
+    table: &SofteningTable,
+    r: &[f64; LANES],
+    h_a: f64,
+    h_b: &[f64; LANES],
+) -> ([f64; LANES], [f64; LANES]) {
+    let (mut qa, mut qb) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        qa[l] = r[l] / h_a;
+        qb[l] = r[l] / h_b[l];
+    }
+    let ((ga, pa), (gb, pb)) = (table.eval_lanes(&qa), table.eval_lanes(&qb));
+    let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let (ga, pa) = (ga[l] / (h_a * h_a * h_a), pa[l] / h_a);
+        let (gb, pb) = (gb[l] / (h_b[l] * h_b[l] * h_b[l]), pb[l] / h_b[l]);
+        g[l] = 0.5 * (ga + gb);
+        p[l] = 0.5 * (pa + pb);
+    }
+    (g, p)
 }
 
 /// Field at `xa` of the softened nodes of an interaction list (fixed kernel softening).
