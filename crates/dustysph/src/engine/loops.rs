@@ -286,14 +286,16 @@ impl<'a> DragSide<'a> {
 /// `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given as
 /// (index in `sources`, view with the periodic image applied). Results in particle order, of
 /// this rank's share of `targets` (the caller completes them, or passes a serial team).
-fn over_drag_partners<K: Kernel, T: Clone + Send>(
+#[allow(clippy::too_many_arguments)]
+fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send>(
     targets: &DragSide,
     sources: &DragSide,
     all: bool,
     domain: &Domain,
     team: &Team,
     empty: T,
-    f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &DragView)>) -> T + Sync,
+    source_view: impl Fn(usize, Vec3) -> V + Sync,
+    f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
 ) -> Vec<T> {
     let (tp, sp) = (targets.particles, sources.particles);
     let mut out = vec![empty; tp.len()];
@@ -307,14 +309,14 @@ fn over_drag_partners<K: Kernel, T: Clone + Send>(
         work,
         tree,
         active,
-        || (Candidates::default(), CandidateSoa::default(), Vec::<DragView>::new()),
+        || (Candidates::default(), CandidateSoa::default(), Vec::<V>::new()),
         |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
             let reach = Reach::Symmetric { support: K::SUPPORT };
             sources.tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &sp.x, &sp.h, domain, cand);
             soa.load(cand, &sp.h, &sp.m);
             nb.clear();
-            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| DragView { x, ..sources.view(b as usize) }));
+            nb.extend(cand.idx.iter().zip(&cand.pos).map(|(&b, &x)| source_view(b as usize, x)));
             let support2 = K::SUPPORT * K::SUPPORT;
             for (k, a) in (node.start as usize..node.end as usize).enumerate() {
                 if !all && !tp.active[a] {
@@ -341,7 +343,8 @@ pub(super) fn drag_pass<K: Kernel>(
     team: &Team,
 ) -> Vec<DragSums> {
     let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
-    let mut out = over_drag_partners::<K, _>(targets, sources, false, domain, team, empty, |a, partners| {
+    let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
+    let mut out = over_drag_partners::<K, _, _>(targets, sources, false, domain, team, empty, view, |a, partners| {
         drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
     });
     team.complete(targets.tree, &targets.particles.active, &mut out);
@@ -358,7 +361,9 @@ pub(super) fn gas_density_at<K: Kernel>(
     all: bool,
     team: &Team,
 ) -> Vec<f64> {
-    let mut out = over_drag_partners::<K, _>(dust, gas, all, domain, team, 0.0, |a, partners| {
+    // the partners' position (periodic image applied), h and mass only
+    let view = |b: usize, x: Vec3| (x, gas.particles.h[b], gas.particles.m[b]);
+    let mut out = over_drag_partners::<K, _, _>(dust, gas, all, domain, team, 0.0, view, |a, partners| {
         // the terms `LANES` partners at a time (vectorised), summed in partner order
         let term = |x: Vec3, h: f64, m: f64| m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, x)), a.h.max(h));
         // -0.0, as `Iterator::sum` starts (a dust particle without partners keeps its sign)
@@ -375,8 +380,8 @@ pub(super) fn gas_density_at<K: Kernel>(
                 *sum += tl;
             }
         };
-        for (_, b) in partners {
-            chunk[count] = (b.x, b.h, b.m);
+        for (_, &b) in partners {
+            chunk[count] = b;
             count += 1;
             if count == LANES {
                 add_chunk(&chunk, LANES, &mut sum);
@@ -405,7 +410,8 @@ pub(super) fn drag_pair_lists<K: Kernel>(
 ) -> PairLists {
     let alone = Team::serial();
     let empty = (Vec::new(), Vec::new(), Vec::new());
-    let lists = over_drag_partners::<K, _>(targets, sources, false, domain, &alone, empty, |a, partners| {
+    let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
+    let lists = over_drag_partners::<K, _, _>(targets, sources, false, domain, &alone, empty, view, |a, partners| {
         let (mut pairs, mut state, mut recon) = (Vec::new(), Vec::new(), Vec::new());
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state, &mut recon);
         (pairs, state, recon)
