@@ -323,7 +323,7 @@ pub struct DragSums {
 ///
 /// The partners are taken `LANES` at a time: the geometry, the drag kernel and (for the Epstein
 /// regime with the projected speed and no reconstruction, the common case) the stopping time are
-/// computed for the whole chunk in a pass the compiler vectorises ([`PairLanes`]); the rest,
+/// computed for the whole chunk in a pass the compiler vectorises; the rest,
 /// and the sums, follow in neighbour order. Every value is the same expression as in a single
 /// loop, so the result is the same to the bit.
 #[inline]
@@ -366,8 +366,6 @@ fn epstein_in_lanes(prm: &DragParams, scheme: DragScheme) -> bool {
 /// marked invalid).
 struct PairLanes {
     valid: [bool; LANES],
-    r: [f64; LANES],
-    h: [f64; LANES],
     rhat: [Vec3; LANES],
     w_pair: [f64; LANES],
     /// `ν m_b D_ab / (ρ_a + ρ_b)`.
@@ -398,8 +396,6 @@ impl PairLanes {
         }
         let mut out = PairLanes {
             valid: [false; LANES],
-            r: [0.0; LANES],
-            h: [0.0; LANES],
             rhat: [[0.0; 3]; LANES],
             w_pair: [0.0; LANES],
             coef: [0.0; LANES],
@@ -424,7 +420,7 @@ impl PairLanes {
             out.t_epstein[l] = epstein(prm, grain, rho_g + rho_d, c_iso, w_pair.abs()).0;
             out.is_epstein[l] = only_epstein || grain.size < 2.25 * (prm.s_eff / rho_g);
             out.coef[l] = 3.0 * bm * K::drag(r, h) / (a.rho + brho);
-            (out.r[l], out.h[l], out.rhat[l], out.w_pair[l]) = (r, h, rhat, w_pair);
+            (out.rhat[l], out.w_pair[l]) = (rhat, w_pair);
         }
         out
     }
@@ -449,7 +445,7 @@ fn drag_chunk<K: Kernel>(
         if !lanes.valid[l] {
             continue; // D(0) = 0: coincident pairs exert no drag
         }
-        let (r, rhat, w_pair) = (lanes.r[l], lanes.rhat[l], lanes.w_pair[l]);
+        let (rhat, w_pair) = (lanes.rhat[l], lanes.w_pair[l]);
         let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let proj =
             |va: Vec3, vb: Vec3| (va[0] - vb[0]) * rhat[0] + (va[1] - vb[1]) * rhat[1] + (va[2] - vb[2]) * rhat[2];
@@ -501,7 +497,6 @@ fn drag_chunk<K: Kernel>(
         };
         // ν m_b D_ab / (ρ_a + ρ_b), ν = 3
         let coef = lanes.coef[l];
-        debug_assert!(r > 0.0 && lanes.h[l] > 0.0);
         for d in 0..3 {
             s.a[d] -= coef * rate * rhat[d];
         }

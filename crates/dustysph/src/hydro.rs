@@ -137,7 +137,7 @@ pub struct HydroSums {
 /// particles out of both kernels' reach are skipped).
 ///
 /// The neighbours are taken `LANES` at a time: each pair's terms are computed for the whole chunk
-/// in a pass the compiler vectorises ([`PairTerms`]), then added in neighbour order. Every value
+/// in a pass the compiler vectorises, then added in neighbour order. Every value
 /// is the same expression as in a single loop, so the sums are the same to the bit.
 #[inline]
 pub fn force_sums<'a, K: Kernel>(
