@@ -27,7 +27,7 @@
 //! the kick, then the heating with the mid-step velocities), so energy stays exact.
 
 use crate::kernel::Kernel;
-use crate::lanes::LANES;
+use crate::lanes::{for_each_chunk, LANES};
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -336,20 +336,33 @@ pub fn drag_sums<'a, K: Kernel>(
     scheme: DragScheme,
 ) -> DragSums {
     let mut s = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
-    let mut chunk: [&DragView; LANES] = [a; LANES];
-    let mut count = 0;
-    for b in nb {
-        chunk[count] = b;
-        count += 1;
-        if count == LANES {
-            drag_chunk::<K>(a, &chunk, LANES, a_is_gas, grain, prm, scheme, &mut s);
-            count = 0;
-        }
-    }
-    if count > 0 {
-        drag_chunk::<K>(a, &chunk, count, a_is_gas, grain, prm, scheme, &mut s);
-    }
+    let pair = PairContext { a, a_is_gas, grain, prm };
+    for_each_chunk(nb, &NO_PARTNER, |chunk, count| drag_chunk::<K>(&pair, scheme, chunk, count, &mut s));
     s
+}
+
+/// The fill of a chunk's unused lanes (never read: [`PairLanes`] pads them itself).
+const NO_PARTNER: DragView = DragView {
+    x: [0.0; 3],
+    v: [0.0; 3],
+    m: 0.0,
+    h: 1.0,
+    rho: 1.0,
+    c_iso: 1.0,
+    a: [0.0; 3],
+    v_ref: [0.0; 3],
+    v_mid: [0.0; 3],
+    grad_v: [[0.0; 3]; 3],
+    rho_gas_site: 0.0,
+};
+
+/// What every pair of particle `a` shares: the particle, which side is the gas, the grains and
+/// the drag law.
+struct PairContext<'a> {
+    a: &'a DragView,
+    a_is_gas: bool,
+    grain: &'a Grain,
+    prm: &'a DragParams,
 }
 
 /// Whether [`PairLanes`]' Epstein stopping time is the pair's: the projected speed without
@@ -376,14 +389,11 @@ struct PairLanes {
 }
 
 impl PairLanes {
-    fn new<K: Kernel>(
-        a: &DragView,
-        chunk: &[&DragView; LANES],
-        count: usize,
-        a_is_gas: bool,
-        grain: &Grain,
-        prm: &DragParams,
-    ) -> Self {
+    fn new<K: Kernel>(pair: &PairContext, chunk: &[&DragView; LANES], count: usize) -> Self {
+        // a local copy of the particle: read through the context's reference, its fields could
+        // alias the lanes written below, and the loop would not vectorise
+        let (a, grain, prm) = (*pair.a, *pair.grain, *pair.prm);
+        let (a, a_is_gas, grain, prm) = (&a, pair.a_is_gas, &grain, &prm);
         // the partners' fields, lane by lane (a far massless point past `count`)
         let mut b = [[0.0; 11]; LANES];
         for (l, row) in b.iter_mut().enumerate() {
@@ -427,19 +437,16 @@ impl PairLanes {
 }
 
 /// Add the drag of the first `count` partners in `chunk` to `s`, in their order.
-#[allow(clippy::too_many_arguments)]
 #[inline]
 fn drag_chunk<K: Kernel>(
-    a: &DragView,
+    pair: &PairContext,
+    scheme: DragScheme,
     chunk: &[&DragView; LANES],
     count: usize,
-    a_is_gas: bool,
-    grain: &Grain,
-    prm: &DragParams,
-    scheme: DragScheme,
     s: &mut DragSums,
 ) {
-    let lanes = PairLanes::new::<K>(a, chunk, count, a_is_gas, grain, prm);
+    let PairContext { a, a_is_gas, grain, prm } = *pair;
+    let lanes = PairLanes::new::<K>(pair, chunk, count);
     let epstein_lanes = epstein_in_lanes(prm, scheme);
     for (l, b) in chunk.iter().take(count).enumerate() {
         if !lanes.valid[l] {

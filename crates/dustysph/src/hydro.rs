@@ -30,7 +30,7 @@
 //! momentum and (for evolved u) total energy are conserved to round-off by the pair sums.
 
 use crate::kernel::Kernel;
-use crate::lanes::LANES;
+use crate::lanes::{for_each_chunk, LANES};
 use crate::vec3::Vec3;
 use serde::{Deserialize, Serialize};
 
@@ -146,19 +146,7 @@ pub fn force_sums<'a, K: Kernel>(
     prm: &HydroParams,
 ) -> HydroSums {
     let mut s = HydroSums { v_sig_max: a.c_s, ..Default::default() };
-    let mut chunk: [&HydroView; LANES] = [a; LANES];
-    let mut count = 0;
-    for b in nb {
-        chunk[count] = b;
-        count += 1;
-        if count == LANES {
-            PairTerms::new::<K>(a, &chunk, LANES, prm).add_to(&mut s, LANES, prm);
-            count = 0;
-        }
-    }
-    if count > 0 {
-        PairTerms::new::<K>(a, &chunk, count, prm).add_to(&mut s, count, prm);
-    }
+    for_each_chunk(nb, &PADDING, |chunk, count| PairTerms::new::<K>(a, chunk, count, prm).add_to(&mut s, count, prm));
     s
 }
 

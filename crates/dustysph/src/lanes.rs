@@ -21,6 +21,26 @@ pub fn total(partial: &[f64; LANES]) -> f64 {
     partial.iter().sum()
 }
 
+/// Call `f(chunk, count)` on the items of `items` taken `LANES` at a time, in order: the first
+/// `count` entries of `chunk` are the next items (`count` is `LANES` except for the last chunk);
+/// the entries past them are unspecified (`fill` or earlier items), for `f` to mask or pad.
+#[inline(always)]
+pub fn for_each_chunk<T: Copy>(items: impl IntoIterator<Item = T>, fill: T, mut f: impl FnMut(&[T; LANES], usize)) {
+    let mut chunk = [fill; LANES];
+    let mut count = 0;
+    for item in items {
+        chunk[count] = item;
+        count += 1;
+        if count == LANES {
+            f(&chunk, LANES);
+            count = 0;
+        }
+    }
+    if count > 0 {
+        f(&chunk, count);
+    }
+}
+
 /// Number of padding entries that bring `n` to a multiple of `LANES`.
 #[inline(always)]
 pub fn padding(n: usize) -> usize {

@@ -10,7 +10,7 @@ use crate::drag::{drag_pairs, drag_sums, DragPair, DragParams, DragScheme, DragS
 use crate::gravity::SofteningTable;
 use crate::hydro::{force_sums, HydroParams, HydroSums, HydroView};
 use crate::kernel::Kernel;
-use crate::lanes::{Neighbours, LANES};
+use crate::lanes::{for_each_chunk, Neighbours, LANES};
 use crate::particles::Particles;
 use crate::schedule::{for_each_group, map_groups};
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
@@ -368,29 +368,16 @@ pub(super) fn gas_density_at<K: Kernel>(
         let term = |x: Vec3, h: f64, m: f64| m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, x)), a.h.max(h));
         // -0.0, as `Iterator::sum` starts (a dust particle without partners keeps its sign)
         let mut sum = -0.0;
-        let mut chunk = [([0.0; 3], 1.0, 0.0); LANES];
-        let mut count = 0;
-        let add_chunk = |chunk: &[(Vec3, f64, f64); LANES], count: usize, sum: &mut f64| {
+        for_each_chunk(partners.map(|(_, &b)| b), ([0.0; 3], 1.0, 0.0), |chunk, count| {
             let mut t = [0.0; LANES];
             for l in 0..LANES {
                 let (x, h, m) = chunk[l];
                 t[l] = term(x, h, m);
             }
             for &tl in &t[..count] {
-                *sum += tl;
+                sum += tl;
             }
-        };
-        for (_, &b) in partners {
-            chunk[count] = b;
-            count += 1;
-            if count == LANES {
-                add_chunk(&chunk, LANES, &mut sum);
-                count = 0;
-            }
-        }
-        if count > 0 {
-            add_chunk(&chunk, count, &mut sum);
-        }
+        });
         sum
     });
     team.complete(dust.tree, if all { &[] } else { &dust.particles.active }, &mut out);
