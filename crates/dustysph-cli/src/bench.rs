@@ -48,6 +48,10 @@ pub struct BenchArgs {
     /// Override a config key, as for `run` (e.g. setup.n_gas=125000 setup.n_dust=125000).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// (disc) Progress on stderr at every output time even when it is not a terminal, one line
+    /// each (for the log of a long run); on a terminal it is always shown, on one line.
+    #[arg(long)]
+    pub progress: bool,
 }
 
 /// Run the benchmark `args` names.
@@ -134,21 +138,28 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
     let traffic0 = dustysph::comm::traffic();
     let start = Instant::now();
-    // progress on a terminal only (a log or a pipe gets the report alone); rank 0 speaks
-    let progress = std::io::stderr().is_terminal() && sim.team.is_root();
+    // progress on a terminal, or with --progress (a log or a pipe gets the report alone
+    // otherwise); rank 0 speaks
+    let terminal = std::io::stderr().is_terminal();
+    let progress = (terminal || args.progress) && sim.team.is_root();
     let yr = sim.cfg.unit_system().map(|u| u.utime / u.constants.year).unwrap_or(1.0);
     for t_out in driver::output_times(sim.cfg.run.dt_output, t_end) {
         driver::advance_to(&mut sim, t_out).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
         if progress {
             let (done, updates) = (sim.t * yr, sim.updates - updates0);
-            eprint!(
-                "\r  {done:.0} of {:.0} yr, {updates} updates, {:.1} s  ",
+            let line = format!(
+                "  {done:.0} of {:.0} yr, {updates} updates, {:.1} s",
                 t_end * yr,
                 start.elapsed().as_secs_f64()
             );
+            if terminal {
+                eprint!("\r{line}  ");
+            } else {
+                eprintln!("{line}");
+            }
         }
     }
-    if progress {
+    if progress && terminal {
         eprintln!();
     }
     let compute = start.elapsed().as_secs_f64();

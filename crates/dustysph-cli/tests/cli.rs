@@ -564,3 +564,21 @@ fn bench_disc_prints_one_line_of_json_with_the_contract_keys() {
     }
     assert!(table.contains("kernel cubic"), "{table}");
 }
+
+#[test]
+fn bench_disc_progress_gives_a_line_per_output_time_to_a_log() {
+    let args = ["bench", "disc", "--t-end", "2 yr", "--set", "setup.n_gas=300", "--set", "setup.n_dust=300"];
+    let relax = ["--set", "setup.relax_iterations=0", "--set", "run.dt_output=\"1 yr\""];
+    let quiet = dustysph(&[&args[..], &relax[..]].concat());
+    assert!(quiet.status.success(), "{}", stderr(&quiet));
+    assert!(!stderr(&quiet).contains(" of 2 yr"), "progress without --progress: {}", stderr(&quiet));
+    let o = dustysph(&[&args[..], &relax[..], &["--progress"]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lines: Vec<String> = stderr(&o).lines().filter(|l| l.contains(" of 2 yr")).map(String::from).collect();
+    assert_eq!(lines.len(), 2, "{}", stderr(&o));
+    assert!(
+        lines[0].trim_start().starts_with("1 of 2 yr") && lines[1].trim_start().starts_with("2 of 2 yr"),
+        "{lines:?}"
+    );
+    assert!(lines.iter().all(|l| !l.contains('\r') && l.contains(" updates, ")), "{lines:?}");
+}
