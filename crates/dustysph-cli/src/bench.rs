@@ -64,7 +64,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     }
 }
 
-/// Peak resident memory of this process [bytes] (Linux: VmHWM).
+/// Peak resident memory of this process \[bytes\] (Linux: VmHWM).
 fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
@@ -112,7 +112,7 @@ fn disc_keys(args: &BenchArgs) -> Vec<String> {
     keys
 }
 
-/// Time per phase [s], in the order of the table.
+/// Time per phase \[s\], in the order of the table.
 fn phases(t: &dustysph::engine::LoopTimings, io: f64, wall: f64) -> Vec<(&'static str, f64)> {
     let listed = [
         ("tree build", t.tree.as_secs_f64()),
