@@ -341,9 +341,9 @@ pub fn drag_sums<'a, K: Kernel>(
     s
 }
 
-/// The fill of a chunk's unused lanes (never read: [`PairLanes`] pads them itself).
+/// A massless point far away, for the lanes past a chunk's last partner.
 const NO_PARTNER: DragView = DragView {
-    x: [0.0; 3],
+    x: [crate::lanes::FAR; 3],
     v: [0.0; 3],
     m: 0.0,
     h: 1.0,
@@ -397,12 +397,8 @@ impl PairLanes {
         // the partners' fields, lane by lane (a far massless point past `count`)
         let mut b = [[0.0; 11]; LANES];
         for (l, row) in b.iter_mut().enumerate() {
-            *row = if l < count {
-                let v = chunk[l];
-                [v.x[0], v.x[1], v.x[2], v.v[0], v.v[1], v.v[2], v.h, v.m, v.rho, v.c_iso, v.rho_gas_site]
-            } else {
-                [crate::lanes::FAR, crate::lanes::FAR, crate::lanes::FAR, 0.0, 0.0, 0.0, a.h, 0.0, 1.0, 1.0, 0.0]
-            };
+            let v = if l < count { chunk[l] } else { &NO_PARTNER };
+            *row = [v.x[0], v.x[1], v.x[2], v.v[0], v.v[1], v.v[2], v.h, v.m, v.rho, v.c_iso, v.rho_gas_site];
         }
         let mut out = PairLanes {
             valid: [false; LANES],
@@ -453,12 +449,12 @@ fn drag_chunk<K: Kernel>(
             continue; // D(0) = 0: coincident pairs exert no drag
         }
         let (rhat, w_pair) = (lanes.rhat[l], lanes.w_pair[l]);
-        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
         let proj =
             |va: Vec3, vb: Vec3| (va[0] - vb[0]) * rhat[0] + (va[1] - vb[1]) * rhat[1] + (va[2] - vb[2]) * rhat[2];
         // mid-point reconstruction: w* = w - MC(S_a, S_b), S = r̂·(∇v)·r_ab (symmetric in a, b,
         // so the force stays antisymmetric); the heating keeps the raw w
         let w = if prm.reconstruct {
+            let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
             w_pair - mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat))
         } else {
             w_pair

@@ -32,18 +32,22 @@ pub struct SofteningTable {
     pub support: f64,
     dq: f64,
     /// `m(q)/q³` at `q = i dq` (the force per unit separation; `4π C f(0)/3` at 0).
-    force: Vec<f64>,
+    force: Box<Column>,
     /// `φ̃(q)` at `q = i dq`.
-    potential: Vec<f64>,
+    potential: Box<Column>,
     /// `G₂(q) = G₁'(q)/q` and `G₃(q) = G₂'(q)/q` at `q = i dq`, with `G₁ = m(q)/q³` (the `force`
     /// column): the radial derivatives of the softened potential that its Taylor expansion
     /// about a node's centre of mass needs ([`softened_multipole_field`]).
-    g2: Vec<f64>,
-    g3: Vec<f64>,
+    g2: Box<Column>,
+    g3: Box<Column>,
 }
 
 /// Table points across the support.
 const TABLE_POINTS: usize = 4096;
+
+/// One column of a [`SofteningTable`], `q = 0` to the support. Its length is in its type, so
+/// that an interpolation at a clamped index needs no bounds check (and vectorises).
+type Column = [f64; TABLE_POINTS + 1];
 
 impl SofteningTable {
     /// Tabulate kernel `K` (Simpson integration of the enclosed mass on a grid 8× finer).
@@ -93,7 +97,16 @@ impl SofteningTable {
         }
         g2[0] = 2.0 * g2[1] - g2[2];
         g3[0] = 2.0 * g3[1] - g3[2];
-        SofteningTable { support, dq, force, potential, g2, g3 }
+        let column =
+            |v: Vec<f64>| -> Box<Column> { v.into_boxed_slice().try_into().expect("a column per table point") };
+        SofteningTable {
+            support,
+            dq,
+            force: column(force),
+            potential: column(potential),
+            g2: column(g2),
+            g3: column(g3),
+        }
     }
 
     /// `(G₁, G₂, G₃, φ̃)` at `q` for a unit-mass kernel with h = 1: the potential `φ̃` and its
@@ -136,29 +149,24 @@ impl SofteningTable {
     /// same bits.
     #[inline]
     pub fn eval_lanes(&self, q: &[f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
-        let force: &[f64; TABLE_POINTS + 1] = self.force.as_slice().try_into().expect("table length");
-        let potential: &[f64; TABLE_POINTS + 1] = self.potential.as_slice().try_into().expect("table length");
         let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
         for l in 0..LANES {
-            let f = q[l] / self.dq;
-            let i = (f as usize).min(TABLE_POINTS - 1);
-            let w = f - i as f64;
-            let (gi, pi) =
-                (force[i] + w * (force[i + 1] - force[i]), potential[i] + w * (potential[i + 1] - potential[i]));
+            let lerp = self.interpolation(q[l]);
             let inside = q[l] < self.support;
-            g[l] = if inside { gi } else { 1.0 / (q[l] * q[l] * q[l]) };
-            p[l] = if inside { pi } else { -1.0 / q[l] };
+            g[l] = if inside { lerp(&self.force) } else { 1.0 / (q[l] * q[l] * q[l]) };
+            p[l] = if inside { lerp(&self.potential) } else { -1.0 / q[l] };
         }
         (g, p)
     }
 
-    /// Linear interpolation in a table column at `q` inside the support.
+    /// Linear interpolation in a table column at `q` inside the support (beyond it, the last
+    /// interval's line).
     #[inline]
-    fn interpolation(&self, q: f64) -> impl Fn(&[f64]) -> f64 {
+    fn interpolation(&self, q: f64) -> impl Fn(&Column) -> f64 {
         let f = q / self.dq;
         let i = (f as usize).min(TABLE_POINTS - 1);
         let w = f - i as f64;
-        move |t: &[f64]| t[i] + w * (t[i + 1] - t[i])
+        move |t: &Column| t[i] + w * (t[i + 1] - t[i])
     }
 }
 
@@ -185,7 +193,7 @@ impl Softening {
                 let r = r2.sqrt();
                 let one = |h: f64| {
                     let (g, p) = t.eval(r / h);
-                    (g / (h * h * h), p / h)
+                    scaled_to(h, g, p)
                 };
                 let (ga, pa) = one(h_a);
                 let (gb, pb) = if h_b == h_a { (ga, pa) } else { one(h_b) };
@@ -691,12 +699,18 @@ fn softened_pairs(
     let ((ga, pa), (gb, pb)) = (table.eval_lanes(&qa), table.eval_lanes(&qb));
     let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
-        let (ga, pa) = (ga[l] / (h_a * h_a * h_a), pa[l] / h_a);
-        let (gb, pb) = (gb[l] / (h_b[l] * h_b[l] * h_b[l]), pb[l] / h_b[l]);
+        let (ga, pa) = scaled_to(h_a, ga[l], pa[l]);
+        let (gb, pb) = scaled_to(h_b[l], gb[l], pb[l]);
         g[l] = 0.5 * (ga + gb);
         p[l] = 0.5 * (pa + pb);
     }
     (g, p)
+}
+
+/// The unit kernel's `(m(q)/q³, φ̃(q))` ([`SofteningTable::eval`]) for softening length `h`.
+#[inline(always)]
+fn scaled_to(h: f64, g: f64, p: f64) -> (f64, f64) {
+    (g / (h * h * h), p / h)
 }
 
 /// Field at `xa` of the softened nodes of an interaction list (fixed kernel softening).
