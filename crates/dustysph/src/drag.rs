@@ -559,13 +559,9 @@ impl DragPair {
     /// the projected relative velocity `w` ([`speed_exponent`]).
     #[inline]
     pub fn refresh(&mut self, st: &PairState, md: &PairMedium, dv: Vec3, grain: &Grain, prm: &DragParams) -> f64 {
-        let speed = match prm.drag_speed {
-            DragSpeed::Projected => crate::vec3::dot(dv, self.rhat).abs(),
-            DragSpeed::Full => crate::vec3::norm(dv),
-        };
-        let (t_s, regime) = stopping_time(prm, grain, md.rho_g, md.rho_d, md.c_iso, speed);
-        self.c = if t_s.is_finite() { st.geom / t_s } else { 0.0 };
-        self.c * (1.0 + speed_exponent(regime, speed, md.c_iso))
+        let (c, newton) = refreshed_coefficient(self.rhat, st.geom, md, dv, grain, prm);
+        self.c = c;
+        newton
     }
 
     /// The same pair seen from the partner: `r̂` reversed and this particle's mass `m_self`
@@ -577,6 +573,27 @@ impl DragPair {
             PairState { geom: st.geom * f },
         )
     }
+}
+
+/// A pair's coefficient `c = geom / t_s` along `rhat` with the stopping time at relative velocity
+/// `dv` (0 where t_s is infinite), and its Newton coefficient `c (1 + d ln c/d ln w)`
+/// ([`DragPair::refresh`], for pairs stored field by field).
+#[inline]
+pub fn refreshed_coefficient(
+    rhat: Vec3,
+    geom: f64,
+    md: &PairMedium,
+    dv: Vec3,
+    grain: &Grain,
+    prm: &DragParams,
+) -> (f64, f64) {
+    let speed = match prm.drag_speed {
+        DragSpeed::Projected => crate::vec3::dot(dv, rhat).abs(),
+        DragSpeed::Full => crate::vec3::norm(dv),
+    };
+    let (t_s, regime) = stopping_time(prm, grain, md.rho_g, md.rho_d, md.c_iso, speed);
+    let c = if t_s.is_finite() { geom / t_s } else { 0.0 };
+    (c, c * (1.0 + speed_exponent(regime, speed, md.c_iso)))
 }
 
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from

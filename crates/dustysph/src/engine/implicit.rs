@@ -30,7 +30,9 @@
 
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
-use crate::drag::{DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairMedium, PairState};
+use crate::drag::{
+    refreshed_coefficient, DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairMedium, PairState,
+};
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -52,17 +54,125 @@ pub const PICARD_MAX_ITER: usize = 50;
 /// gas particle's dust partners and every dust particle's gas partners (built once per solve,
 /// so CG iterations need no tree walks).
 pub(super) struct Operator {
-    gas: Vec<Vec<Vec<DragPair>>>,
-    dust: Vec<Vec<Vec<DragPair>>>,
-    /// Per pair, what refreshes a non-linear t_s (same layout as `gas` and `dust`).
-    gas_state: Vec<Vec<Vec<PairState>>>,
-    dust_state: Vec<Vec<Vec<PairState>>>,
-    /// Per pair, the reconstruction's mid-point correction (empty lists without it).
-    gas_recon: Vec<Vec<Vec<f64>>>,
-    dust_recon: Vec<Vec<Vec<f64>>>,
+    gas: Vec<PairRows>,
+    dust: Vec<PairRows>,
     /// Per phase (gas first), who the operator acts on, made when first applied (the lists
     /// are complete by then).
     shares: std::sync::OnceLock<Vec<PhaseShare>>,
+    /// Storage for a [`Jacobian`] (from the last solve's).
+    spare_jac: Vec<Vec<f64>>,
+}
+
+/// The pairs of every particle of one phase with its partners in one other, in compressed
+/// rows (particle `i`'s pairs are `start[i]..start[i + 1]`) and one array per field: a CG
+/// iteration streams the partner, r̂ and one coefficient of each pair and nothing else.
+#[derive(Default)]
+struct PairRows {
+    start: Vec<usize>,
+    /// Partner index in its own phase.
+    j: Vec<u32>,
+    /// Unit vector from the partner to this particle.
+    rhat: Vec<Vec3>,
+    /// The pair's coefficient `c` [1/time] ([`DragPair::c`]).
+    c: Vec<f64>,
+    /// What refreshes a non-linear t_s ([`PairState::geom`]).
+    geom: Vec<f64>,
+    /// The reconstruction's mid-point correction (empty without it).
+    recon: Vec<f64>,
+}
+
+/// The storage of the last solve's operator, kept for the next one: the pair arrays of a
+/// large disc are hundreds of megabytes, and fresh ones would cost their page faults again at
+/// every step end.
+#[derive(Default)]
+pub(super) struct SpareRows {
+    rows: Vec<PairRows>,
+    /// The Newton coefficients' storage ([`Jacobian`]).
+    jac: Vec<Vec<f64>>,
+}
+
+impl PairRows {
+    /// The rows of `lists` (one list per particle), each followed by the pairs of `extra`
+    /// (target particle, pair, state, correction) aimed at it, in `extra`'s order; into
+    /// `self`'s storage (whatever it held is overwritten).
+    fn fill(&mut self, lists: &loops::PairLists, extra: &[(u32, DragPair, PairState, f64)], reconstruct: bool) {
+        let n = lists.pairs.len();
+        // the extra pairs grouped by target, keeping their order (a counting sort)
+        let mut extra_start = vec![0usize; n + 1];
+        for e in extra {
+            extra_start[e.0 as usize + 1] += 1;
+        }
+        for i in 0..n {
+            extra_start[i + 1] += extra_start[i];
+        }
+        let mut extra_order = vec![0u32; extra.len()];
+        let mut next = extra_start.clone();
+        for (k, e) in extra.iter().enumerate() {
+            extra_order[next[e.0 as usize]] = k as u32;
+            next[e.0 as usize] += 1;
+        }
+        self.start.clear();
+        self.start.push(0);
+        for i in 0..n {
+            let count = lists.pairs[i].len() + extra_start[i + 1] - extra_start[i];
+            self.start.push(self.start[i] + count);
+        }
+        let total = self.start[n];
+        // every element is written below: only a longer storage needs initialising
+        fn sized<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
+            v.truncate(len);
+            v.resize(len, zero);
+        }
+        sized(&mut self.j, total, 0);
+        sized(&mut self.rhat, total, [0.0; 3]);
+        sized(&mut self.c, total, 0.0);
+        sized(&mut self.geom, total, 0.0);
+        sized(&mut self.recon, if reconstruct { total } else { 0 }, 0.0);
+        let PairRows { start, j, rhat, c, geom, recon } = self;
+        let blocks = row_blocks(start, j).into_iter().zip(row_blocks(start, rhat)).zip(row_blocks(start, c));
+        let blocks = blocks.zip(row_blocks(start, geom)).zip(row_blocks(start, recon));
+        let blocks: Vec<_> = blocks.collect();
+        blocks.into_par_iter().for_each(|(((((rows, j), (_, rhat)), (_, c)), (_, geom)), (_, recon))| {
+            let mut at = 0;
+            for i in rows {
+                let own = lists.pairs[i].iter().zip(&lists.states[i]).enumerate();
+                let own = own.map(|(k, (p, st))| (p, st, if reconstruct { lists.recon[i][k] } else { 0.0 }));
+                let more = extra_order[extra_start[i]..extra_start[i + 1]].iter().map(|&k| {
+                    let (_, p, st, s) = &extra[k as usize];
+                    (p, st, *s)
+                });
+                for (p, st, s) in own.chain(more) {
+                    j[at] = p.j;
+                    rhat[at] = p.rhat;
+                    c[at] = p.c;
+                    geom[at] = st.geom;
+                    if let Some(x) = recon.get_mut(at) {
+                        *x = s;
+                    }
+                    at += 1;
+                }
+            }
+        });
+    }
+
+    /// Number of particles.
+    fn len(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+
+    /// Particle `i`'s pairs.
+    fn row(&self, i: usize) -> std::ops::Range<usize> {
+        self.start[i]..self.start[i + 1]
+    }
+
+    /// Every pair's `(particle, partner)`, in row order, with its coefficient and state.
+    fn for_each_pair_mut(&mut self, mut f: impl FnMut(usize, usize, &mut f64, &mut f64)) {
+        for i in 0..self.len() {
+            for r in self.start[i]..self.start[i + 1] {
+                f(i, self.j[r] as usize, &mut self.c[r], &mut self.geom[r]);
+            }
+        }
+    }
 }
 
 /// The particles of one phase that the operator acts on, and how the ranks share them.
@@ -79,69 +189,81 @@ struct PhaseShare {
     mine: Vec<u32>,
 }
 
-/// For every active particle of `from` (its pair lists, their states, the particles), append
-/// the reverse of each of its pairs with an inactive partner to that partner's lists in `to`
-/// (`complete_inactive_lists`).
-#[allow(clippy::type_complexity)]
-fn reverse_into_inactive(
-    from: (&[Vec<DragPair>], &[Vec<PairState>], &[Vec<f64>], &Particles),
-    to: (&mut [Vec<DragPair>], &mut [Vec<PairState>], &mut [Vec<f64>], &Particles),
-) {
-    let (pairs, states, recon, p) = from;
-    let (to_pairs, to_states, to_recon, q) = to;
-    let reconstruct = recon.iter().any(|r| !r.is_empty());
-    // the reversed pairs found in parallel, then appended in particle order (as a serial
-    // sweep would: the lists, and so every sum over them, do not depend on the threads)
+/// For every active particle of `from` (its pair lists, the particles), the reverse of each of
+/// its pairs with an inactive partner in `to`, as (partner, pair, state, correction), in
+/// particle order (as a serial sweep would find them: the lists, and so every sum over them,
+/// do not depend on the threads). Appended to the partners' own rows, they complete the
+/// operator (`Simulation::operator`).
+fn reversed_for_inactive(
+    from: (&loops::PairLists, &Particles),
+    to: &Particles,
+    reconstruct: bool,
+) -> Vec<(u32, DragPair, PairState, f64)> {
+    let (lists, p) = from;
     let found: Vec<Vec<(u32, DragPair, PairState, f64)>> = (0..p.len())
         .into_par_iter()
         .map(|a| {
             if !p.active[a] {
                 return Vec::new();
             }
-            let s = |i: usize| if reconstruct { recon[a][i] } else { 0.0 };
-            let inactive =
-                pairs[a].iter().zip(&states[a]).enumerate().filter(|(_, (pair, _))| !q.active[pair.j as usize]);
-            inactive
+            let s = |i: usize| if reconstruct { lists.recon[a][i] } else { 0.0 };
+            let pairs = lists.pairs[a].iter().zip(&lists.states[a]).enumerate();
+            pairs
+                .filter(|(_, (pair, _))| !to.active[pair.j as usize])
                 .map(|(i, (pair, st))| {
                     let j = pair.j;
-                    let (rp, rs) = pair.reversed(st, a as u32, p.m[a], q.m[j as usize]);
+                    let (rp, rs) = pair.reversed(st, a as u32, p.m[a], to.m[j as usize]);
                     (j, rp, rs, s(i))
                 })
                 .collect()
         })
         .collect();
-    for (j, rp, rs, s) in found.into_iter().flatten() {
-        to_pairs[j as usize].push(rp);
-        to_states[j as usize].push(rs);
-        if reconstruct {
-            to_recon[j as usize].push(s);
-        }
-    }
+    found.into_iter().flatten().collect()
 }
 
-/// [`DragPair::refresh`] of every pair of one side's lists, `pair(i, j)` giving the medium and
-/// relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
-/// coefficient into it (same layout).
-fn refresh_lists(
-    lists: &mut [Vec<DragPair>],
-    states: &[Vec<PairState>],
-    jac: Option<&mut Vec<Vec<f64>>>,
+/// [`refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
+/// and relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
+/// coefficient into it (one per pair).
+fn refresh_rows(
+    rows: &mut PairRows,
+    jac: Option<&mut Vec<f64>>,
     grain: &crate::drag::Grain,
     prm: &crate::drag::DragParams,
     pair: impl Fn(usize, usize) -> (PairMedium, Vec3) + Sync,
 ) {
-    let mut none = Vec::new();
-    let jac = jac.unwrap_or(&mut none);
-    jac.resize_with(lists.len(), Vec::new);
-    lists.par_iter_mut().zip(jac).zip(states).enumerate().for_each(|(i, ((pairs, jc), states))| {
-        for (n, (p, st)) in pairs.iter_mut().zip(states).enumerate() {
-            let (md, dv) = pair(i, p.j as usize);
-            let c_n = p.refresh(st, &md, dv, grain, prm);
-            if let Some(c) = jc.get_mut(n) {
-                *c = c_n;
+    let PairRows { start, j, rhat, c, geom, .. } = rows;
+    let blocks = row_blocks(start, c).into_iter().zip(row_blocks(start, jac.map_or(&mut [][..], |j| &mut j[..])));
+    let blocks: Vec<_> = blocks.collect();
+    blocks.into_par_iter().for_each(|((particles, c_out), (_, jac_out))| {
+        let offset = start[particles.start];
+        for i in particles {
+            for r in start[i]..start[i + 1] {
+                let (md, dv) = pair(i, j[r] as usize);
+                let (c_r, jac_r) = refreshed_coefficient(rhat[r], geom[r], &md, dv, grain, prm);
+                c_out[r - offset] = c_r;
+                if let Some(x) = jac_out.get_mut(r - offset) {
+                    *x = jac_r;
+                }
             }
         }
     });
+}
+
+/// `values` (one per pair, or none: then every block is empty) cut at the rows of consecutive
+/// blocks of [`super::PARTICLES_PER_TASK`] particles, each with its particles (for parallel
+/// passes over disjoint rows).
+fn row_blocks<'a, T>(start: &[usize], mut values: &'a mut [T]) -> Vec<(std::ops::Range<usize>, &'a mut [T])> {
+    let n = start.len().saturating_sub(1);
+    let absent = values.is_empty();
+    let mut out = Vec::new();
+    for first in (0..n).step_by(super::PARTICLES_PER_TASK) {
+        let last = (first + super::PARTICLES_PER_TASK).min(n);
+        let len = if absent { 0 } else { start[last] - start[first] };
+        let (block, rest) = std::mem::take(&mut values).split_at_mut(len);
+        out.push((first..last, block));
+        values = rest;
+    }
+    out
 }
 
 /// `out[i] = v` for each `i` of `at` with its `v` of `values`.
@@ -151,55 +273,57 @@ fn scatter(at: &[u32], values: Vec<Vec3>, out: &mut [Vec3]) {
     }
 }
 
-/// `Σ c S r̂` over a particle's pairs: the constant part of the reconstructed drag
+/// `Σ c S r̂` over the pairs `row` of `rows`: the constant part of the reconstructed drag
 /// `-c ((v_a - v_j)·r̂ - S) r̂` (antisymmetric pair by pair, so momentum-free).
-fn reconstruction_accel(pairs: &[DragPair], recon: &[f64]) -> Vec3 {
+fn reconstruction_accel(rows: &PairRows, row: std::ops::Range<usize>) -> Vec3 {
     let mut acc = [0.0; 3];
-    for (p, s) in pairs.iter().zip(recon) {
+    for ((c, s), rhat) in rows.c[row.clone()].iter().zip(&rows.recon[row.clone()]).zip(&rows.rhat[row]) {
         for d in 0..3 {
-            acc[d] += p.c * s * p.rhat[d];
+            acc[d] += c * s * rhat[d];
         }
     }
     acc
 }
 
-/// `-Σ c ((y_a - y_j)·r̂) r̂` over a particle's pairs, with each pair's own `c` or, given
-/// `coeffs` (one per pair), those.
-#[inline]
-fn pair_accel(pairs: &[DragPair], coeffs: Option<&[f64]>, ya: Vec3, partner: &[Vec3]) -> Vec3 {
-    match coeffs {
-        None => pair_accel_by(pairs, |_, p| p.c, ya, partner),
-        Some(c) => pair_accel_by(pairs, |i, _| c[i], ya, partner),
-    }
-}
-
+/// `-Σ c ((y_a - y_j)·r̂) r̂` over the pairs `row` of `rows`, with the coefficients `coef` (the
+/// rows' own `c`, or Newton's; one per pair).
 #[inline(always)]
-fn pair_accel_by(pairs: &[DragPair], c: impl Fn(usize, &DragPair) -> f64, ya: Vec3, partner: &[Vec3]) -> Vec3 {
+fn pair_accel(rows: &PairRows, coef: &[f64], row: std::ops::Range<usize>, ya: Vec3, partner: &[Vec3]) -> Vec3 {
     let mut acc = [0.0; 3];
-    for (i, p) in pairs.iter().enumerate() {
-        let yj = partner[p.j as usize];
-        let w = (ya[0] - yj[0]) * p.rhat[0] + (ya[1] - yj[1]) * p.rhat[1] + (ya[2] - yj[2]) * p.rhat[2];
-        let cw = c(i, p) * w;
+    let pairs = rows.j[row.clone()].iter().zip(&rows.rhat[row.clone()]).zip(&coef[row]);
+    for ((&j, rhat), c) in pairs {
+        let yj = partner[j as usize];
+        let w = (ya[0] - yj[0]) * rhat[0] + (ya[1] - yj[1]) * rhat[1] + (ya[2] - yj[2]) * rhat[2];
+        let cw = c * w;
         for d in 0..3 {
-            acc[d] -= cw * p.rhat[d];
+            acc[d] -= cw * rhat[d];
         }
     }
     acc
 }
 
-/// Newton coefficients `c (1 + d ln c/d ln w)` of every pair of an [`Operator`], in its
-/// layout (8 bytes a pair beside the operator's 40 + 8).
+/// Newton coefficients `c (1 + d ln c/d ln w)` of every pair of an [`Operator`], one per
+/// pair of each species' rows (8 bytes a pair beside the rows' 4 + 24 + 8 + 8).
 struct Jacobian {
-    gas: Vec<Vec<Vec<f64>>>,
-    dust: Vec<Vec<Vec<f64>>>,
+    gas: Vec<Vec<f64>>,
+    dust: Vec<Vec<f64>>,
 }
 
 impl Jacobian {
-    fn like(op: &Operator) -> Self {
-        let zeros = |lists: &Vec<Vec<Vec<DragPair>>>| -> Vec<Vec<Vec<f64>>> {
-            lists.iter().map(|l| l.iter().map(|p| vec![0.0; p.len()]).collect()).collect()
+    /// Storage for the Newton coefficients of `op`'s pairs, reusing its spare storage (the
+    /// values are stale until a refresh writes them all).
+    fn like(op: &mut Operator) -> Self {
+        let mut spare = std::mem::take(&mut op.spare_jac).into_iter();
+        let mut sized = |rows: &Vec<PairRows>| -> Vec<Vec<f64>> {
+            let size = |r: &PairRows| {
+                let mut v = spare.next().unwrap_or_default();
+                v.truncate(r.j.len());
+                v.resize(r.j.len(), 0.0);
+                v
+            };
+            rows.iter().map(size).collect()
         };
-        Jacobian { gas: zeros(&op.gas), dust: zeros(&op.dust) }
+        Jacobian { gas: sized(&op.gas), dust: sized(&op.dust) }
     }
 }
 
@@ -223,58 +347,47 @@ pub(super) fn axpy(x: &Field, s: f64, y: &Field) -> Field {
 }
 
 impl Simulation {
-    /// The pair lists of the linear operator with t_s frozen at `v_ref`.
+    /// The pair lists of the linear operator with t_s frozen at `v_ref`, for every particle
+    /// (all active: a global step, or the exponential drag).
     pub(super) fn operator(&self, v_ref: &Field) -> Operator {
+        self.build_operator(v_ref, false, SpareRows::default())
+    }
+
+    /// The pair lists of the linear operator with t_s frozen at `v_ref`. They are found for
+    /// the active particles; with `complete`, every inactive particle is then given the
+    /// reverse of its active partners' pairs (`r̂ → -r̂`, the partner's mass in the
+    /// coefficient), so that the operator stays symmetric and every pair with an active member
+    /// is present on both sides.
+    /// The operator's storage is `spare`'s where it has some.
+    fn build_operator(&self, v_ref: &Field, complete: bool, mut spare: SpareRows) -> Operator {
         let c_iso = self.gas_c_iso();
         let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
-        let mut op = Operator {
-            gas: Vec::new(),
-            dust: Vec::new(),
-            gas_state: Vec::new(),
-            dust_state: Vec::new(),
-            gas_recon: Vec::new(),
-            dust_recon: Vec::new(),
-            shares: Default::default(),
-        };
+        let mut op = Operator { gas: Vec::new(), dust: Vec::new(), shares: Default::default(), spare_jac: spare.jac };
+        let recon = self.drag.reconstruct;
         crate::with_kernel!(self.cfg.sph.kernel, K => {
-            for (d, dust) in self.dust.iter().zip(&dust_sides) {
+            for (k, (d, dust)) in self.dust.iter().zip(&dust_sides).enumerate() {
                 let g = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
                 let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
-                op.gas.push(g.pairs);
-                op.gas_state.push(g.states);
-                op.gas_recon.push(g.recon);
-                op.dust.push(dd.pairs);
-                op.dust_state.push(dd.states);
-                op.dust_recon.push(dd.recon);
+                let (gp, dp) = (&self.particles, &self.dust[k].particles);
+                let (to_dust, to_gas) = match complete {
+                    true => (reversed_for_inactive((&g, gp), dp, recon), reversed_for_inactive((&dd, dp), gp, recon)),
+                    false => (Vec::new(), Vec::new()),
+                };
+                let mut rows = spare.rows.pop().unwrap_or_default();
+                rows.fill(&g, &to_gas, recon);
+                op.gas.push(rows);
+                drop((g, to_gas));
+                let mut rows = spare.rows.pop().unwrap_or_default();
+                rows.fill(&dd, &to_dust, recon);
+                op.dust.push(rows);
             }
         });
         op
     }
 
-    /// The operator's pair lists are built for active particles only: give every inactive
-    /// particle the reverse of its active partners' pairs (`r̂ → -r̂`, the partner's mass in the
-    /// coefficient), so that the operator stays symmetric and every pair with an active member
-    /// is present on both sides.
-    fn complete_inactive_lists(&self, op: &mut Operator) {
-        op.shares = Default::default();
-        let gas = &self.particles;
-        for k in 0..self.dust.len() {
-            let dust = &self.dust[k].particles;
-            // gas -> dust first: the dust -> gas pass then sees only the dust's own pairs
-            reverse_into_inactive(
-                (&op.gas[k], &op.gas_state[k], &op.gas_recon[k], gas),
-                (&mut op.dust[k], &mut op.dust_state[k], &mut op.dust_recon[k], dust),
-            );
-            reverse_into_inactive(
-                (&op.dust[k], &op.dust_state[k], &op.dust_recon[k], dust),
-                (&mut op.gas[k], &mut op.gas_state[k], &mut op.gas_recon[k], gas),
-            );
-        }
-    }
-
     /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
     /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
-    /// coefficient `c (1 + d ln c/d ln w)` ([`DragPair::refresh`]).
+    /// coefficient `c (1 + d ln c/d ln w)` ([`refreshed_coefficient`]).
     fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
@@ -286,9 +399,9 @@ impl Simulation {
             let gas_side = |a: usize, j: usize| (medium(a, j), crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]));
             let dust_side = |j: usize, a: usize| (medium(a, j), crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]));
             let jac_gas = jac.as_deref_mut().map(|j| &mut j.gas[k]);
-            refresh_lists(&mut op.gas[k], &op.gas_state[k], jac_gas, grain, &self.drag, gas_side);
+            refresh_rows(&mut op.gas[k], jac_gas, grain, &self.drag, gas_side);
             let jac_dust = jac.as_deref_mut().map(|j| &mut j.dust[k]);
-            refresh_lists(&mut op.dust[k], &op.dust_state[k], jac_dust, grain, &self.drag, dust_side);
+            refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side);
         }
     }
 
@@ -307,20 +420,16 @@ impl Simulation {
         };
         for k in 0..self.dust.len() {
             let d = &self.dust[k].particles;
-            for (a, (pairs, states)) in op.gas[k].iter_mut().zip(op.gas_state[k].iter_mut()).enumerate() {
-                for (p, st) in pairs.iter_mut().zip(states.iter_mut()) {
-                    let dt = pair_dt(a, d, p.j as usize);
-                    p.c *= dt;
-                    st.geom *= dt;
-                }
-            }
-            for (j, (pairs, states)) in op.dust[k].iter_mut().zip(op.dust_state[k].iter_mut()).enumerate() {
-                for (p, st) in pairs.iter_mut().zip(states.iter_mut()) {
-                    let dt = pair_dt(p.j as usize, d, j);
-                    p.c *= dt;
-                    st.geom *= dt;
-                }
-            }
+            op.gas[k].for_each_pair_mut(|a, j, c, geom| {
+                let dt = pair_dt(a, d, j);
+                *c *= dt;
+                *geom *= dt;
+            });
+            op.dust[k].for_each_pair_mut(|j, a, c, geom| {
+                let dt = pair_dt(a, d, j);
+                *c *= dt;
+                *geom *= dt;
+            });
         }
     }
 
@@ -331,12 +440,12 @@ impl Simulation {
         (0..self.particles.len())
             .map(|a| {
                 let mut du = 0.0;
-                for (k, lists) in op.gas.iter().enumerate() {
-                    for p in &lists[a] {
-                        let j = p.j as usize;
-                        du += p.c
-                            * proj(v_new[0][a], v_new[k + 1][j], p.rhat)
-                            * proj(v_mid[0][a], v_mid[k + 1][j], p.rhat);
+                for (k, rows) in op.gas.iter().enumerate() {
+                    for r in rows.row(a) {
+                        let (j, rhat) = (rows.j[r] as usize, rows.rhat[r]);
+                        du += rows.c[r]
+                            * proj(v_new[0][a], v_new[k + 1][j], rhat)
+                            * proj(v_mid[0][a], v_mid[k + 1][j], rhat);
                     }
                 }
                 du
@@ -349,8 +458,8 @@ impl Simulation {
     /// returns the new velocities and heats the gas.
     pub(super) fn implicit_drag_pairs(&mut self, tick: u64, tau: f64) -> Result<Field, EngineError> {
         let v0 = self.velocity_field();
-        let mut op = self.operator(&v0);
-        self.complete_inactive_lists(&mut op);
+        let spare = std::mem::take(&mut self.spare_rows);
+        let mut op = self.build_operator(&v0, true, spare);
         self.scale_by_pair_steps(&mut op, tick, tau);
         let (v_new, _) = self.backward_euler_solve(&mut op, 1.0, &v0)?;
         if self.eos.evolves_u() {
@@ -361,6 +470,7 @@ impl Simulation {
                 }
             }
         }
+        self.spare_rows = SpareRows { rows: op.gas.into_iter().chain(op.dust).collect(), jac: op.spare_jac };
         Ok(v_new)
     }
 
@@ -368,8 +478,9 @@ impl Simulation {
     fn operator_shares<'a>(&self, op: &'a Operator) -> &'a [PhaseShare] {
         op.shares.get_or_init(|| {
             let gas: Vec<u64> =
-                (0..self.particles.len()).map(|a| op.gas.iter().map(|l| l[a].len() as u64).sum()).collect();
-            let phases = std::iter::once(gas).chain(op.dust.iter().map(|l| l.iter().map(|p| p.len() as u64).collect()));
+                (0..self.particles.len()).map(|a| op.gas.iter().map(|r| r.row(a).len() as u64).sum()).collect();
+            let dust = op.dust.iter().map(|r| (0..r.len()).map(|j| r.row(j).len() as u64).collect());
+            let phases = std::iter::once(gas).chain(dust);
             phases
                 .map(|weights: Vec<u64>| {
                     let cut = self.team.cut(&weights);
@@ -406,8 +517,9 @@ impl Simulation {
                 let a = a as usize;
                 let mut acc = [0.0; 3];
                 if !gas_fixed[a] {
-                    for (k, lists) in op.gas.iter().enumerate() {
-                        let s = pair_accel(&lists[a], jac.map(|j| &j.gas[k][a][..]), y[0][a], &y[k + 1]);
+                    for (k, rows) in op.gas.iter().enumerate() {
+                        let coef = jac.map_or(&rows.c[..], |j| &j.gas[k][..]);
+                        let s = pair_accel(rows, coef, rows.row(a), y[0][a], &y[k + 1]);
                         for d in 0..3 {
                             acc[d] += s[d];
                         }
@@ -417,8 +529,9 @@ impl Simulation {
             })
             .collect();
         scatter(&shares[0].mine, gas, &mut out[0]);
-        for (k, lists) in op.dust.iter().enumerate() {
+        for (k, rows) in op.dust.iter().enumerate() {
             let fixed = &self.dust[k].particles.fixed;
+            let coef = jac.map_or(&rows.c[..], |jc| &jc.dust[k][..]);
             let dust: Vec<Vec3> = shares[k + 1]
                 .mine
                 .par_iter()
@@ -427,7 +540,7 @@ impl Simulation {
                     if fixed[j] {
                         [0.0; 3]
                     } else {
-                        pair_accel(&lists[j], jac.map(|jc| &jc.dust[k][j][..]), y[k + 1][j], &y[0])
+                        pair_accel(rows, coef, rows.row(j), y[k + 1][j], &y[0])
                     }
                 })
                 .collect();
@@ -475,14 +588,13 @@ impl Simulation {
 
     /// The reconstruction's constant accelerations (zero for fixed particles).
     pub(super) fn reconstruction_field(&self, op: &Operator) -> Field {
-        type Lists<'a> = (&'a Vec<Vec<DragPair>>, &'a Vec<Vec<f64>>);
-        let sum_species = |lists: &[Lists], n: usize, fixed: &[bool]| -> Vec<Vec3> {
+        let sum_species = |rows: &[PairRows], n: usize, fixed: &[bool]| -> Vec<Vec3> {
             (0..n)
                 .map(|a| {
                     let mut acc = [0.0; 3];
                     if !fixed[a] {
-                        for (l, recon) in lists {
-                            let s = reconstruction_accel(&l[a], &recon[a]);
+                        for r in rows {
+                            let s = reconstruction_accel(r, r.row(a));
                             for d in 0..3 {
                                 acc[d] += s[d];
                             }
@@ -492,11 +604,10 @@ impl Simulation {
                 })
                 .collect()
         };
-        let gas_lists: Vec<Lists> = op.gas.iter().zip(&op.gas_recon).collect();
-        let mut out = vec![sum_species(&gas_lists, self.particles.len(), &self.particles.fixed)];
-        for (k, l) in op.dust.iter().enumerate() {
+        let mut out = vec![sum_species(&op.gas, self.particles.len(), &self.particles.fixed)];
+        for (k, rows) in op.dust.iter().enumerate() {
             let p = &self.dust[k].particles;
-            out.push(sum_species(&[(l, &op.dust_recon[k])], p.len(), &p.fixed));
+            out.push(sum_species(std::slice::from_ref(rows), p.len(), &p.fixed));
         }
         out
     }
@@ -528,12 +639,12 @@ impl Simulation {
         // so every CG vector vanishes there and the iteration runs over the support only
         let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
         let scale = dot(self, v0, v0).sqrt().max(1e-300);
-        self.cg(op, None, dt, x, r, scale, tol)
+        Ok(self.cg(op, None, dt, x, r, scale, tol)?.0)
     }
 
     /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op` (with `jac`, its Newton coefficients),
     /// from `x` with the residual `r = b - A x` (zero outside the operator's support), until
-    /// `|r| <= tol · scale`.
+    /// `|r| <= tol · scale`; returns the solution and the iterations it took.
     #[allow(clippy::too_many_arguments)]
     fn cg(
         &self,
@@ -544,13 +655,13 @@ impl Simulation {
         mut r: Field,
         scale: f64,
         tol: f64,
-    ) -> Result<Field, EngineError> {
+    ) -> Result<(Field, usize), EngineError> {
         let mut p = r.clone();
         let mut ap = r.clone();
         let mut rr = self.dot_on_support(op, &r, &r);
-        for _ in 0..CG_MAX_ITER {
+        for iterations in 0..CG_MAX_ITER {
             if rr.sqrt() <= tol * scale {
-                return Ok(x);
+                return Ok((x, iterations));
             }
             self.apply_a_into(dt, op, jac, &p, &mut ap);
             let alpha = rr / self.dot_on_support(op, &p, &ap);
@@ -611,7 +722,8 @@ impl Simulation {
     /// square (Newton's next change), within `[CG_TOL, PICARD_FIRST_TOL]`; convergence needs a
     /// change below `PICARD_TOL` from a solve at least that tight (a loose solve may return at
     /// once). Should Newton's change ever grow (a Stokes regime boundary), the iteration
-    /// continues by Picard.
+    /// continues by Picard. Once a Newton solve to `CG_TOL` takes no CG iteration, its start
+    /// is the answer (the closing solve would return it unchanged).
     fn nonlinear_solve(
         &self,
         op: &mut Operator,
@@ -619,8 +731,24 @@ impl Simulation {
         v0: &Field,
         newton: bool,
     ) -> Result<(Field, Field), EngineError> {
-        let mut newton = newton;
         let mut jac = newton.then(|| Jacobian::like(op));
+        let solved = self.nonlinear_iterations(op, jac.as_mut(), dt, v0, newton);
+        if let Some(jac) = jac {
+            op.spare_jac = jac.gas.into_iter().chain(jac.dust).collect();
+        }
+        solved
+    }
+
+    /// [`Self::nonlinear_solve`]'s iterations, with `jac` for Newton's.
+    fn nonlinear_iterations(
+        &self,
+        op: &mut Operator,
+        mut jac: Option<&mut Jacobian>,
+        dt: f64,
+        v0: &Field,
+        newton: bool,
+    ) -> Result<(Field, Field), EngineError> {
+        let mut newton = newton;
         let mut v_ref = v0.clone();
         let mut tol = PICARD_FIRST_TOL;
         let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
@@ -639,13 +767,19 @@ impl Simulation {
                 v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), CG_TOL)?;
                 break;
             }
-            match jac.as_mut().filter(|_| newton) {
+            match jac.as_deref_mut().filter(|_| newton) {
                 Some(jac) => {
                     tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
                     self.refresh_operator(op, Some(jac), &v_ref);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
                     let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &self.apply_operator(op, &v_ref));
-                    v_new = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
+                    let iterations;
+                    (v_new, iterations) = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
+                    if iterations == 0 && tol <= CG_TOL {
+                        // v_ref solves the system to CG_TOL with its own stopping times: the
+                        // closing refresh and solve would give back exactly v_ref
+                        return Ok((v_new, v_ref));
+                    }
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);

@@ -399,7 +399,10 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     let empty = (Vec::new(), Vec::new(), Vec::new());
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
     let lists = over_drag_partners::<K, _, _>(targets, sources, false, domain, &alone, empty, view, |a, partners| {
-        let (mut pairs, mut state, mut recon) = (Vec::new(), Vec::new(), Vec::new());
+        // at most one pair per candidate partner: one allocation each, no regrowth
+        let most = partners.size_hint().1.unwrap_or(0);
+        let (mut pairs, mut state) = (Vec::with_capacity(most), Vec::with_capacity(most));
+        let mut recon = Vec::with_capacity(if prm.reconstruct { most } else { 0 });
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state, &mut recon);
         (pairs, state, recon)
     });

@@ -239,6 +239,8 @@ pub struct Simulation {
     /// Live particles whose h was capped at the periodic box's limit at the last density
     /// evaluation (too few neighbours within one box length: tenuous gas).
     pub h_capped: usize,
+    /// The implicit drag's pair storage, kept from one solve to the next (no state).
+    spare_rows: implicit::SpareRows,
     /// The median residual acceleration (units of c_s²/h) at the first and last iteration of
     /// the relaxation of the initial gas, if there was one.
     pub relaxation: Option<(f64, f64)>,
@@ -468,6 +470,7 @@ impl Simulation {
             relaxation: None,
             spun_down: None,
             h_capped: 0,
+            spare_rows: Default::default(),
             softening_table: SofteningTable::new::<crate::kernel::Cubic>(),
             omega_max: 0.0,
             a_grav: Vec::new(),

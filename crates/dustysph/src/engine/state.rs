@@ -331,6 +331,7 @@ impl Simulation {
             updates: counters[1],
             block_substeps: counters[2],
             h_capped: counters[3] as usize,
+            spare_rows: Default::default(),
             relaxation: pair("relaxation")?,
             spun_down: pair("spun_down")?.map(|(t, n)| (t, n as u64)),
             omega_max: c.f64("omega_max")?,
