@@ -92,34 +92,24 @@ pub(super) struct SpareRows {
 }
 
 impl PairRows {
-    /// The rows of `lists` (one list per particle), each followed by the pairs of `extra`
-    /// (target particle, pair, state, correction) aimed at it, in `extra`'s order; into
-    /// `self`'s storage (whatever it held is overwritten).
-    fn fill(&mut self, lists: &loops::PairLists, extra: &[(u32, DragPair, PairState, f64)], reconstruct: bool) {
+    /// The rows of `lists` (one list per particle), each followed by the reverses aimed at it
+    /// of the other side's pairs (`reverses` of `other`), into `self`'s storage (whatever it
+    /// held is overwritten).
+    fn fill(&mut self, lists: &loops::PairLists, other: &loops::PairLists, reverses: &Reverses, reconstruct: bool) {
         let n = lists.pairs.len();
-        // the extra pairs grouped by target, keeping their order (a counting sort)
-        let mut extra_start = vec![0usize; n + 1];
-        for e in extra {
-            extra_start[e.0 as usize + 1] += 1;
-        }
-        for i in 0..n {
-            extra_start[i + 1] += extra_start[i];
-        }
-        let mut extra_order = vec![0u32; extra.len()];
-        let mut next = extra_start.clone();
-        for (k, e) in extra.iter().enumerate() {
-            extra_order[next[e.0 as usize]] = k as u32;
-            next[e.0 as usize] += 1;
-        }
         self.start.clear();
         self.start.push(0);
         for i in 0..n {
-            let count = lists.pairs[i].len() + extra_start[i + 1] - extra_start[i];
+            let count = lists.pairs[i].len() + reverses.start[i + 1] - reverses.start[i];
             self.start.push(self.start[i] + count);
         }
         let total = self.start[n];
-        // every element is written below: only a longer storage needs initialising
+        // every element is written below: only a longer storage needs initialising (and a
+        // shorter one's contents need no copying)
         fn sized<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
+            if v.capacity() < len {
+                v.clear();
+            }
             v.truncate(len);
             v.resize(len, zero);
         }
@@ -136,12 +126,8 @@ impl PairRows {
             let mut at = 0;
             for i in rows {
                 let own = lists.pairs[i].iter().zip(&lists.states[i]).enumerate();
-                let own = own.map(|(k, (p, st))| (p, st, if reconstruct { lists.recon[i][k] } else { 0.0 }));
-                let more = extra_order[extra_start[i]..extra_start[i + 1]].iter().map(|&k| {
-                    let (_, p, st, s) = &extra[k as usize];
-                    (p, st, *s)
-                });
-                for (p, st, s) in own.chain(more) {
+                let own = own.map(|(k, (p, st))| (*p, *st, if reconstruct { lists.recon[i][k] } else { 0.0 }));
+                for (p, st, s) in own.chain(reverses.of_partner(other, i, reconstruct)) {
                     j[at] = p.j;
                     rhat[at] = p.rhat;
                     c[at] = p.c;
@@ -189,36 +175,78 @@ struct PhaseShare {
     mine: Vec<u32>,
 }
 
-/// For every active particle of `from` (its pair lists, the particles), the reverse of each of
-/// its pairs with an inactive partner in `to`, as (partner, pair, state, correction), in
-/// particle order (as a serial sweep would find them: the lists, and so every sum over them,
-/// do not depend on the threads). Appended to the partners' own rows, they complete the
-/// operator (`Simulation::operator`).
-fn reversed_for_inactive(
-    from: (&loops::PairLists, &Particles),
-    to: &Particles,
-    reconstruct: bool,
-) -> Vec<(u32, DragPair, PairState, f64)> {
-    let (lists, p) = from;
-    let found: Vec<Vec<(u32, DragPair, PairState, f64)>> = (0..p.len())
-        .into_par_iter()
-        .map(|a| {
-            if !p.active[a] {
-                return Vec::new();
-            }
-            let s = |i: usize| if reconstruct { lists.recon[a][i] } else { 0.0 };
-            let pairs = lists.pairs[a].iter().zip(&lists.states[a]).enumerate();
-            pairs
-                .filter(|(_, (pair, _))| !to.active[pair.j as usize])
-                .map(|(i, (pair, st))| {
-                    let j = pair.j;
-                    let (rp, rs) = pair.reversed(st, a as u32, p.m[a], to.m[j as usize]);
-                    (j, rp, rs, s(i))
-                })
-                .collect()
+/// The pairs of one side's lists whose partner is inactive on the other side, grouped by that
+/// partner: the reverses that complete the partner's row (`Simulation::build_operator`). For
+/// partner `j`, `at[start[j]..start[j + 1]]` are `(particle, pair index)` in the lists, in
+/// particle order (as a serial sweep would find them: the rows, and so every sum over them, do
+/// not depend on the threads).
+#[derive(Default)]
+struct Reverses {
+    start: Vec<usize>,
+    at: Vec<(u32, u32)>,
+    /// The lists' particles' masses, and their partners' (the reverse's coefficient takes the
+    /// particle's mass for the partner's).
+    m_from: Vec<f64>,
+    m_to: Vec<f64>,
+}
+
+impl Reverses {
+    /// None (every particle active: the lists are complete).
+    fn none(n_to: usize) -> Self {
+        Reverses { start: vec![0; n_to + 1], ..Default::default() }
+    }
+
+    /// The reverses of the pairs of `lists` (of the active particles of `from`) with a partner
+    /// inactive in `to`.
+    fn of(lists: &loops::PairLists, from: &Particles, to: &Particles) -> Self {
+        let found: Vec<Vec<(u32, u32, u32)>> = (0..from.len())
+            .into_par_iter()
+            .step_by(super::PARTICLES_PER_TASK)
+            .map(|first| {
+                let mut out = Vec::new();
+                for a in first..(first + super::PARTICLES_PER_TASK).min(from.len()) {
+                    if !from.active[a] {
+                        continue;
+                    }
+                    for (i, pair) in lists.pairs[a].iter().enumerate() {
+                        if !to.active[pair.j as usize] {
+                            out.push((pair.j, a as u32, i as u32));
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        // grouped by partner, keeping their order (a counting sort)
+        let mut start = vec![0usize; to.len() + 1];
+        for &(j, _, _) in found.iter().flatten() {
+            start[j as usize + 1] += 1;
+        }
+        for j in 0..to.len() {
+            start[j + 1] += start[j];
+        }
+        let mut at = vec![(0, 0); start[to.len()]];
+        let mut next = start.clone();
+        for &(j, a, i) in found.iter().flatten() {
+            at[next[j as usize]] = (a, i);
+            next[j as usize] += 1;
+        }
+        Reverses { start, at, m_from: from.m.clone(), m_to: to.m.clone() }
+    }
+
+    /// Particle `j`'s reverses: each as (pair, state, correction) seen from `j`.
+    fn of_partner<'a>(
+        &'a self,
+        lists: &'a loops::PairLists,
+        j: usize,
+        reconstruct: bool,
+    ) -> impl Iterator<Item = (DragPair, PairState, f64)> + 'a {
+        self.at[self.start[j]..self.start[j + 1]].iter().map(move |&(a, i)| {
+            let (a, i) = (a as usize, i as usize);
+            let (rp, rs) = lists.pairs[a][i].reversed(&lists.states[a][i], a as u32, self.m_from[a], self.m_to[j]);
+            (rp, rs, if reconstruct { lists.recon[a][i] } else { 0.0 })
         })
-        .collect();
-    found.into_iter().flatten().collect()
+    }
 }
 
 /// [`refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
@@ -370,15 +398,14 @@ impl Simulation {
                 let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
                 let (gp, dp) = (&self.particles, &self.dust[k].particles);
                 let (to_dust, to_gas) = match complete {
-                    true => (reversed_for_inactive((&g, gp), dp, recon), reversed_for_inactive((&dd, dp), gp, recon)),
-                    false => (Vec::new(), Vec::new()),
+                    true => (Reverses::of(&g, gp, dp), Reverses::of(&dd, dp, gp)),
+                    false => (Reverses::none(dp.len()), Reverses::none(gp.len())),
                 };
                 let mut rows = spare.rows.pop().unwrap_or_default();
-                rows.fill(&g, &to_gas, recon);
+                rows.fill(&g, &dd, &to_gas, recon);
                 op.gas.push(rows);
-                drop((g, to_gas));
                 let mut rows = spare.rows.pop().unwrap_or_default();
-                rows.fill(&dd, &to_dust, recon);
+                rows.fill(&dd, &g, &to_dust, recon);
                 op.dust.push(rows);
             }
         });
