@@ -879,11 +879,25 @@ impl Simulation {
             &self.particles, &self.tree, &self.domain, &self.hydro, &self.pressure, &self.sound_speed, &self.team));
         let t1 = Instant::now();
         // explicit drag enters the accelerations; the analytic scheme applies its own kick in
-        // `step` and needs only the stopping times here
-        let (gas_drag, dust_drag) = self.drag_forces(DragScheme::Explicit);
+        // `step` and needs only the stopping times here; the implicit scheme needs them only as
+        // diagnostics, at block ends (`stopping_times_wanted`)
+        let (gas_drag, dust_drag) = if self.stopping_times_wanted() {
+            self.drag_forces(DragScheme::Explicit)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         self.timings.force += t1 - t0;
         self.timings.drag += t1.elapsed();
         self.apply_forces(&hydro, &gas_drag, &dust_drag, correct);
+    }
+
+    /// Whether this force evaluation must find the pair stopping times: always, except for
+    /// implicit drag in the middle of a block of individual steps. There they are only
+    /// diagnostics (the solve finds its own), and their readers (snapshots, checkpoints,
+    /// [`Self::overdamped_fraction`]) see them at block ends, where every particle is active;
+    /// in between they read ∞ (unknown), as an inactive particle's always did.
+    fn stopping_times_wanted(&self) -> bool {
+        self.cfg.dust.integration != DragIntegration::Implicit || self.phases().all(|p| p.active.iter().all(|&a| a))
     }
 
     /// The drag on the gas summed over species (None without dust).
@@ -976,7 +990,11 @@ impl Simulation {
             .with_min_len(PARTICLES_PER_TASK)
             .map(|i| gas_drag.iter().fold(f64::INFINITY, |t, sp| t.min(sp[i].t_s_min)))
             .collect();
-        self.gas_t_s = gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect();
+        self.gas_t_s = match gas_drag.is_empty() && self.has_drag() {
+            // not evaluated (`stopping_times_wanted`): unknown
+            true => vec![vec![f64::INFINITY; n]; self.dust.len()],
+            false => gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect(),
+        };
         {
             let p = &mut self.particles;
             for i in 0..n {
