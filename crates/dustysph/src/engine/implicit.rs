@@ -251,20 +251,23 @@ impl Reverses {
 
 /// [`refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
 /// and relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
-/// coefficient into it (one per pair).
+/// coefficient into it (one per pair). Returns, per particle, the drag acceleration at those
+/// velocities with the new coefficients, `-Σ c (Δv·r̂) r̂` (the same sum, term for term and in
+/// the same order, as [`pair_accel`] of the refreshed rows: the refresh has every term at hand).
 fn refresh_rows(
     rows: &mut PairRows,
     jac: Option<&mut Vec<f64>>,
     grain: &crate::drag::Grain,
     prm: &crate::drag::DragParams,
     pair: impl Fn(usize, usize) -> (PairMedium, Vec3) + Sync,
-) {
+) -> Vec<Vec3> {
+    let mut accel = vec![[0.0; 3]; rows.len()];
     let PairRows { start, j, rhat, c, geom, .. } = rows;
     let blocks = row_blocks(start, c).into_iter().zip(row_blocks(start, jac.map_or(&mut [][..], |j| &mut j[..])));
-    let blocks: Vec<_> = blocks.collect();
-    blocks.into_par_iter().for_each(|((particles, c_out), (_, jac_out))| {
+    let blocks: Vec<_> = blocks.zip(accel.chunks_mut(super::PARTICLES_PER_TASK)).collect();
+    blocks.into_par_iter().for_each(|(((particles, c_out), (_, jac_out)), accel)| {
         let offset = start[particles.start];
-        for i in particles {
+        for (i, acc) in particles.zip(accel) {
             for r in start[i]..start[i + 1] {
                 let (md, dv) = pair(i, j[r] as usize);
                 let (c_r, jac_r) = refreshed_coefficient(rhat[r], geom[r], &md, dv, grain, prm);
@@ -272,9 +275,15 @@ fn refresh_rows(
                 if let Some(x) = jac_out.get_mut(r - offset) {
                     *x = jac_r;
                 }
+                let rh = rhat[r];
+                let cw = c_r * (dv[0] * rh[0] + dv[1] * rh[1] + dv[2] * rh[2]);
+                for d in 0..3 {
+                    acc[d] -= cw * rh[d];
+                }
             }
         }
     });
+    accel
 }
 
 /// `values` (one per pair, or none: then every block is empty) cut at the rows of consecutive
@@ -414,10 +423,13 @@ impl Simulation {
 
     /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
     /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
-    /// coefficient `c (1 + d ln c/d ln w)` ([`refreshed_coefficient`]).
-    fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) {
+    /// coefficient `c (1 + d ln c/d ln w)` ([`refreshed_coefficient`]). Returns the refreshed
+    /// operator's drag accelerations of `v_ref`, the same bits as
+    /// [`Self::apply_operator`]`(op, v_ref)`, found in the same pass.
+    fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) -> Field {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
+        let mut accel: Field = vec![vec![[0.0; 3]; gas.len()]];
         for k in 0..self.dust.len() {
             let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
             let site = |j: usize| dust.rho_gas_site.get(j).copied().unwrap_or(0.0);
@@ -426,10 +438,28 @@ impl Simulation {
             let gas_side = |a: usize, j: usize| (medium(a, j), crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]));
             let dust_side = |j: usize, a: usize| (medium(a, j), crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]));
             let jac_gas = jac.as_deref_mut().map(|j| &mut j.gas[k]);
-            refresh_rows(&mut op.gas[k], jac_gas, grain, &self.drag, gas_side);
+            let on_gas = refresh_rows(&mut op.gas[k], jac_gas, grain, &self.drag, gas_side);
+            // as `apply_operator_into` sums them: per gas particle, species by species from 0
+            for (a, s) in accel[0].iter_mut().zip(&on_gas) {
+                for d in 0..3 {
+                    a[d] += s[d];
+                }
+            }
             let jac_dust = jac.as_deref_mut().map(|j| &mut j.dust[k]);
-            refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side);
+            let mut on_dust = refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side);
+            for (a, &fixed) in on_dust.iter_mut().zip(&dust.fixed) {
+                if fixed {
+                    *a = [0.0; 3];
+                }
+            }
+            accel.push(on_dust);
         }
+        for (a, &fixed) in accel[0].iter_mut().zip(&gas.fixed) {
+            if fixed {
+                *a = [0.0; 3];
+            }
+        }
+        accel
     }
 
     /// Multiply every pair's coefficient, and the geometry its refreshes start from, by its
@@ -647,20 +677,24 @@ impl Simulation {
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`,
     /// to the relative residual `tol`.
-    /// With `x0`, CG starts from it (a Picard iteration's previous solution) instead of `v0`.
+    /// With `start`, CG starts from its field (a Picard iteration's previous solution) instead of
+    /// `v0`, whose drag accelerations come with it.
     fn solve_with_operator(
         &self,
         op: &Operator,
         dt: f64,
         v0: &Field,
-        x0: Option<&Field>,
+        start: Option<(&Field, Field)>,
         tol: f64,
     ) -> Result<Field, EngineError> {
-        let x0 = x0.unwrap_or(v0);
+        // from x0 with its drag accelerations (given, or found here)
+        let (x0, a_drag) = match start {
+            Some((x0, a)) => (x0, a),
+            None => (v0, self.apply_operator(op, v0)),
+        };
         let x = x0.clone();
         // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part);
         // r = b - A x0 = (v0 - x0) + Δt (a_drag(x0) + a_S)
-        let a_drag = self.apply_operator(op, x0);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
         // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
         // so every CG vector vanishes there and the iteration runs over the support only
@@ -790,16 +824,16 @@ impl Simulation {
             last_change = change;
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
-                self.refresh_operator(op, None, &v_ref);
-                v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), CG_TOL)?;
+                let a = self.refresh_operator(op, None, &v_ref);
+                v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), CG_TOL)?;
                 break;
             }
             match jac.as_deref_mut().filter(|_| newton) {
                 Some(jac) => {
                     tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
-                    self.refresh_operator(op, Some(jac), &v_ref);
+                    let a = self.refresh_operator(op, Some(jac), &v_ref);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
-                    let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &self.apply_operator(op, &v_ref));
+                    let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &a);
                     let iterations;
                     (v_new, iterations) = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
                     if iterations == 0 && tol <= CG_TOL {
@@ -810,8 +844,8 @@ impl Simulation {
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
-                    self.refresh_operator(op, None, &v_ref);
-                    v_new = self.solve_with_operator(op, dt, v0, Some(&v_ref), tol)?;
+                    let a = self.refresh_operator(op, None, &v_ref);
+                    v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), tol)?;
                 }
             }
         }
