@@ -553,17 +553,6 @@ impl PairMedium {
 }
 
 impl DragPair {
-    /// Recompute `c = geom / t_s` with the stopping time at relative velocity `dv` (pairs whose
-    /// t_s is infinite get `c = 0`), returning the pair's Newton coefficient
-    /// `c (1 + d ln c/d ln w)`, the derivative of its drag `c(w) w` along r̂ with respect to
-    /// the projected relative velocity `w` ([`speed_exponent`]).
-    #[inline]
-    pub fn refresh(&mut self, st: &PairState, md: &PairMedium, dv: Vec3, grain: &Grain, prm: &DragParams) -> f64 {
-        let (c, newton) = refreshed_coefficient(self.rhat, st.geom, md, dv, grain, prm);
-        self.c = c;
-        newton
-    }
-
     /// The same pair seen from the partner: `r̂` reversed and this particle's mass `m_self`
     /// in place of the partner's `m_partner`.
     pub fn reversed(&self, st: &PairState, j: u32, m_self: f64, m_partner: f64) -> (DragPair, PairState) {
@@ -575,9 +564,11 @@ impl DragPair {
     }
 }
 
-/// A pair's coefficient `c = geom / t_s` along `rhat` with the stopping time at relative velocity
-/// `dv` (0 where t_s is infinite), and its Newton coefficient `c (1 + d ln c/d ln w)`
-/// ([`DragPair::refresh`], for pairs stored field by field).
+/// A pair's coefficient `c = geom / t_s` along `rhat` ([`DragPair::c`], `geom` its
+/// [`PairState::geom`]) with the stopping time at relative velocity `dv` (pairs whose t_s is
+/// infinite get `c = 0`), and its Newton coefficient `c (1 + d ln c/d ln w)`, the derivative of
+/// its drag `c(w) w` along r̂ with respect to the projected relative velocity `w`
+/// ([`speed_exponent`]).
 #[inline]
 pub fn refreshed_coefficient(
     rhat: Vec3,

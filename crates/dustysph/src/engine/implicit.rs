@@ -81,6 +81,16 @@ struct PairRows {
     recon: Vec<f64>,
 }
 
+/// `v` at length `len` for a caller that overwrites every element: only new elements are
+/// initialised (to `zero`), and a storage that must grow is not copied first.
+fn resize_for_overwrite<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
+    if v.capacity() < len {
+        v.clear();
+    }
+    v.truncate(len);
+    v.resize(len, zero);
+}
+
 /// The storage of the last solve's operator, kept for the next one: the pair arrays of a
 /// large disc are hundreds of megabytes, and fresh ones would cost their page faults again at
 /// every step end.
@@ -104,20 +114,12 @@ impl PairRows {
             self.start.push(self.start[i] + count);
         }
         let total = self.start[n];
-        // every element is written below: only a longer storage needs initialising (and a
-        // shorter one's contents need no copying)
-        fn sized<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
-            if v.capacity() < len {
-                v.clear();
-            }
-            v.truncate(len);
-            v.resize(len, zero);
-        }
-        sized(&mut self.j, total, 0);
-        sized(&mut self.rhat, total, [0.0; 3]);
-        sized(&mut self.c, total, 0.0);
-        sized(&mut self.geom, total, 0.0);
-        sized(&mut self.recon, if reconstruct { total } else { 0 }, 0.0);
+        // every element is written below
+        resize_for_overwrite(&mut self.j, total, 0);
+        resize_for_overwrite(&mut self.rhat, total, [0.0; 3]);
+        resize_for_overwrite(&mut self.c, total, 0.0);
+        resize_for_overwrite(&mut self.geom, total, 0.0);
+        resize_for_overwrite(&mut self.recon, if reconstruct { total } else { 0 }, 0.0);
         let PairRows { start, j, rhat, c, geom, recon } = self;
         let blocks = row_blocks(start, j).into_iter().zip(row_blocks(start, rhat)).zip(row_blocks(start, c));
         let blocks = blocks.zip(row_blocks(start, geom)).zip(row_blocks(start, recon));
@@ -180,25 +182,24 @@ struct PhaseShare {
 /// partner `j`, `at[start[j]..start[j + 1]]` are `(particle, pair index)` in the lists, in
 /// particle order (as a serial sweep would find them: the rows, and so every sum over them, do
 /// not depend on the threads).
-#[derive(Default)]
-struct Reverses {
+struct Reverses<'a> {
     start: Vec<usize>,
     at: Vec<(u32, u32)>,
     /// The lists' particles' masses, and their partners' (the reverse's coefficient takes the
     /// particle's mass for the partner's).
-    m_from: Vec<f64>,
-    m_to: Vec<f64>,
+    m_from: &'a [f64],
+    m_to: &'a [f64],
 }
 
-impl Reverses {
+impl<'a> Reverses<'a> {
     /// None (every particle active: the lists are complete).
     fn none(n_to: usize) -> Self {
-        Reverses { start: vec![0; n_to + 1], ..Default::default() }
+        Reverses { start: vec![0; n_to + 1], at: Vec::new(), m_from: &[], m_to: &[] }
     }
 
     /// The reverses of the pairs of `lists` (of the active particles of `from`) with a partner
     /// inactive in `to`.
-    fn of(lists: &loops::PairLists, from: &Particles, to: &Particles) -> Self {
+    fn of(lists: &loops::PairLists, from: &'a Particles, to: &'a Particles) -> Self {
         let found: Vec<Vec<(u32, u32, u32)>> = (0..from.len())
             .into_par_iter()
             .step_by(super::PARTICLES_PER_TASK)
@@ -231,16 +232,16 @@ impl Reverses {
             at[next[j as usize]] = (a, i);
             next[j as usize] += 1;
         }
-        Reverses { start, at, m_from: from.m.clone(), m_to: to.m.clone() }
+        Reverses { start, at, m_from: &from.m, m_to: &to.m }
     }
 
     /// Particle `j`'s reverses: each as (pair, state, correction) seen from `j`.
-    fn of_partner<'a>(
-        &'a self,
-        lists: &'a loops::PairLists,
+    fn of_partner<'b>(
+        &'b self,
+        lists: &'b loops::PairLists,
         j: usize,
         reconstruct: bool,
-    ) -> impl Iterator<Item = (DragPair, PairState, f64)> + 'a {
+    ) -> impl Iterator<Item = (DragPair, PairState, f64)> + 'b {
         self.at[self.start[j]..self.start[j + 1]].iter().map(move |&(a, i)| {
             let (a, i) = (a as usize, i as usize);
             let (rp, rs) = lists.pairs[a][i].reversed(&lists.states[a][i], a as u32, self.m_from[a], self.m_to[j]);
@@ -354,8 +355,7 @@ impl Jacobian {
         let mut sized = |rows: &Vec<PairRows>| -> Vec<Vec<f64>> {
             let size = |r: &PairRows| {
                 let mut v = spare.next().unwrap_or_default();
-                v.truncate(r.j.len());
-                v.resize(r.j.len(), 0.0);
+                resize_for_overwrite(&mut v, r.j.len(), 0.0);
                 v
             };
             rows.iter().map(size).collect()
@@ -446,17 +446,14 @@ impl Simulation {
                 }
             }
             let jac_dust = jac.as_deref_mut().map(|j| &mut j.dust[k]);
-            let mut on_dust = refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side);
-            for (a, &fixed) in on_dust.iter_mut().zip(&dust.fixed) {
+            accel.push(refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side));
+        }
+        // fixed particles feel no drag (`apply_operator_into`)
+        for (k, field) in accel.iter_mut().enumerate() {
+            for (a, &fixed) in field.iter_mut().zip(&self.phase(k).fixed) {
                 if fixed {
                     *a = [0.0; 3];
                 }
-            }
-            accel.push(on_dust);
-        }
-        for (a, &fixed) in accel[0].iter_mut().zip(&gas.fixed) {
-            if fixed {
-                *a = [0.0; 3];
             }
         }
         accel
