@@ -31,23 +31,29 @@ pub struct SofteningTable {
     /// Support radius in units of h.
     pub support: f64,
     dq: f64,
-    /// `m(q)/q³` at `q = i dq` (the force per unit separation; `4π C f(0)/3` at 0).
-    force: Box<Column>,
-    /// `φ̃(q)` at `q = i dq`.
-    potential: Box<Column>,
-    /// `G₂(q) = G₁'(q)/q` and `G₃(q) = G₂'(q)/q` at `q = i dq`, with `G₁ = m(q)/q³` (the `force`
-    /// column): the radial derivatives of the softened potential that its Taylor expansion
-    /// about a node's centre of mass needs ([`softened_multipole_field`]).
-    g2: Box<Column>,
-    g3: Box<Column>,
+    /// Per table point `q = i dq`, side by side so that one lookup reads one or two cache lines:
+    /// `[m(q)/q³, φ̃(q), G₂(q), G₃(q)]` (the force per unit separation, `4π C f(0)/3` at 0; the
+    /// potential; and `G₂ = G₁'/q`, `G₃ = G₂'/q` with `G₁ = m(q)/q³`, the radial derivatives of
+    /// the softened potential that its Taylor expansion about a node's centre of mass needs,
+    /// [`softened_multipole_field`]).
+    points: Box<Points>,
 }
+
+/// Column of [`SofteningTable`]'s points: `m(q)/q³`.
+const FORCE: usize = 0;
+/// Column: `φ̃(q)`.
+const POTENTIAL: usize = 1;
+/// Column: `G₂(q)`.
+const G2: usize = 2;
+/// Column: `G₃(q)`.
+const G3: usize = 3;
 
 /// Table points across the support.
 const TABLE_POINTS: usize = 4096;
 
-/// One column of a [`SofteningTable`], `q = 0` to the support. Its length is in its type, so
+/// The points of a [`SofteningTable`], `q = 0` to the support. Its length is in its type, so
 /// that an interpolation at a clamped index needs no bounds check (and vectorises).
-type Column = [f64; TABLE_POINTS + 1];
+type Points = [[f64; 4]; TABLE_POINTS + 1];
 
 impl SofteningTable {
     /// Tabulate kernel `K` (Simpson integration of the enclosed mass on a grid 8× finer).
@@ -97,16 +103,8 @@ impl SofteningTable {
         }
         g2[0] = 2.0 * g2[1] - g2[2];
         g3[0] = 2.0 * g3[1] - g3[2];
-        let column =
-            |v: Vec<f64>| -> Box<Column> { v.into_boxed_slice().try_into().expect("a column per table point") };
-        SofteningTable {
-            support,
-            dq,
-            force: column(force),
-            potential: column(potential),
-            g2: column(g2),
-            g3: column(g3),
-        }
+        let points: Vec<[f64; 4]> = (0..=TABLE_POINTS).map(|i| [force[i], potential[i], g2[i], g3[i]]).collect();
+        SofteningTable { support, dq, points: points.into_boxed_slice().try_into().expect("a row per table point") }
     }
 
     /// `(G₁, G₂, G₃, φ̃)` at `q` for a unit-mass kernel with h = 1: the potential `φ̃` and its
@@ -120,7 +118,19 @@ impl SofteningTable {
             return [1.0 / q3, -3.0 / (q3 * q2), 15.0 / (q3 * q2 * q2), -1.0 / q];
         }
         let lerp = self.interpolation(q);
-        [lerp(&self.force), lerp(&self.g2), lerp(&self.g3), lerp(&self.potential)]
+        [lerp(FORCE), lerp(G2), lerp(G3), lerp(POTENTIAL)]
+    }
+
+    /// [`SofteningTable::derivatives`] of `LANES` values at once, as four lanes `[G₁, G₂, G₃, φ̃]`:
+    /// the same expressions, so the same bits.
+    #[inline(always)]
+    pub fn derivatives_lanes(&self, q: &[f64; LANES]) -> [[f64; LANES]; 4] {
+        let mut out = [[0.0; LANES]; 4];
+        for l in 0..LANES {
+            let [g1, g2, g3, phi] = self.derivatives(q[l]);
+            (out[0][l], out[1][l], out[2][l], out[3][l]) = (g1, g2, g3, phi);
+        }
+        out
     }
 
     /// `h² ∂φ/∂h = -(φ̃(q) + q² m(q)/q³)` of the unit-mass potential `φ = φ̃(r/h)/h` (zero beyond
@@ -141,7 +151,7 @@ impl SofteningTable {
             return (1.0 / (q * q * q), -1.0 / q);
         }
         let lerp = self.interpolation(q);
-        (lerp(&self.force), lerp(&self.potential))
+        (lerp(FORCE), lerp(POTENTIAL))
     }
 
     /// [`SofteningTable::eval`] of `LANES` values at once, without branches, so that the
@@ -153,20 +163,21 @@ impl SofteningTable {
         for l in 0..LANES {
             let lerp = self.interpolation(q[l]);
             let inside = q[l] < self.support;
-            g[l] = if inside { lerp(&self.force) } else { 1.0 / (q[l] * q[l] * q[l]) };
-            p[l] = if inside { lerp(&self.potential) } else { -1.0 / q[l] };
+            g[l] = if inside { lerp(FORCE) } else { 1.0 / (q[l] * q[l] * q[l]) };
+            p[l] = if inside { lerp(POTENTIAL) } else { -1.0 / q[l] };
         }
         (g, p)
     }
 
-    /// Linear interpolation in a table column at `q` inside the support (beyond it, the last
+    /// Linear interpolation in table column `c` at `q` inside the support (beyond it, the last
     /// interval's line).
     #[inline]
-    fn interpolation(&self, q: f64) -> impl Fn(&Column) -> f64 {
+    fn interpolation(&self, q: f64) -> impl Fn(usize) -> f64 + '_ {
         let f = q / self.dq;
         let i = (f as usize).min(TABLE_POINTS - 1);
         let w = f - i as f64;
-        move |t: &Column| t[i] + w * (t[i + 1] - t[i])
+        let (lo, hi) = (&self.points[i], &self.points[i + 1]);
+        move |c: usize| lo[c] + w * (hi[c] - lo[c])
     }
 }
 
@@ -308,18 +319,35 @@ pub fn softened_multipole_field(
 ) -> GravitySums {
     let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
     let h_inv = 1.0 / h;
-    let [g1, g2, g3, phi] = table.derivatives(r2.sqrt() * h_inv);
+    let unit = table.derivatives(r2.sqrt() * h_inv);
+    softened_field_from(unit, g, (mo.mass, &mo.quad, mo.trace), d, r2, h_inv)
+}
+
+/// [`softened_multipole_field`] from the unit kernel's derivatives `unit` at `q = r/h`
+/// ([`SofteningTable::derivatives`]), for a node of (mass, traceless quadrupole, trace) at
+/// `d` with `r2 = d²` and `h_inv = 1/h`: the one expression that the per-target and the lane
+/// evaluations share, so that they give the same bits.
+#[inline(always)]
+fn softened_field_from(
+    unit: [f64; 4],
+    g: f64,
+    (mass, quad, trace): (f64, &[f64; 6], f64),
+    d: Vec3,
+    r2: f64,
+    h_inv: f64,
+) -> GravitySums {
+    let [g1, g2, g3, phi] = unit;
     let h2_inv = h_inv * h_inv;
     let (g1, g2, g3, phi) =
         (g1 * h2_inv * h_inv, g2 * h2_inv * h2_inv * h_inv, g3 * h2_inv * h2_inv * h2_inv * h_inv, phi * h_inv);
-    let (qd, dqd) = quadrupole_contractions(&mo.quad, d);
-    let s = dqd + mo.trace * r2;
-    let radial = mo.mass * g1 + g2 * (5.0 / 6.0) * mo.trace + g3 * s / 6.0;
+    let (qd, dqd) = quadrupole_contractions(quad, d);
+    let s = dqd + trace * r2;
+    let radial = mass * g1 + g2 * (5.0 / 6.0) * trace + g3 * s / 6.0;
     let mut a = [0.0; 3];
     for k in 0..3 {
         a[k] = -g * (radial * d[k] + g2 * qd[k] / 3.0);
     }
-    GravitySums { a, phi: g * (mo.mass * phi + 0.5 * g1 * mo.trace + g2 * s / 6.0) }
+    GravitySums { a, phi: g * (mass * phi + 0.5 * g1 * trace + g2 * s / 6.0) }
 }
 
 /// The interaction list of one query group in one source tree.
@@ -696,7 +724,9 @@ fn softened_pairs(
         qa[l] = r[l] / h_a;
         qb[l] = r[l] / h_b[l];
     }
-    let ((ga, pa), (gb, pb)) = (table.eval_lanes(&qa), table.eval_lanes(&qb));
+    let (ga, pa) = table.eval_lanes(&qa);
+    // a fixed softening gives every pair one length: the second lookup would repeat the first
+    let (gb, pb) = if h_b.iter().all(|&h| h == h_a) { (ga, pa) } else { table.eval_lanes(&qb) };
     let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         let (ga, pa) = scaled_to(h_a, ga[l], pa[l]);
@@ -713,15 +743,74 @@ fn scaled_to(h: f64, g: f64, p: f64) -> (f64, f64) {
     (g / (h * h * h), p / h)
 }
 
-/// Field at `xa` of the softened nodes of an interaction list (fixed kernel softening).
-fn softened_nodes_sum(src: &Source, prm: &GravityParams, nodes: &[u32], xa: Vec3) -> GravitySums {
-    let mut f = GravitySums::default();
-    let (Softening::Kernel(table), Some(h)) = (&prm.softening, prm.fixed_h) else { return f };
-    for &ni in nodes {
-        let mo = &src.tree.nodes[ni as usize].moments;
-        f.add(softened_multipole_field(table, prm.g, mo, crate::vec3::sub(xa, mo.com), h));
+/// The softened nodes of a query group's interaction list (fixed kernel softening only),
+/// struct-of-arrays, loaded once per group and padded with massless nodes far away, so that
+/// [`softened_multipole_field`] of every node is evaluated `LANES` at a time; the fields are
+/// then summed in list order, so the result is that of the node-by-node sum.
+#[derive(Default)]
+struct SoftenedNodes {
+    com: Neighbours,
+    quad: [Vec<f64>; 6],
+    trace: Vec<f64>,
+    /// Real nodes (the rest is padding).
+    count: usize,
+}
+
+impl SoftenedNodes {
+    fn load(&mut self, src: &Source, nodes: &[u32]) {
+        self.com.clear();
+        self.quad.iter_mut().for_each(Vec::clear);
+        self.trace.clear();
+        for &ni in nodes {
+            let mo = &src.tree.nodes[ni as usize].moments;
+            self.com.push(mo.com, mo.mass);
+            for (q, &v) in self.quad.iter_mut().zip(&mo.quad) {
+                q.push(v);
+            }
+            self.trace.push(mo.trace);
+        }
+        for _ in 0..padding(nodes.len()) {
+            self.com.push([FAR; 3], 0.0);
+            self.quad.iter_mut().for_each(|q| q.push(0.0));
+            self.trace.push(0.0);
+        }
+        self.count = nodes.len();
     }
-    f
+
+    /// Field at `xa` of every loaded node (G = `g`, fixed softening length `h`): the table
+    /// lookups lane by lane, then the arithmetic of [`softened_field_from`] on whole lanes
+    /// (struct of arrays, which the compiler vectorises), then the sum in list order.
+    fn sum(&self, table: &SofteningTable, g: f64, h: f64, xa: Vec3) -> GravitySums {
+        let mut f = GravitySums::default();
+        let (c, q) = (&self.com, &self.quad);
+        let h_inv = 1.0 / h;
+        for base in (0..self.count).step_by(LANES) {
+            let r = base..base + LANES;
+            let (x, y, z, m, trace) =
+                (&c.x[r.clone()], &c.y[r.clone()], &c.z[r.clone()], &c.m[r.clone()], &self.trace[r.clone()]);
+            let quad: [&[f64]; 6] = std::array::from_fn(|k| &q[k][r.clone()]);
+            let (mut d, mut r2, mut unit_q) = ([[0.0; LANES]; 3], [0.0; LANES], [0.0; LANES]);
+            for l in 0..LANES {
+                d[0][l] = xa[0] - x[l];
+                d[1][l] = xa[1] - y[l];
+                d[2][l] = xa[2] - z[l];
+                r2[l] = d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l];
+                unit_q[l] = r2[l].sqrt() * h_inv;
+            }
+            let unit = table.derivatives_lanes(&unit_q);
+            let (mut a, mut phi) = ([[0.0; LANES]; 3], [0.0; LANES]);
+            for l in 0..LANES {
+                let node = (m[l], &std::array::from_fn(|k| quad[k][l]), trace[l]);
+                let u = [unit[0][l], unit[1][l], unit[2][l], unit[3][l]];
+                let field = softened_field_from(u, g, node, [d[0][l], d[1][l], d[2][l]], r2[l], h_inv);
+                (a[0][l], a[1][l], a[2][l], phi[l]) = (field.a[0], field.a[1], field.a[2], field.phi);
+            }
+            for l in 0..LANES.min(self.count - base) {
+                f.add(GravitySums { a: [a[0][l], a[1][l], a[2][l]], phi: phi[l] });
+            }
+        }
+        f
+    }
 }
 
 /// Gravity on every target of `targets` (tree order of `tgt_tree`) from every source set,
@@ -758,8 +847,16 @@ pub fn gravity_on_groups(
         groups,
         tgt_tree,
         tgt_active,
-        || (InteractionList::default(), Vec::new(), NodeSources::default(), DirectSources::default()),
-        |(list, near_nodes, multipoles, direct), (gi, (lo, hi, h_max), out)| {
+        || {
+            (
+                InteractionList::default(),
+                Vec::new(),
+                NodeSources::default(),
+                SoftenedNodes::default(),
+                DirectSources::default(),
+            )
+        },
+        |(list, near_nodes, multipoles, softened, direct), (gi, (lo, hi, h_max), out)| {
             let g = &tgt_tree.nodes[gi as usize];
             let (start, end) = (g.start as usize, g.end as usize);
             let is_active = |a: usize| tgt_active.is_empty() || tgt_active[a];
@@ -786,6 +883,7 @@ pub fn gravity_on_groups(
                     }
                 }
                 multipoles.load(src, near_nodes);
+                softened.load(src, &list.softened);
                 direct.load(src, &list.ranges);
                 for (k, a) in (start..end).enumerate() {
                     if !is_active(a) {
@@ -793,7 +891,10 @@ pub fn gravity_on_groups(
                     }
                     let xa = tgt_x[a];
                     let s = &mut out[k];
-                    let softened = softened_nodes_sum(src, prm, &list.softened, xa);
+                    let softened = match (&prm.softening, prm.fixed_h) {
+                        (Softening::Kernel(table), Some(h)) => softened.sum(table, prm.g, h, xa),
+                        _ => GravitySums::default(),
+                    };
                     for f in [local.at(xa), multipoles.sum(prm.g, xa), softened, direct.sum(prm, xa, tgt_h[a])] {
                         s.add(f);
                     }
@@ -967,6 +1068,39 @@ mod tests {
                 n.a
             );
             assert!((s.phi - n.phi).abs() < 1e-12 * n.phi.abs());
+        }
+    }
+
+    /// The lane evaluation of the softened nodes ([`SoftenedNodes::sum`]: lookups lane by lane,
+    /// arithmetic on whole lanes, padding) gives the bits of the node-by-node sum of
+    /// [`softened_multipole_field`], for 0 to 19 nodes (empty, partial and full chunks) inside
+    /// the support, across its edge and beyond it.
+    #[test]
+    fn softened_nodes_in_lanes_are_the_node_by_node_sum() {
+        let table = SofteningTable::new::<crate::kernel::Quintic>();
+        let mut rng = crate::setups::uniform::SplitMix::new(5);
+        let x: Vec<Vec3> = (0..400).map(|_| [8.0 * rng.uniform(), 8.0 * rng.uniform(), 2.0 * rng.uniform()]).collect();
+        let m: Vec<f64> = (0..x.len()).map(|_| 0.5 + rng.uniform()).collect();
+        let h = vec![1.0; x.len()];
+        let tree = Tree::build(&x, &h, &m, 8, 8);
+        let src = Source { tree: &tree, x: &x, m: &m, h: &h };
+        let mut lanes = SoftenedNodes::default();
+        for count in 0..20 {
+            let nodes: Vec<u32> = (1..tree.nodes.len() as u32).step_by(3).take(count).collect();
+            lanes.load(&src, &nodes);
+            for xa in [[4.0, 4.0, 1.0], [0.3, 7.1, 1.9], [12.0, -3.0, 0.5]] {
+                let mut serial = GravitySums::default();
+                for &ni in &nodes {
+                    let mo = &tree.nodes[ni as usize].moments;
+                    serial.add(softened_multipole_field(&table, 1.3, mo, crate::vec3::sub(xa, mo.com), 1.1));
+                }
+                assert_eq!(lanes.sum(&table, 1.3, 1.1, xa), serial, "{count} nodes, target {xa:?}");
+            }
+        }
+        let q: [f64; LANES] = std::array::from_fn(|l| 0.45 * l as f64);
+        let lanes = table.derivatives_lanes(&q);
+        for (l, &q) in q.iter().enumerate() {
+            assert_eq!([lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]], table.derivatives(q), "q = {q}");
         }
     }
 }
