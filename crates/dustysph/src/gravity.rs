@@ -719,15 +719,19 @@ fn softened_pairs(
     h_a: f64,
     h_b: &[f64; LANES],
 ) -> ([f64; LANES], [f64; LANES]) {
-    let (mut qa, mut qb) = ([0.0; LANES], [0.0; LANES]);
-    for l in 0..LANES {
-        qa[l] = r[l] / h_a;
-        qb[l] = r[l] / h_b[l];
-    }
+    let qa: [f64; LANES] = std::array::from_fn(|l| r[l] / h_a);
     let (ga, pa) = table.eval_lanes(&qa);
-    // a fixed softening gives every pair one length: the second lookup would repeat the first
-    let (gb, pb) = if h_b.iter().all(|&h| h == h_a) { (ga, pa) } else { table.eval_lanes(&qb) };
     let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
+    if h_b.iter().all(|&h| h == h_a) {
+        // a fixed softening gives every pair one length: the mean of two equal terms,
+        // `0.5 (x + x) = x`, is the term itself, without the second lookup and its divisions
+        for l in 0..LANES {
+            (g[l], p[l]) = scaled_to(h_a, ga[l], pa[l]);
+        }
+        return (g, p);
+    }
+    let qb: [f64; LANES] = std::array::from_fn(|l| r[l] / h_b[l]);
+    let (gb, pb) = table.eval_lanes(&qb);
     for l in 0..LANES {
         let (ga, pa) = scaled_to(h_a, ga[l], pa[l]);
         let (gb, pb) = scaled_to(h_b[l], gb[l], pb[l]);
