@@ -323,8 +323,11 @@ impl Correction {
 }
 
 /// Fewest particles per task of the engine's parallel passes over every particle (the step
-/// end's kicks and restores, the force bookkeeping, the self-gravity write-back).
-const PARTICLES_PER_TASK: usize = 4096;
+/// end's kicks and restores, the force bookkeeping, the self-gravity write-back). A pass over
+/// fewer runs on the calling thread alone: at the bench disc's 12,500 per phase, waking a
+/// second thread for a pass of a few microseconds cost more than it saved (its "other" phase
+/// 1.83 s with 4096, 1.56–1.64 s with 16384, 2 threads; docs/performance.md).
+const PARTICLES_PER_TASK: usize = 16384;
 
 /// Store new accelerations (and du/dt) of the active particles of one phase, correcting
 /// predicted v and u (step 6) when `correct` gives the step.
