@@ -753,8 +753,8 @@ fn scaled_to(h: f64, g: f64, p: f64) -> (f64, f64) {
 /// then summed in list order, so the result is that of the node-by-node sum.
 #[derive(Default)]
 struct SoftenedNodes {
-    com: Neighbours,
-    quad: [Vec<f64>; 6],
+    /// Mass, centre of mass and quadrupole, as for the Newtonian nodes.
+    nodes: NodeSources,
     trace: Vec<f64>,
     /// Real nodes (the rest is padding).
     count: usize,
@@ -762,22 +762,10 @@ struct SoftenedNodes {
 
 impl SoftenedNodes {
     fn load(&mut self, src: &Source, nodes: &[u32]) {
-        self.com.clear();
-        self.quad.iter_mut().for_each(Vec::clear);
+        self.nodes.load(src, nodes);
         self.trace.clear();
-        for &ni in nodes {
-            let mo = &src.tree.nodes[ni as usize].moments;
-            self.com.push(mo.com, mo.mass);
-            for (q, &v) in self.quad.iter_mut().zip(&mo.quad) {
-                q.push(v);
-            }
-            self.trace.push(mo.trace);
-        }
-        for _ in 0..padding(nodes.len()) {
-            self.com.push([FAR; 3], 0.0);
-            self.quad.iter_mut().for_each(|q| q.push(0.0));
-            self.trace.push(0.0);
-        }
+        self.trace.extend(nodes.iter().map(|&ni| src.tree.nodes[ni as usize].moments.trace));
+        self.trace.extend(std::iter::repeat_n(0.0, padding(nodes.len())));
         self.count = nodes.len();
     }
 
@@ -786,7 +774,7 @@ impl SoftenedNodes {
     /// (struct of arrays, which the compiler vectorises), then the sum in list order.
     fn sum(&self, table: &SofteningTable, g: f64, h: f64, xa: Vec3) -> GravitySums {
         let mut f = GravitySums::default();
-        let (c, q) = (&self.com, &self.quad);
+        let (c, q) = (&self.nodes.com, &self.nodes.quad);
         let h_inv = 1.0 / h;
         for base in (0..self.count).step_by(LANES) {
             let r = base..base + LANES;
@@ -847,6 +835,11 @@ pub fn gravity_on_groups(
     sources: &[Source],
     prm: &GravityParams,
 ) {
+    // the softened nodes' kernel and length (a fixed kernel softening; no such nodes otherwise)
+    let softened_kernel = match (&prm.softening, prm.fixed_h) {
+        (Softening::Kernel(table), Some(h)) => Some((table, h)),
+        _ => None,
+    };
     for_each_group(
         groups,
         tgt_tree,
@@ -895,10 +888,8 @@ pub fn gravity_on_groups(
                     }
                     let xa = tgt_x[a];
                     let s = &mut out[k];
-                    let softened = match (&prm.softening, prm.fixed_h) {
-                        (Softening::Kernel(table), Some(h)) => softened.sum(table, prm.g, h, xa),
-                        _ => GravitySums::default(),
-                    };
+                    let softened = softened_kernel
+                        .map_or_else(GravitySums::default, |(table, h)| softened.sum(table, prm.g, h, xa));
                     for f in [local.at(xa), multipoles.sum(prm.g, xa), softened, direct.sum(prm, xa, tgt_h[a])] {
                         s.add(f);
                     }
