@@ -81,6 +81,11 @@ struct PairRows {
     recon: Vec<f64>,
 }
 
+/// Particles per task of the passes over the pairs' rows (their fill, the reverses, the
+/// refreshes). A row holds tens of pairs, so these passes split finer than the engine's
+/// per-particle passes (`PARTICLES_PER_TASK`): a phase of 12,500 still gives both threads work.
+const ROW_PARTICLES_PER_TASK: usize = 4096;
+
 /// `v` at length `len` for a caller that overwrites every element: only new elements are
 /// initialised (to `zero`), and a storage that must grow is not copied first.
 fn resize_for_overwrite<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
@@ -202,10 +207,10 @@ impl<'a> Reverses<'a> {
     fn of(lists: &loops::PairLists, from: &'a Particles, to: &'a Particles) -> Self {
         let found: Vec<Vec<(u32, u32, u32)>> = (0..from.len())
             .into_par_iter()
-            .step_by(super::PARTICLES_PER_TASK)
+            .step_by(ROW_PARTICLES_PER_TASK)
             .map(|first| {
                 let mut out = Vec::new();
-                for a in first..(first + super::PARTICLES_PER_TASK).min(from.len()) {
+                for a in first..(first + ROW_PARTICLES_PER_TASK).min(from.len()) {
                     if !from.active[a] {
                         continue;
                     }
@@ -265,7 +270,7 @@ fn refresh_rows(
     let mut accel = vec![[0.0; 3]; rows.len()];
     let PairRows { start, j, rhat, c, geom, .. } = rows;
     let blocks = row_blocks(start, c).into_iter().zip(row_blocks(start, jac.map_or(&mut [][..], |j| &mut j[..])));
-    let blocks: Vec<_> = blocks.zip(accel.chunks_mut(super::PARTICLES_PER_TASK)).collect();
+    let blocks: Vec<_> = blocks.zip(accel.chunks_mut(ROW_PARTICLES_PER_TASK)).collect();
     blocks.into_par_iter().for_each(|(((particles, c_out), (_, jac_out)), accel)| {
         let offset = start[particles.start];
         for (i, acc) in particles.zip(accel) {
@@ -288,14 +293,14 @@ fn refresh_rows(
 }
 
 /// `values` (one per pair, or none: then every block is empty) cut at the rows of consecutive
-/// blocks of [`super::PARTICLES_PER_TASK`] particles, each with its particles (for parallel
+/// blocks of [`ROW_PARTICLES_PER_TASK`] particles, each with its particles (for parallel
 /// passes over disjoint rows).
 fn row_blocks<'a, T>(start: &[usize], mut values: &'a mut [T]) -> Vec<(std::ops::Range<usize>, &'a mut [T])> {
     let n = start.len().saturating_sub(1);
     let absent = values.is_empty();
     let mut out = Vec::new();
-    for first in (0..n).step_by(super::PARTICLES_PER_TASK) {
-        let last = (first + super::PARTICLES_PER_TASK).min(n);
+    for first in (0..n).step_by(ROW_PARTICLES_PER_TASK) {
+        let last = (first + ROW_PARTICLES_PER_TASK).min(n);
         let len = if absent { 0 } else { start[last] - start[first] };
         let (block, rest) = std::mem::take(&mut values).split_at_mut(len);
         out.push((first..last, block));
