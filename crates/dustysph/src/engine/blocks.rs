@@ -20,7 +20,7 @@
 //! consistent. Only active particles are recomputed (densities, hydro, drag, self-gravity
 //! targets); the tree is rebuilt at every step end, since every particle has moved.
 
-use super::{EngineError, Simulation, PARTICLES_PER_TASK};
+use super::{per_phase, EngineError, Simulation, PARTICLES_PER_TASK};
 use crate::config::DragIntegration;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -110,50 +110,71 @@ impl Simulation {
         let domain = self.domain;
         let kernel = self.cfg.sph.kernel;
         let team = self.team.clone();
-        let evolve_u = self.eos.evolves_u();
-        let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
         let n_phases = 1 + self.dust.len();
-        // (targets, sources, offset)
-        let mut couplings: Vec<(usize, usize, u8)> = (0..n_phases).map(|k| (k, k, 1)).collect();
+        let bins = |sim: &Simulation, (t, s): (usize, usize)| {
+            let (tp, tt) = (sim.phase(t), sim.phase_tree(t));
+            let (sp, st) = (sim.phase(s), sim.phase_tree(s));
+            crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, 1, &team))
+        };
+        // within each phase first: these read and change only their own phase, so they are
+        // found together; then gas with each species and back, each after the one before
+        let own: Vec<(usize, usize)> = (0..n_phases).map(|k| (k, k)).collect();
+        let found = per_phase(&team, own.clone(), |ts| bins(self, ts));
+        let mut changed = false;
+        for ((t, s), (limited, wakes)) in own.into_iter().zip(found) {
+            changed |= self.limit_and_wake(t, s, limited, wakes, wake);
+        }
         if self.has_drag() {
             for k in 1..n_phases {
-                couplings.push((0, k, 1));
-                couplings.push((k, 0, 1));
+                for ts in [(0, k), (k, 0)] {
+                    let (limited, wakes) = bins(self, ts);
+                    changed |= self.limit_and_wake(ts.0, ts.1, limited, wakes, wake);
+                }
             }
         }
-        let mut changed = false;
-        for (t, s, offset) in couplings {
-            let (tp, tt) = (self.phase(t), self.phase_tree(t));
-            let (sp, st) = (self.phase(s), self.phase_tree(s));
-            let (limited, wakes) = crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, offset, &team));
-            let tp = self.phase_mut(t);
-            changed |= limited != tp.bin;
-            tp.bin = limited;
-            let Some((tick, tau)) = wake else { continue };
-            let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
-            required.sort_unstable();
-            let p = self.phase_mut(s);
-            for (j, b) in required {
-                if b <= p.bin[j] {
-                    continue;
-                }
-                let [t0, t1] = p.step_ticks[j];
-                let len = ticks_of[b as usize];
-                let t_new = (tick / len + 1) * len;
-                p.bin[j] = b;
-                if t_new >= t1 {
-                    continue;
-                }
-                // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
-                let cut = 0.5 * (t1 - t_new) as f64 * tau;
-                for d in 0..3 {
-                    p.v[j][d] -= cut * p.a[j][d];
-                }
-                if evolve_u && s == 0 {
-                    p.u[j] -= cut * p.du_dt[j];
-                }
-                p.step_ticks[j] = [t0, t_new];
+        changed
+    }
+
+    /// Give phase `t` the bins `limited`, and with `wake = Some((tick, τ))` wake the particles
+    /// `wakes` of phase `s` to their new bins, as [`Self::apply_limiter`] describes. Returns
+    /// whether a bin of `t` changed.
+    fn limit_and_wake(
+        &mut self,
+        t: usize,
+        s: usize,
+        limited: Vec<u8>,
+        wakes: Vec<(u32, u8)>,
+        wake: Option<(u64, f64)>,
+    ) -> bool {
+        let evolve_u = self.eos.evolves_u();
+        let tp = self.phase_mut(t);
+        let changed = limited != tp.bin;
+        tp.bin = limited;
+        let Some((tick, tau)) = wake else { return changed };
+        let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
+        let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
+        required.sort_unstable();
+        let p = self.phase_mut(s);
+        for (j, b) in required {
+            if b <= p.bin[j] {
+                continue;
             }
+            let [t0, t1] = p.step_ticks[j];
+            let len = ticks_of[b as usize];
+            let t_new = (tick / len + 1) * len;
+            p.bin[j] = b;
+            if t_new >= t1 {
+                continue;
+            }
+            // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
+            let cut = 0.5 * (t1 - t_new) as f64 * tau;
+            for d in 0..3 {
+                p.v[j][d] -= cut * p.a[j][d];
+            }
+            if evolve_u && s == 0 {
+                p.u[j] -= cut * p.du_dt[j];
+            }
+            p.step_ticks[j] = [t0, t_new];
         }
         changed
     }

@@ -2,7 +2,7 @@
 //! trees as the neighbour search; the result joins the slow accelerations of the leapfrog.
 
 use super::loops;
-use super::{Simulation, PARTICLES_PER_TASK};
+use super::{per_phase, Simulation, PARTICLES_PER_TASK};
 use crate::gravity::{gravity_on_groups, GravitySums, Softening, Source};
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -48,19 +48,15 @@ impl Simulation {
                 .zip(&eps)
                 .map(|((p, tree), h)| Source { tree, x: &p.x, m: &p.m, h })
                 .collect();
-            phases
-                .iter()
-                .zip(&trees)
-                .zip(&eps)
-                .map(|((p, tree), h)| {
-                    // this rank's share of the targets, then everyone's
-                    let mut out = vec![GravitySums::default(); p.len()];
-                    let groups = self.team.share(tree.active_groups(&mut out, &p.x, h, &p.active), tree, &p.active);
-                    gravity_on_groups(tree, groups, &p.x, h, &p.active, &sources, &prm);
-                    self.team.complete(tree, &p.active, &mut out);
-                    out
-                })
-                .collect()
+            let targets: Vec<_> = phases.iter().zip(&trees).zip(&eps).collect();
+            per_phase(&self.team, targets, |((p, tree), h)| {
+                // this rank's share of the targets, then everyone's
+                let mut out = vec![GravitySums::default(); p.len()];
+                let groups = self.team.share(tree.active_groups(&mut out, &p.x, h, &p.active), tree, &p.active);
+                gravity_on_groups(tree, groups, &p.x, h, &p.active, &sources, &prm);
+                self.team.complete(tree, &p.active, &mut out);
+                out
+            })
         };
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {

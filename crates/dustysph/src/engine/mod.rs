@@ -329,6 +329,20 @@ impl Correction {
 /// 1.83 s with 4096, 1.56–1.64 s with 16384, 2 threads; docs/performance.md).
 const PARTICLES_PER_TASK: usize = 16384;
 
+/// `f` on each of `items` (one per phase or per pair of phases, gas first), the results in
+/// their order. On a single rank the items run concurrently: each loop reads the shared state
+/// and writes only its own item, so the results are the same bits as in order. A step end with
+/// a few active particles has one query group per phase, and this keeps the second thread
+/// busy with the other phase (docs/performance.md). On many ranks they run in order, since each
+/// loop's [`Team::share`] and [`Team::complete`] are collectives that only the main thread
+/// calls, in the same order on every rank.
+fn per_phase<I: Send, R: Send>(team: &Team, items: Vec<I>, f: impl Fn(I) -> R + Sync + Send) -> Vec<R> {
+    if team.size() > 1 || items.len() < 2 {
+        return items.into_iter().map(f).collect();
+    }
+    items.into_par_iter().with_max_len(1).map(f).collect()
+}
+
 /// Store new accelerations (and du/dt) of the active particles of one phase, correcting
 /// predicted v and u (step 6) when `correct` gives the step.
 fn apply_accelerations(
@@ -539,6 +553,21 @@ impl Simulation {
     /// Every phase's particles, gas first, mutable.
     pub fn phases_mut(&mut self) -> impl Iterator<Item = &mut Particles> {
         std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles))
+    }
+
+    /// The tree of phase `k`, mutable.
+    fn phase_tree_mut(&mut self, k: usize) -> &mut Tree {
+        match k {
+            0 => &mut self.tree,
+            _ => &mut self.dust[k - 1].tree,
+        }
+    }
+
+    /// Every phase's particles with its tree, gas first, mutable.
+    fn phases_with_trees_mut(&mut self) -> Vec<(&mut Particles, &mut Tree)> {
+        std::iter::once((&mut self.particles, &mut self.tree))
+            .chain(self.dust.iter_mut().map(|d| (&mut d.particles, &mut d.tree)))
+            .collect()
     }
 
     /// The tree gravity and point masses assume open boundaries: refuse periodic boxes.
@@ -788,9 +817,10 @@ impl Simulation {
     fn rebuild_trees(&mut self) {
         let t0 = Instant::now();
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
-        self.tree = loops::rebuild_tree(&mut self.particles, bucket, group);
-        for d in &mut self.dust {
-            d.tree = loops::rebuild_tree(&mut d.particles, bucket, group);
+        let team = self.team.clone();
+        let trees = per_phase(&team, self.phases_mut().collect(), |p| loops::rebuild_tree(p, bucket, group));
+        for (k, tree) in trees.into_iter().enumerate() {
+            *self.phase_tree_mut(k) = tree;
         }
         self.timings.tree += t0.elapsed();
         self.refits_since_build = 0;
@@ -799,11 +829,8 @@ impl Simulation {
     /// Refit every phase's tree to the drifted particles (no re-sort).
     pub(super) fn refit_trees(&mut self) {
         let t0 = Instant::now();
-        let p = &self.particles;
-        self.tree.refit(&p.x, &p.h, &p.m);
-        for d in &mut self.dust {
-            d.tree.refit(&d.particles.x, &d.particles.h, &d.particles.m);
-        }
+        let team = self.team.clone();
+        per_phase(&team, self.phases_with_trees_mut(), |(p, tree)| tree.refit(&p.x, &p.h, &p.m));
         self.timings.tree += t0.elapsed();
         self.refits_since_build += 1;
     }
@@ -815,17 +842,21 @@ impl Simulation {
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             let cap = domain.min_periodic_size().is_finite();
-            let mut capped = loops::density_pass::<K>(&mut self.particles, &mut self.tree, &domain, h_limit, hfact, tolh, cap, &self.team)?;
-            for d in &mut self.dust {
-                capped += loops::density_pass::<K>(&mut d.particles, &mut d.tree, &domain, h_limit, hfact, tolh, cap, &self.team)?;
-            }
-            self.h_capped = capped;
+            let team = self.team.clone();
+            let capped = per_phase(&team, self.phases_with_trees_mut(), |(p, tree)| {
+                loops::density_pass::<K>(p, tree, &domain, h_limit, hfact, tolh, cap, &team)
+            });
+            // the first failure in phase order, as if the phases ran in order
+            self.h_capped = capped.into_iter().sum::<Result<usize, EngineError>>()?;
         });
         if self.cfg.dust.reconstruct && self.has_drag() {
             crate::with_kernel!(self.cfg.sph.kernel, K => {
-                self.particles.grad_v = loops::velocity_gradient_pass::<K>(&self.particles, &self.tree, &domain, &self.team);
-                for d in &mut self.dust {
-                    d.particles.grad_v = loops::velocity_gradient_pass::<K>(&d.particles, &d.tree, &domain, &self.team);
+                let team = self.team.clone();
+                let grad_v = per_phase(&team, self.phases_with_trees_mut(), |(p, tree)| {
+                    loops::velocity_gradient_pass::<K>(p, tree, &domain, &team)
+                });
+                for (p, g) in self.phases_mut().zip(grad_v) {
+                    p.grad_v = g;
                 }
             });
         }
@@ -926,14 +957,20 @@ impl Simulation {
         }
         let c_iso = self.gas_c_iso();
         let gas = DragSide::new(&self.particles, &self.tree, &c_iso, &[]);
+        // (species, on the gas) for every species: the drag on the gas, then on the dust
+        let passes: Vec<(usize, bool)> = (0..self.dust.len()).flat_map(|k| [(k, true), (k, false)]).collect();
+        let mut sums = crate::with_kernel!(self.cfg.sph.kernel, K => per_phase(&self.team, passes, |(k, on_gas)| {
+            let d = &self.dust[k];
+            let dust = DragSide::new(&d.particles, &d.tree, &[], &d.particles.rho_gas_site);
+            let (targets, sources) = if on_gas { (&gas, &dust) } else { (&dust, &gas) };
+            loops::drag_pass::<K>(targets, sources, on_gas, &self.domain, &d.grain, &self.drag, scheme, &self.team)
+        }))
+        .into_iter();
         let (mut on_gas, mut on_dust) = (Vec::new(), Vec::new());
-        crate::with_kernel!(self.cfg.sph.kernel, K => {
-            for d in &self.dust {
-                let dust = DragSide::new(&d.particles, &d.tree, &[], &d.particles.rho_gas_site);
-                on_gas.push(loops::drag_pass::<K>(&gas, &dust, true, &self.domain, &d.grain, &self.drag, scheme, &self.team));
-                on_dust.push(loops::drag_pass::<K>(&dust, &gas, false, &self.domain, &d.grain, &self.drag, scheme, &self.team));
-            }
-        });
+        while let (Some(g), Some(d)) = (sums.next(), sums.next()) {
+            on_gas.push(g);
+            on_dust.push(d);
+        }
         (on_gas, on_dust)
     }
 
