@@ -410,13 +410,43 @@ impl Tree {
         for (&l, v) in self.leaves.iter().zip(leaf_values) {
             out[l as usize] = v;
         }
+        self.merge_internal(&mut out, merge);
+        out
+    }
+
+    /// Bring `out`, a [`Self::fold_nodes`] of the same `leaf` and `merge`, up to date after
+    /// the particles `moved` changed: their leaves are folded anew and every internal node is
+    /// merged again, which gives the same values as a fresh fold.
+    pub fn refold_nodes<T: Copy>(
+        &self,
+        out: &mut [T],
+        moved: &[usize],
+        leaf: impl Fn(std::ops::Range<usize>) -> T,
+        merge: impl Fn(T, T) -> T,
+    ) {
+        let mut leaves: Vec<usize> = moved.iter().map(|&i| self.leaf_holding(i)).collect();
+        leaves.dedup(); // `moved` in particle order holds each leaf in one run
+        for k in leaves {
+            let l = self.leaves[k] as usize;
+            let node = &self.nodes[l];
+            out[l] = leaf(node.start as usize..node.end as usize);
+        }
+        self.merge_internal(out, merge);
+    }
+
+    /// The position in `leaves` of the leaf that holds particle `i`.
+    fn leaf_holding(&self, i: usize) -> usize {
+        self.leaves.partition_point(|&l| self.nodes[l as usize].end as usize <= i)
+    }
+
+    /// Every internal node's value merged from its children's (children come after parents).
+    fn merge_internal<T: Copy>(&self, out: &mut [T], merge: impl Fn(T, T) -> T) {
         for n in (0..self.nodes.len()).rev() {
             if let NodeKind::Internal { first_child, n_children } = self.nodes[n].kind {
                 let c = first_child as usize;
                 out[n] = out[c + 1..c + n_children as usize].iter().fold(out[c], |acc, &v| merge(acc, v));
             }
         }
-        out
     }
 
     /// The bounding box and largest h of the active particles of node `n` (all of its
@@ -629,6 +659,35 @@ mod tests {
             }
         }
         assert!(checked > 10 * x.len(), "too few neighbours to be a meaningful test");
+    }
+
+    #[test]
+    fn a_refold_after_changes_equals_a_fresh_fold() {
+        let mut rng = Rng::new(3);
+        let x: Vec<Vec3> = (0..5000).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
+        let order = morton_order(&x);
+        let x: Vec<Vec3> = order.iter().map(|&i| x[i as usize]).collect();
+        let (h, m) = (vec![0.01; x.len()], vec![1.0; x.len()]);
+        let tree = Tree::build(&x, &h, &m, 16, 64);
+        let mut value: Vec<u64> = (0..x.len()).map(|_| (rng.uniform() * 1000.0) as u64).collect();
+        // the largest and the smallest value of each node
+        let leaf =
+            |v: &[u64], r: std::ops::Range<usize>| (v[r.clone()].iter().max().copied(), v[r].iter().min().copied());
+        let merge =
+            |a: (Option<u64>, Option<u64>), b: (Option<u64>, Option<u64>)| (a.0.max(b.0), a.1.min(b.1).or(a.1).or(b.1));
+        let mut folded = tree.fold_nodes(|r| leaf(&value, r), merge);
+        for round in 0..4 {
+            // raise some values and lower others: the maxima and the minima of their nodes move
+            let mut moved: Vec<usize> =
+                (0..40 * round + 1).map(|_| (rng.uniform() * x.len() as f64) as usize).collect();
+            moved.sort_unstable();
+            for &i in &moved {
+                value[i] = if rng.uniform() < 0.5 { value[i] + 5000 } else { 0 };
+            }
+            tree.refold_nodes(&mut folded, &moved, |r| leaf(&value, r), merge);
+            assert_eq!(folded, tree.fold_nodes(|r| leaf(&value, r), merge), "round {round}");
+        }
+        assert_ne!(folded[0].0, Some(999), "the changes reached the root");
     }
 
     #[test]

@@ -20,6 +20,7 @@
 //! consistent. Only active particles are recomputed (densities, hydro, drag, self-gravity
 //! targets); the tree is rebuilt at every step end, since every particle has moved.
 
+use super::loops::{limiter_bins, neighbour_bins, refresh_limiter_bins, Bins};
 use super::{per_phase, EngineError, Simulation, PARTICLES_PER_TASK};
 use crate::config::DragIntegration;
 use crate::vec3::Vec3;
@@ -111,33 +112,38 @@ impl Simulation {
         let kernel = self.cfg.sph.kernel;
         let team = self.team.clone();
         let n_phases = 1 + self.dust.len();
-        let bins = |sim: &Simulation, (t, s): (usize, usize)| {
+        // the limiter's bins per node of every phase, kept up to date as its bins change
+        let mut nodes: Vec<Vec<Bins>> =
+            per_phase(&team, (0..n_phases).collect(), |k| limiter_bins(self.phase(k), self.phase_tree(k)));
+        let bins = |sim: &Simulation, nodes: &[Vec<Bins>], (t, s): (usize, usize)| {
             let (tp, tt) = (sim.phase(t), sim.phase_tree(t));
             let (sp, st) = (sim.phase(s), sim.phase_tree(s));
-            crate::with_kernel!(kernel, K => super::loops::neighbour_bins::<K>(tp, tt, sp, st, &domain, 1, &team))
+            crate::with_kernel!(kernel, K => neighbour_bins::<K>(tp, tt, sp, st, &nodes[s], &domain, 1, &team))
+        };
+        let cross: Vec<(usize, usize)> = match self.has_drag() {
+            true => (1..n_phases).flat_map(|k| [(0, k), (k, 0)]).collect(),
+            false => Vec::new(),
         };
         // within each phase first: these read and change only their own phase, so they are
         // found together; then gas with each species and back, each after the one before
         let own: Vec<(usize, usize)> = (0..n_phases).map(|k| (k, k)).collect();
-        let found = per_phase(&team, own.clone(), |ts| bins(self, ts));
+        let found = per_phase(&team, own.clone(), |ts| bins(self, &nodes, ts));
         let mut changed = false;
         for ((t, s), (limited, wakes)) in own.into_iter().zip(found) {
-            changed |= self.limit_and_wake(t, s, limited, wakes, wake);
+            changed |= self.limit_and_wake(t, s, limited, wakes, wake, (!cross.is_empty()).then_some(&mut nodes));
         }
-        if self.has_drag() {
-            for k in 1..n_phases {
-                for ts in [(0, k), (k, 0)] {
-                    let (limited, wakes) = bins(self, ts);
-                    changed |= self.limit_and_wake(ts.0, ts.1, limited, wakes, wake);
-                }
-            }
+        let last = cross.len().saturating_sub(1);
+        for (n, (t, s)) in cross.iter().copied().enumerate() {
+            let (limited, wakes) = bins(self, &nodes, (t, s));
+            changed |= self.limit_and_wake(t, s, limited, wakes, wake, (n < last).then_some(&mut nodes));
         }
         changed
     }
 
     /// Give phase `t` the bins `limited`, and with `wake = Some((tick, τ))` wake the particles
-    /// `wakes` of phase `s` to their new bins, as [`Self::apply_limiter`] describes. Returns
-    /// whether a bin of `t` changed.
+    /// `wakes` of phase `s` to their new bins, as [`Self::apply_limiter`] describes; with
+    /// `nodes`, refresh the limiter's bins per node of both phases. Returns whether a bin of `t`
+    /// changed.
     fn limit_and_wake(
         &mut self,
         t: usize,
@@ -145,36 +151,53 @@ impl Simulation {
         limited: Vec<u8>,
         wakes: Vec<(u32, u8)>,
         wake: Option<(u64, f64)>,
+        nodes: Option<&mut Vec<Vec<Bins>>>,
     ) -> bool {
         let evolve_u = self.eos.evolves_u();
         let tp = self.phase_mut(t);
-        let changed = limited != tp.bin;
+        let raised: Vec<usize> = (0..limited.len()).filter(|&i| limited[i] != tp.bin[i]).collect();
+        let changed = !raised.is_empty();
         tp.bin = limited;
-        let Some((tick, tau)) = wake else { return changed };
-        let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
-        let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
-        required.sort_unstable();
-        let p = self.phase_mut(s);
-        for (j, b) in required {
-            if b <= p.bin[j] {
-                continue;
+        let mut woken = Vec::new();
+        if let Some((tick, tau)) = wake {
+            let ticks_of: Vec<u64> = (0..=self.cfg.timestep.max_bins as u8).map(|b| self.ticks_of(b)).collect();
+            let mut required: Vec<(usize, u8)> = wakes.into_iter().map(|(j, b)| (j as usize, b)).collect();
+            required.sort_unstable();
+            let p = self.phase_mut(s);
+            for (j, b) in required {
+                if b <= p.bin[j] {
+                    continue;
+                }
+                woken.push(j);
+                let [t0, t1] = p.step_ticks[j];
+                let len = ticks_of[b as usize];
+                let t_new = (tick / len + 1) * len;
+                p.bin[j] = b;
+                if t_new >= t1 {
+                    continue;
+                }
+                // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
+                let cut = 0.5 * (t1 - t_new) as f64 * tau;
+                for d in 0..3 {
+                    p.v[j][d] -= cut * p.a[j][d];
+                }
+                if evolve_u && s == 0 {
+                    p.u[j] -= cut * p.du_dt[j];
+                }
+                p.step_ticks[j] = [t0, t_new];
             }
-            let [t0, t1] = p.step_ticks[j];
-            let len = ticks_of[b as usize];
-            let t_new = (tick / len + 1) * len;
-            p.bin[j] = b;
-            if t_new >= t1 {
-                continue;
+        }
+        if let Some(nodes) = nodes {
+            let mut moved = [(t, raised), (s, woken)];
+            if t == s {
+                let woken = std::mem::take(&mut moved[1].1);
+                moved[0].1.extend(woken);
+                moved[0].1.sort_unstable();
+                moved[0].1.dedup();
             }
-            // the opening kick was ½ (t1 - t0) τ a; the step is now (t_new - t0) τ
-            let cut = 0.5 * (t1 - t_new) as f64 * tau;
-            for d in 0..3 {
-                p.v[j][d] -= cut * p.a[j][d];
+            for (k, moved) in moved {
+                refresh_limiter_bins(self.phase(k), self.phase_tree(k), &mut nodes[k], &moved);
             }
-            if evolve_u && s == 0 {
-                p.u[j] -= cut * p.du_dt[j];
-            }
-            p.step_ticks[j] = [t0, t_new];
         }
         changed
     }

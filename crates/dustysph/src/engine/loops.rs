@@ -430,11 +430,13 @@ pub(super) struct PairLists {
 /// `t` the bin it must at least take, its neighbours' largest minus `offset` (1: at most twice
 /// their step; 0: no longer than theirs), and every inactive neighbour in `s` more than one
 /// bin longer than the active particle's bin so limited, with the bin it must move to.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn neighbour_bins<K: Kernel>(
     t: &Particles,
     t_tree: &Tree,
     s: &Particles,
     s_tree: &Tree,
+    ranges: &[Bins],
     domain: &Domain,
     offset: u8,
     team: &Team,
@@ -443,17 +445,6 @@ pub(super) fn neighbour_bins<K: Kernel>(
     if s.is_empty() {
         return (limited, Vec::new());
     }
-    // per node of `s`: the largest bin (who could raise a bin) and the smallest bin of a live
-    // inactive particle (who could need waking); neighbours in bins close to the group's,
-    // which the limiter keeps nearly everywhere, are skipped whole nodes at a time
-    let ranges = s_tree.fold_nodes(
-        |r| {
-            let most = s.bin[r.clone()].iter().copied().max().unwrap_or(0);
-            let least = r.filter(|&b| !s.active[b] && !s.fixed[b]).map(|b| s.bin[b]).min().unwrap_or(u8::MAX);
-            Bins { most, least }
-        },
-        |x, y| Bins { most: x.most.max(y.most), least: x.least.min(y.least) },
-    );
     let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, &t.active), t_tree, &t.active);
     let wakes: Vec<Vec<(u32, u8)>> = map_groups(
         work,
@@ -507,11 +498,41 @@ pub(super) fn neighbour_bins<K: Kernel>(
 
 /// The bins of a node's particles that matter to the limiter.
 #[derive(Clone, Copy, Default)]
-struct Bins {
+pub(super) struct Bins {
     /// The largest bin.
     most: u8,
     /// The smallest bin of a live inactive particle (`u8::MAX` if none).
     least: u8,
+}
+
+impl Bins {
+    /// Of the particles `r` of `p`.
+    fn of(p: &Particles, r: std::ops::Range<usize>) -> Bins {
+        let most = p.bin[r.clone()].iter().copied().max().unwrap_or(0);
+        let least = r.filter(|&b| !p.active[b] && !p.fixed[b]).map(|b| p.bin[b]).min().unwrap_or(u8::MAX);
+        Bins { most, least }
+    }
+
+    /// Of the particles of two nodes.
+    fn merged(self, other: Bins) -> Bins {
+        Bins { most: self.most.max(other.most), least: self.least.min(other.least) }
+    }
+}
+
+/// Per node of `tree`, the bins of its particles in `p` that matter to [`neighbour_bins`]
+/// with `p` as sources: the largest (who could raise a bin) and the smallest of a live
+/// inactive particle (who could need waking). Neighbours in bins close to a group's, which the
+/// limiter keeps nearly everywhere, are then skipped whole nodes at a time.
+pub(super) fn limiter_bins(p: &Particles, tree: &Tree) -> Vec<Bins> {
+    tree.fold_nodes(|r| Bins::of(p, r), Bins::merged)
+}
+
+/// [`limiter_bins`] brought up to date after the bins of the particles `moved` (in particle
+/// order) changed.
+pub(super) fn refresh_limiter_bins(p: &Particles, tree: &Tree, bins: &mut [Bins], moved: &[usize]) {
+    if !moved.is_empty() {
+        tree.refold_nodes(bins, moved, |r| Bins::of(p, r), Bins::merged);
+    }
 }
 
 /// The adaptive-softening term `G ζ_a/(2Ω_a)` of every particle (Price & Monaghan 2007;
@@ -663,7 +684,8 @@ mod tests {
             (&dust, &dust_tree, &gas, &gas_tree),
         ] {
             for offset in [0, 1] {
-                let (limited, mut wakes) = neighbour_bins::<Cubic>(t, tt, s, st, &domain, offset, &team);
+                let (limited, mut wakes) =
+                    neighbour_bins::<Cubic>(t, tt, s, st, &limiter_bins(s, st), &domain, offset, &team);
                 wakes.sort_unstable();
                 let (want_limited, want_wakes) = brute_force(t, s, offset);
                 assert_eq!(limited, want_limited, "offset {offset}");
