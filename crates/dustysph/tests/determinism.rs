@@ -61,6 +61,40 @@ fn dust_identical_with_1_and_2_threads() {
     }
 }
 
+/// Four phases (gas and three species) whose loops run concurrently on one rank
+/// (`engine::per_phase`): the disc with a sink, self-gravity, explicit drag and individual
+/// steps (the limiter within and across phases).
+#[test]
+fn three_species_disc_identical_with_1_2_and_3_threads() {
+    let sets = [
+        "setup.n_gas=1500",
+        "setup.n_dust=1500",
+        "setup.relax_iterations=0",
+        "dust.species=[{grain_size=\"1 mm\"}, {grain_size=\"1 cm\"}, {grain_size=\"10 cm\"}]",
+        "dust.integration=\"explicit\"",
+    ];
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let cfg = config(SetupName::Disc, &sets);
+            assert!(cfg.timestep.individual && cfg.gravity.self_gravity);
+            let mut sim = simulation(&cfg);
+            run_to(&mut sim, 5.0 * std::f64::consts::TAU);
+            assert!(sim.block_substeps > 10, "too few step ends to test anything");
+            (sim.particles, sim.dust.into_iter().map(|d| d.particles).collect::<Vec<_>>())
+        })
+    };
+    let (g1, d1) = run(1);
+    assert_eq!(d1.len(), 3);
+    for threads in [2, 3] {
+        let (g, d) = run(threads);
+        assert_bitwise_equal(&g1, &g);
+        for (a, b) in d1.iter().zip(&d) {
+            assert_bitwise_equal(a, b);
+        }
+    }
+}
+
 #[test]
 fn gravity_sinks_and_individual_steps_identical_with_1_and_2_threads() {
     let sets = [
