@@ -343,15 +343,30 @@ fn per_phase<I: Send, R: Send>(team: &Team, items: Vec<I>, f: impl Fn(I) -> R + 
     items.into_par_iter().with_max_len(1).map(f).collect()
 }
 
-/// Store new accelerations (and du/dt) of the active particles of one phase, correcting
-/// predicted v and u (step 6) when `correct` gives the step.
-fn apply_accelerations(
+/// A particle's new derivatives and time-step criteria.
+struct Derivatives {
+    /// Acceleration.
+    a: Vec3,
+    /// du/dt (0 for dust).
+    du_dt: f64,
+    /// The step its criteria allow.
+    dt_want: f64,
+    /// Its explicit drag limit `0.9 t_s` (∞ without drag).
+    dt_drag: f64,
+}
+
+/// Store the derivatives `new(p, i)` of the active live particles of one phase, and their
+/// wanted steps, correcting predicted v and u (step 6) when `correct` gives the step (u and
+/// du/dt only with `evolve_u`); fixed particles get no acceleration. Only the active
+/// particles' derivatives are computed. Returns the smallest drag limit among them.
+fn apply_derivatives(
     p: &mut Particles,
-    a_new: &[Vec3],
-    du_new: Option<&[f64]>,
+    new: impl Fn(&Particles, usize) -> Derivatives,
+    evolve_u: bool,
     correct: Option<f64>,
     c: &mut Correction,
-) {
+) -> f64 {
+    let mut dt_drag = f64::INFINITY;
     for i in 0..p.len() {
         if p.fixed[i] {
             p.a[i] = [0.0; 3];
@@ -361,25 +376,29 @@ fn apply_accelerations(
         if !p.active[i] {
             continue;
         }
+        let got = new(p, i);
+        p.dt_want[i] = got.dt_want;
+        dt_drag = dt_drag.min(got.dt_drag);
         if let Some(dt) = correct {
             let mut dv2 = 0.0;
             for d in 0..3 {
-                let dv = 0.5 * dt * (a_new[i][d] - p.a[i][d]);
+                let dv = 0.5 * dt * (got.a[d] - p.a[i][d]);
                 p.v[i][d] += dv;
                 dv2 += dv * dv;
             }
             c.dv_max = c.dv_max.max(dv2.sqrt());
             c.v_max = c.v_max.max(dot(p.v[i], p.v[i]).sqrt());
-            if let Some(du) = du_new {
-                let d = 0.5 * dt * (du[i] - p.du_dt[i]);
+            if evolve_u {
+                let d = 0.5 * dt * (got.du_dt - p.du_dt[i]);
                 p.u[i] += d;
                 c.du_max = c.du_max.max(d.abs());
                 c.u_max = c.u_max.max(p.u[i].abs());
             }
         }
-        p.a[i] = a_new[i];
-        p.du_dt[i] = du_new.map_or(0.0, |du| du[i]);
+        p.a[i] = got.a;
+        p.du_dt[i] = if evolve_u { got.du_dt } else { 0.0 };
     }
+    dt_drag
 }
 
 /// First particle (in id order) of `p` holding a NaN or infinity, with the quantity.
@@ -1000,88 +1019,61 @@ impl Simulation {
         let mut dt_min = f64::INFINITY;
         let mut dt_drag = f64::INFINITY;
         let mut c = Correction::default();
-        // gas: hydro plus drag from every species
+        // gas: hydro plus drag from every species, summed in the order hydro, self-gravity,
+        // species
         let n = self.particles.len();
-        // in one parallel pass per particle, summed in the order hydro, self-gravity, species
         let grav = self.a_grav.first();
-        let (a_gas, du_gas): (Vec<Vec3>, Vec<f64>) = (0..n)
-            .into_par_iter()
-            .with_min_len(PARTICLES_PER_TASK)
-            .map(|i| {
-                let (mut a, mut du) = (hydro[i].a, hydro[i].du_dt);
-                if let Some(g) = grav {
-                    for d in 0..3 {
-                        a[d] += g[i][d];
-                    }
-                }
-                if explicit_drag {
-                    for species in gas_drag {
-                        for d in 0..3 {
-                            a[d] += species[i].a[d];
-                        }
-                        du += species[i].du_dt;
-                    }
-                }
-                (a, du)
-            })
-            .unzip();
-        let ts_gas: Vec<f64> = (0..n)
-            .into_par_iter()
-            .with_min_len(PARTICLES_PER_TASK)
-            .map(|i| gas_drag.iter().fold(f64::INFINITY, |t, sp| t.min(sp[i].t_s_min)))
-            .collect();
         self.gas_t_s = match gas_drag.is_empty() && self.has_drag() {
             // not evaluated (`stopping_times_wanted`): unknown
             true => vec![vec![f64::INFINITY; n]; self.dust.len()],
             false => gas_drag.iter().map(|sp| sp.iter().map(|s| s.t_s_min).collect()).collect(),
         };
-        {
-            let p = &mut self.particles;
-            for i in 0..n {
-                if p.fixed[i] || !p.active[i] {
-                    continue;
+        let sound_speed = &self.sound_speed;
+        let gas = |p: &Particles, i: usize| {
+            let (mut a, mut du) = (hydro[i].a, hydro[i].du_dt);
+            if let Some(g) = grav {
+                for d in 0..3 {
+                    a[d] += g[i][d];
                 }
-                let dt_c = courant_dt(p.h[i], self.sound_speed[i], hydro[i].v_sig_max, alpha, tcfg.C_cour);
-                let dt_f = force_dt(p.h[i], a_gas[i], tcfg.C_force);
-                let dt_d = DRAG_DT_FACTOR * ts_gas[i];
-                p.dt_want[i] = dt_c.min(dt_f).min(if explicit_drag { dt_d } else { f64::INFINITY });
-                dt_drag = dt_drag.min(dt_d);
             }
-        }
-        apply_accelerations(&mut self.particles, &a_gas, evolve_u.then_some(&du_gas[..]), correct, &mut c);
+            if explicit_drag {
+                for species in gas_drag {
+                    for d in 0..3 {
+                        a[d] += species[i].a[d];
+                    }
+                    du += species[i].du_dt;
+                }
+            }
+            let dt_c = courant_dt(p.h[i], sound_speed[i], hydro[i].v_sig_max, alpha, tcfg.C_cour);
+            let dt_f = force_dt(p.h[i], a, tcfg.C_force);
+            let dt_d = DRAG_DT_FACTOR * gas_drag.iter().fold(f64::INFINITY, |t, sp| t.min(sp[i].t_s_min));
+            let dt_want = dt_c.min(dt_f).min(if explicit_drag { dt_d } else { f64::INFINITY });
+            Derivatives { a, du_dt: du, dt_want, dt_drag: dt_d }
+        };
+        dt_drag = dt_drag.min(apply_derivatives(&mut self.particles, gas, evolve_u, correct, &mut c));
         // dust: drag and self-gravity
         for (k, d) in self.dust.iter_mut().enumerate() {
-            let m = d.particles.len();
             let (drag, grav) = (dust_drag.get(k), self.a_grav.get(k + 1));
-            let (a, t_s): (Vec<Vec3>, Vec<f64>) = (0..m)
-                .into_par_iter()
-                .with_min_len(PARTICLES_PER_TASK)
-                .map(|i| {
-                    let (mut a, t_s) = match drag {
-                        Some(s) => (if explicit_drag { s[i].a } else { [0.0; 3] }, s[i].t_s_min),
-                        None => ([0.0; 3], f64::INFINITY),
-                    };
-                    if let Some(g) = grav {
-                        for c in 0..3 {
-                            a[c] += g[i][c];
-                        }
+            let dust = |p: &Particles, i: usize| {
+                let (mut a, t_s) = match drag {
+                    Some(s) => (if explicit_drag { s[i].a } else { [0.0; 3] }, s[i].t_s_min),
+                    None => ([0.0; 3], f64::INFINITY),
+                };
+                if let Some(g) = grav {
+                    for c in 0..3 {
+                        a[c] += g[i][c];
                     }
-                    (a, t_s)
-                })
-                .unzip();
-            let p = &mut d.particles;
-            for i in 0..m {
-                if p.fixed[i] || !p.active[i] {
-                    continue;
                 }
-                let dt_d = DRAG_DT_FACTOR * t_s[i];
-                p.dt_want[i] =
-                    force_dt(p.h[i], a[i], tcfg.C_force).min(if explicit_drag { dt_d } else { f64::INFINITY });
-                dt_drag = dt_drag.min(dt_d);
-            }
-            apply_accelerations(&mut d.particles, &a, None, correct, &mut c);
+                let dt_d = DRAG_DT_FACTOR * t_s;
+                let dt_want = force_dt(p.h[i], a, tcfg.C_force).min(if explicit_drag { dt_d } else { f64::INFINITY });
+                Derivatives { a, du_dt: 0.0, dt_want, dt_drag: dt_d }
+            };
+            dt_drag = dt_drag.min(apply_derivatives(&mut d.particles, dust, false, correct, &mut c));
             // (inactive particles of a block step get ∞ until their next evaluation)
-            d.t_s = t_s;
+            d.t_s = match drag {
+                Some(s) => s.iter().map(|s| s.t_s_min).collect(),
+                None => vec![f64::INFINITY; d.particles.len()],
+            };
         }
         if let Some(dt) = tcfg.dt_fixed {
             for p in self.phases_mut() {
