@@ -113,22 +113,25 @@ impl SofteningTable {
     #[inline]
     pub fn derivatives(&self, q: f64) -> [f64; 4] {
         if q >= self.support {
-            let q2 = q * q;
-            let q3 = q2 * q;
-            return [1.0 / q3, -3.0 / (q3 * q2), 15.0 / (q3 * q2 * q2), -1.0 / q];
+            return newtonian_derivatives(q);
         }
         let lerp = self.interpolation(q);
         [lerp(FORCE), lerp(G2), lerp(G3), lerp(POTENTIAL)]
     }
 
-    /// [`SofteningTable::derivatives`] of `LANES` values at once, as four lanes `[G₁, G₂, G₃, φ̃]`:
-    /// the same expressions, so the same bits.
+    /// [`SofteningTable::derivatives`] of `LANES` values at once, as four lanes `[G₁, G₂, G₃, φ̃]`,
+    /// without branches (both sides of the support are evaluated and one is kept), so that the
+    /// compiler vectorises it: the same expressions, so the same bits.
     #[inline(always)]
     pub fn derivatives_lanes(&self, q: &[f64; LANES]) -> [[f64; LANES]; 4] {
         let mut out = [[0.0; LANES]; 4];
         for l in 0..LANES {
-            let [g1, g2, g3, phi] = self.derivatives(q[l]);
-            (out[0][l], out[1][l], out[2][l], out[3][l]) = (g1, g2, g3, phi);
+            let lerp = self.interpolation(q[l]);
+            let far = newtonian_derivatives(q[l]);
+            let inside = q[l] < self.support;
+            let pick = |c: usize, k: usize| if inside { lerp(c) } else { far[k] };
+            (out[0][l], out[1][l], out[2][l], out[3][l]) =
+                (pick(FORCE, 0), pick(G2, 1), pick(G3, 2), pick(POTENTIAL, 3));
         }
         out
     }
@@ -169,6 +172,19 @@ impl SofteningTable {
         (g, p)
     }
 
+    /// `(m(q)/q³, φ̃(q))` of `LANES` values inside the support (a value just beyond it by
+    /// rounding takes the last interval's line, continuous with the Newtonian values there),
+    /// for pairs known to lie inside.
+    #[inline]
+    pub fn eval_inside_lanes(&self, q: &[f64; LANES]) -> ([f64; LANES], [f64; LANES]) {
+        let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
+        for l in 0..LANES {
+            let lerp = self.interpolation(q[l]);
+            (g[l], p[l]) = (lerp(FORCE), lerp(POTENTIAL));
+        }
+        (g, p)
+    }
+
     /// Linear interpolation in table column `c` at `q` inside the support (beyond it, the last
     /// interval's line).
     #[inline]
@@ -179,6 +195,16 @@ impl SofteningTable {
         let (lo, hi) = (&self.points[i], &self.points[i + 1]);
         move |c: usize| lo[c] + w * (hi[c] - lo[c])
     }
+}
+
+/// The Newtonian `(G₁, G₂, G₃, φ̃) = (1/q³, -3/q⁵, 15/q⁷, -1/q)` of a unit mass, from one
+/// division.
+#[inline(always)]
+fn newtonian_derivatives(q: f64) -> [f64; 4] {
+    let inv = 1.0 / q;
+    let inv2 = inv * inv;
+    let inv3 = inv2 * inv;
+    [inv3, -3.0 * inv3 * inv2, 15.0 * inv3 * inv2 * inv2, -inv]
 }
 
 /// How pairs are softened.
@@ -588,7 +614,8 @@ struct DirectSources {
     y: Vec<f64>,
     z: Vec<f64>,
     m: Vec<f64>,
-    h2: Vec<f64>,
+    /// Softening lengths.
+    h: Vec<f64>,
     is_near: Vec<bool>,
     near: Vec<u32>,
 }
@@ -599,14 +626,14 @@ impl DirectSources {
         self.y.clear();
         self.z.clear();
         self.m.clear();
-        self.h2.clear();
+        self.h.clear();
         for &(b0, b1) in ranges {
             for b in b0 as usize..b1 as usize {
                 self.x.push(src.x[b][0]);
                 self.y.push(src.x[b][1]);
                 self.z.push(src.x[b][2]);
                 self.m.push(src.m[b]);
-                self.h2.push(src.h[b] * src.h[b]);
+                self.h.push(src.h[b]);
             }
         }
         for _ in 0..padding(self.x.len()) {
@@ -614,7 +641,7 @@ impl DirectSources {
             self.y.push(FAR);
             self.z.push(FAR);
             self.m.push(0.0);
-            self.h2.push(0.0);
+            self.h.push(0.0);
         }
         self.is_near.resize(self.x.len(), false);
         self.near.resize(self.x.len(), 0);
@@ -624,7 +651,7 @@ impl DirectSources {
     /// target itself) contribute nothing.
     fn sum(&mut self, prm: &GravityParams, xa: Vec3, ha: f64) -> GravitySums {
         let n = self.x.len();
-        let (x, y, z, m, h2) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.m[..n], &self.h2[..n]);
+        let (x, y, z, m, h) = (&self.x[..n], &self.y[..n], &self.z[..n], &self.m[..n], &self.h[..n]);
         let (mut ax, mut ay, mut az, mut phi): (f64, f64, f64, f64);
         match &prm.softening {
             Softening::Plummer(eps) => {
@@ -653,7 +680,7 @@ impl DirectSources {
                 let (mut sx, mut sy, mut sz, mut sp) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
                 for base in (0..n).step_by(LANES) {
                     let r = base..base + LANES;
-                    let (x, y, z, m, h2) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &m[r.clone()], &h2[r.clone()]);
+                    let (x, y, z, m, h) = (&x[r.clone()], &y[r.clone()], &z[r.clone()], &m[r.clone()], &h[r.clone()]);
                     // the flags go through a local array: storing them into the slice from the
                     // lane loop kept the whole loop scalar
                     let mut near_l = [false; LANES];
@@ -661,7 +688,7 @@ impl DirectSources {
                         let (dx, dy, dz) = (xa[0] - x[l], xa[1] - y[l], xa[2] - z[l]);
                         let r2 = dx * dx + dy * dy + dz * dz;
                         // inside either softening radius (or the target itself): the table, below
-                        let near = r2 < r2_soft * ha2.max(h2[l]);
+                        let near = r2 < r2_soft * ha2.max(h[l] * h[l]);
                         let w = if near { 0.0 } else { m[l] };
                         let s = 1.0 / (if near { 1.0 } else { r2 }).sqrt();
                         let g = w * s * s * s;
@@ -680,13 +707,13 @@ impl DirectSources {
                     count += usize::from(is_near[j]);
                 }
                 // the pairs inside a softening radius: `Softening::pair` of `LANES` pairs at a
-                // time (the same expressions), then the sums in pair order
+                // time (`softened_pairs`), then the sums in pair order
                 for chunk in self.near[..count].chunks(LANES) {
                     let (mut d, mut mb, mut hb) = ([[0.0; 3]; LANES], [0.0; LANES], [ha; LANES]);
                     for (l, &j) in chunk.iter().enumerate() {
                         let j = j as usize;
                         d[l] = [xa[0] - x[j], xa[1] - y[j], xa[2] - z[j]];
-                        (mb[l], hb[l]) = (m[j], h2[j].sqrt());
+                        (mb[l], hb[l]) = (m[j], h[j]);
                     }
                     let (mut r2, mut r) = ([0.0; LANES], [0.0; LANES]);
                     for l in 0..LANES {
@@ -711,7 +738,9 @@ impl DirectSources {
 }
 
 /// [`Softening::pair`] (kernel softening) of `LANES` pairs at separations `r` with softening
-/// lengths `h_a` and `h_b`: the same expressions, evaluated for every lane.
+/// lengths `h_a` and `h_b`, each inside the support of the longer: the same expressions,
+/// evaluated for every lane, except where every length is `h_a` (a fixed softening), where
+/// one reciprocal of `h_a` replaces the divisions by it (equal to rounding).
 #[inline]
 fn softened_pairs(
     table: &SofteningTable,
@@ -719,17 +748,22 @@ fn softened_pairs(
     h_a: f64,
     h_b: &[f64; LANES],
 ) -> ([f64; LANES], [f64; LANES]) {
-    let qa: [f64; LANES] = std::array::from_fn(|l| r[l] / h_a);
-    let (ga, pa) = table.eval_lanes(&qa);
     let (mut g, mut p) = ([0.0; LANES], [0.0; LANES]);
     if h_b.iter().all(|&h| h == h_a) {
-        // a fixed softening gives every pair one length: the mean of two equal terms,
-        // `0.5 (x + x) = x`, is the term itself, without the second lookup and its divisions
+        // a fixed softening gives every pair one length: the mean of two equal terms is the
+        // term itself, and every pair lies inside that length's support (they were picked so),
+        // so one reciprocal of h serves all, with the table alone
+        let h_inv = 1.0 / h_a;
+        let h_inv3 = h_inv * h_inv * h_inv;
+        let q: [f64; LANES] = std::array::from_fn(|l| r[l] * h_inv);
+        let (gq, pq) = table.eval_inside_lanes(&q);
         for l in 0..LANES {
-            (g[l], p[l]) = scaled_to(h_a, ga[l], pa[l]);
+            (g[l], p[l]) = (gq[l] * h_inv3, pq[l] * h_inv);
         }
         return (g, p);
     }
+    let qa: [f64; LANES] = std::array::from_fn(|l| r[l] / h_a);
+    let (ga, pa) = table.eval_lanes(&qa);
     let qb: [f64; LANES] = std::array::from_fn(|l| r[l] / h_b[l]);
     let (gb, pb) = table.eval_lanes(&qb);
     for l in 0..LANES {
@@ -1096,6 +1130,34 @@ mod tests {
         let lanes = table.derivatives_lanes(&q);
         for (l, &q) in q.iter().enumerate() {
             assert_eq!([lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]], table.derivatives(q), "q = {q}");
+        }
+    }
+
+    /// With one softening length for every pair, [`softened_pairs`] (one reciprocal of h, the
+    /// table alone) agrees with [`Softening::pair`] (divisions by h, both branches) to rounding,
+    /// from the centre to the support's edge, for lengths 0.3, 1 and 7; with two lengths it is
+    /// `Softening::pair` itself.
+    #[test]
+    fn softened_pairs_with_one_length_are_softening_pair_to_rounding() {
+        let table = SofteningTable::new::<crate::kernel::Quintic>();
+        let soft = Softening::Kernel(table.clone());
+        for h in [0.3, 1.0, 7.0] {
+            for first in (0..400).step_by(LANES) {
+                // 0 to just inside the support 3h
+                let r: [f64; LANES] = std::array::from_fn(|l| (first + l) as f64 / 400.0 * (3.0 * h) * (1.0 - 1e-15));
+                let (g, p) = softened_pairs(&table, &r, h, &[h; LANES]);
+                for l in 0..LANES {
+                    let (g0, p0) = soft.pair(r[l] * r[l], h, h);
+                    assert!((g[l] - g0).abs() <= 1e-14 * g0.abs(), "h = {h}, r = {}: g {} vs {g0}", r[l], g[l]);
+                    assert!((p[l] - p0).abs() <= 1e-14 * p0.abs(), "h = {h}, r = {}: phi {} vs {p0}", r[l], p[l]);
+                }
+            }
+        }
+        let r: [f64; LANES] = std::array::from_fn(|l| 0.2 + 0.3 * l as f64);
+        let hb: [f64; LANES] = std::array::from_fn(|l| 0.8 + 0.1 * l as f64);
+        let (g, p) = softened_pairs(&table, &r, 1.0, &hb);
+        for l in 0..LANES {
+            assert_eq!((g[l], p[l]), soft.pair(r[l] * r[l], 1.0, hb[l]), "r = {}", r[l]);
         }
     }
 }
