@@ -347,6 +347,14 @@ fn stop_flag() -> Option<Arc<AtomicUsize>> {
     Some(which)
 }
 
+/// A flag raised by SIGCONT: the process was stopped and has been continued (a batch system's
+/// suspension, or Ctrl-Z and `fg`), so the present step's wall time holds a pause.
+fn resumed_flag() -> Option<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGCONT, Arc::clone(&flag)).ok()?;
+    Some(flag)
+}
+
 /// Run a resolved configuration into `out`; the simulation at its end.
 pub(crate) fn run_config(cfg: Config, out: &Path, quiet: bool) -> Result<Simulation, Failure> {
     let ic = setups::build(&cfg)?;
@@ -398,7 +406,7 @@ fn run_simulation(
             None => {}
         }
     };
-    let control = driver::RunControl { stop: stop_flag(), quiet };
+    let control = driver::RunControl { stop: stop_flag(), resumed: resumed_flag(), quiet };
     let result = driver::run_with(sim, out, &control, resume, report);
     if let Some(b) = &bar {
         b.finish_and_clear();

@@ -454,6 +454,27 @@ fn wallclock_limit_checkpoints_and_exits_cleanly() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A batch system's suspension (SIGSTOP, then SIGCONT) in the middle of a step does not make
+/// `run.wallclock_limit` think steps take that long: the run, about 2 s of work, still ends
+/// within its 30 s after a 15 s pause (judged by the paused step, 1.5 × 15 s would not fit).
+#[test]
+fn a_suspension_does_not_stop_a_wallclock_limited_run_early() {
+    let out = scratch("suspend");
+    let args = sod_args(out.to_str().unwrap(), &["--set", "run.wallclock_limit=\"30 s\""]);
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    wait_for(&out.join("long_00001.h5"), &mut child);
+    let pid = child.id().to_string();
+    Command::new("kill").args(["-STOP", &pid]).status().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(15));
+    Command::new("kill").args(["-CONT", &pid]).status().unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("run.wallclock_limit reached"), "stopped early: {}", stderr(&o));
+    assert!(out.join("long_00004.h5").exists(), "the run did not reach its end");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn a_run_starts_from_a_phantom_dump_and_bad_dumps_are_refused() {
     let first = scratch("from-a");

@@ -109,7 +109,7 @@ impl Core {
     /// continued (numbering goes on, nothing is overwritten).
     fn run(&mut self, py: Python<'_>, out: &str) -> PyResult<(u64, Vec<String>)> {
         let flag = Arc::new(AtomicUsize::new(0));
-        let control = RunControl { stop: Some(Arc::clone(&flag)), quiet: true };
+        let control = RunControl { stop: Some(Arc::clone(&flag)), resumed: None, quiet: true };
         let dir = Path::new(out);
         let resume = io::next_snapshot_index(dir, &self.sim.cfg.run.name).map(|next| driver::Resume {
             snapshots: next.max(self.snapshots),

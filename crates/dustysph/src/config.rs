@@ -718,7 +718,8 @@ config_section! {
         /// Stop after this many steps (0: no limit); a checkpoint is written at the stop.
         max_steps: usize = 0, "", Dim::NONE, Range::ANY;
         /// Wall-clock budget of this process, e.g. "23.5 h" or "90 min": before a step would
-        /// overrun it (judged by the longest step so far), write a checkpoint and exit cleanly.
+        /// overrun it (judged by the longest step so far, leaving out steps that held a
+        /// SIGSTOP/SIGCONT pause), write a checkpoint and exit cleanly.
         wallclock_limit: WallClock = WallClock(None), "wall-clock time", Dim::NONE, Range::ANY;
     }
 }

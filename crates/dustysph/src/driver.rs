@@ -20,7 +20,7 @@ use crate::engine::{EngineError, Simulation};
 use crate::io;
 use crate::io::checkpoint::{self, Checkpoint};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -118,8 +118,37 @@ pub struct RunControl {
     /// Raised (non-zero) from outside, e.g. by a signal handler: checkpoint and stop after the
     /// present step.
     pub stop: Option<Arc<AtomicUsize>>,
+    /// Raised from outside when the process is continued after being stopped (the CLI raises
+    /// it on SIGCONT: a batch system's suspension, a Ctrl-Z and `fg`). A step that held such a
+    /// pause does not count towards `run.wallclock_limit`'s estimate of the next step's length.
+    pub resumed: Option<Arc<AtomicBool>>,
     /// Print only warnings (no per-output information lines).
     pub quiet: bool,
+}
+
+/// The longest step so far \[s\], by which `run.wallclock_limit` judges whether the next one fits.
+/// A step during which the process was stopped and continued is left out: its wall time holds
+/// the pause, which says nothing about the next step (a 30-minute suspension would otherwise
+/// stop the run half an hour early). Should no other step be known yet, it counts, so that the
+/// estimate errs long.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepClock {
+    longest: f64,
+}
+
+impl StepClock {
+    /// Take a step of `seconds` of wall time, `paused` when the process was stopped and
+    /// continued during it.
+    pub fn record(&mut self, seconds: f64, paused: bool) {
+        if !paused || self.longest == 0.0 {
+            self.longest = self.longest.max(seconds);
+        }
+    }
+
+    /// The longest step taken \[s\] (0 before the first).
+    pub fn longest(&self) -> f64 {
+        self.longest
+    }
 }
 
 /// Where a run left off: read from its checkpoint by [`resume`].
@@ -415,7 +444,9 @@ pub fn run_with(
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let wall_limit = sim.cfg.run.wallclock_limit.0;
     let updates_start = sim.updates;
-    let mut longest_step = 0.0f64;
+    let mut steps_clock = StepClock::default();
+    // whether the process was continued after a stop since the last call (and clear it)
+    let was_paused = || control.resumed.as_ref().is_some_and(|r| r.swap(false, Ordering::SeqCst));
     let finish = |summary: &mut RunSummary, sim: &Simulation| {
         summary.wall_seconds = start.elapsed().as_secs_f64();
         summary.updates = sim.updates - updates_start;
@@ -424,8 +455,8 @@ pub fn run_with(
     for t_out in times {
         while sim.t < t_out {
             let signal = control.stop.as_ref().map_or(0, |s| s.load(Ordering::SeqCst));
-            let wall =
-                wall_limit.is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step + 2.0 * ckpt.cost >= w);
+            let wall = wall_limit
+                .is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * steps_clock.longest() + 2.0 * ckpt.cost >= w);
             let (signal, wall) = agreed_stop(sim, signal, wall)?;
             let stop = if max_steps > 0 && summary.steps >= max_steps as u64 {
                 Some(Stop::MaxSteps)
@@ -443,6 +474,7 @@ pub fn run_with(
                 return Ok(summary);
             }
             let step_start = Instant::now();
+            was_paused();
             let (dt, landing) = match step_toward(sim, t_out) {
                 Ok(s) => s,
                 Err(error) => {
@@ -468,7 +500,7 @@ pub fn run_with(
                 snapshots += 1;
                 report_resolution(sim, control.quiet);
             }
-            longest_step = longest_step.max(step_start.elapsed().as_secs_f64());
+            steps_clock.record(step_start.elapsed().as_secs_f64(), was_paused());
             if ckpt.due(sim) && sim.t < t_end {
                 summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
             }
@@ -477,4 +509,26 @@ pub fn run_with(
     summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
     finish(&mut summary, sim);
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::StepClock;
+
+    /// A step that held a pause (SIGSTOP … SIGCONT) leaves the estimate alone, unless it is
+    /// the only step known; every other step raises it to its length.
+    #[test]
+    fn a_paused_step_does_not_lengthen_the_step_estimate() {
+        let mut clock = StepClock::default();
+        clock.record(30.0, false);
+        clock.record(1800.0, true);
+        assert_eq!(clock.longest(), 30.0);
+        clock.record(45.0, false);
+        assert_eq!(clock.longest(), 45.0);
+        clock.record(40.0, false);
+        assert_eq!(clock.longest(), 45.0);
+        let mut first = StepClock::default();
+        first.record(600.0, true);
+        assert_eq!(first.longest(), 600.0, "with no other step known, a paused one counts");
+    }
 }
