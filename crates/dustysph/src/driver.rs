@@ -120,35 +120,42 @@ pub struct RunControl {
     pub stop: Option<Arc<AtomicUsize>>,
     /// Raised from outside when the process is continued after being stopped (the CLI raises
     /// it on SIGCONT: a batch system's suspension, a Ctrl-Z and `fg`). A step that held such a
-    /// pause does not count towards `run.wallclock_limit`'s estimate of the next step's length.
+    /// pause (or a checkpoint write that did) does not count towards `run.wallclock_limit`'s
+    /// estimate of the next one's length.
     pub resumed: Option<Arc<AtomicBool>>,
     /// Print only warnings (no per-output information lines).
     pub quiet: bool,
 }
 
-/// The longest step so far \[s\], by which `run.wallclock_limit` judges whether the next one fits.
-/// A step during which the process was stopped and continued is left out: its wall time holds
-/// the pause, which says nothing about the next step (a 30-minute suspension would otherwise
-/// stop the run half an hour early). Should no other step be known yet, it counts, so that the
-/// estimate errs long.
+/// The longest wall time \[s\] of a repeated task (a step, a checkpoint write), by which
+/// `run.wallclock_limit` judges whether the next one fits. A time during which the process was
+/// stopped and continued is left out: it holds the pause, which says nothing about the next
+/// one (a 30-minute suspension would otherwise stop the run half an hour early). Should no
+/// other time be known yet, it counts, so that the estimate errs long.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct StepClock {
-    longest: f64,
+struct Longest {
+    seconds: f64,
 }
 
-impl StepClock {
-    /// Take a step of `seconds` of wall time, `paused` when the process was stopped and
-    /// continued during it.
-    pub fn record(&mut self, seconds: f64, paused: bool) {
-        if !paused || self.longest == 0.0 {
-            self.longest = self.longest.max(seconds);
+impl Longest {
+    /// Take one time of `seconds`, `paused` when the process was stopped and continued during it.
+    fn record(&mut self, seconds: f64, paused: bool) {
+        if !paused || self.seconds == 0.0 {
+            self.seconds = self.seconds.max(seconds);
         }
     }
 
-    /// The longest step taken \[s\] (0 before the first).
-    pub fn longest(&self) -> f64 {
-        self.longest
+    /// The longest time taken \[s\] (0 before the first).
+    fn get(&self) -> f64 {
+        self.seconds
     }
+}
+
+/// Whether `resumed` ([`RunControl::resumed`]) was raised since the last call, clearing it.
+/// Steps and checkpoint writes never overlap, so each clears it when it starts and reads it
+/// when it ends.
+fn take_resumed(resumed: &Option<Arc<AtomicBool>>) -> bool {
+    resumed.as_ref().is_some_and(|r| r.swap(false, Ordering::SeqCst))
 }
 
 /// Where a run left off: read from its checkpoint by [`resume`].
@@ -309,13 +316,16 @@ pub fn simulation_of(cp: &Checkpoint) -> Result<(Simulation, usize), String> {
 struct Checkpointer {
     next_index: u64,
     last: Instant,
-    /// Longest wall time one checkpoint took \[s\].
-    cost: f64,
+    /// Longest wall time one checkpoint took.
+    cost: Longest,
+    /// [`RunControl::resumed`].
+    resumed: Option<Arc<AtomicBool>>,
 }
 
 impl Checkpointer {
     fn write(&mut self, sim: &Simulation, dir: &Path, snapshots: usize) -> Result<PathBuf, RunError> {
         let t0 = Instant::now();
+        take_resumed(&self.resumed);
         let cp = checkpoint_of(sim, snapshots);
         let path = checkpoint::checkpoint_path(dir, &sim.cfg.run.name, self.next_index);
         self.next_index += 1;
@@ -328,7 +338,7 @@ impl Checkpointer {
             }
         }
         self.last = Instant::now();
-        self.cost = self.cost.max(t0.elapsed().as_secs_f64());
+        self.cost.record(t0.elapsed().as_secs_f64(), take_resumed(&self.resumed));
         Ok(path)
     }
 
@@ -436,7 +446,12 @@ pub fn run_with(
         }
     };
     write_ev(&mut ev, sim, 0.0)?;
-    let mut ckpt = Checkpointer { next_index: resume.map_or(0, |r| r.checkpoint + 1), last: Instant::now(), cost: 0.0 };
+    let mut ckpt = Checkpointer {
+        next_index: resume.map_or(0, |r| r.checkpoint + 1),
+        last: Instant::now(),
+        cost: Longest::default(),
+        resumed: control.resumed.clone(),
+    };
     if resume.is_none() && sim.cfg.output.checkpoint_every != Interval::Never {
         // a run killed in its first interval restarts from its start
         ckpt.write(sim, dir, snapshots)?;
@@ -444,9 +459,7 @@ pub fn run_with(
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let wall_limit = sim.cfg.run.wallclock_limit.0;
     let updates_start = sim.updates;
-    let mut steps_clock = StepClock::default();
-    // whether the process was continued after a stop since the last call (and clear it)
-    let was_paused = || control.resumed.as_ref().is_some_and(|r| r.swap(false, Ordering::SeqCst));
+    let mut longest_step = Longest::default();
     let finish = |summary: &mut RunSummary, sim: &Simulation| {
         summary.wall_seconds = start.elapsed().as_secs_f64();
         summary.updates = sim.updates - updates_start;
@@ -456,7 +469,7 @@ pub fn run_with(
         while sim.t < t_out {
             let signal = control.stop.as_ref().map_or(0, |s| s.load(Ordering::SeqCst));
             let wall = wall_limit
-                .is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * steps_clock.longest() + 2.0 * ckpt.cost >= w);
+                .is_some_and(|w| start.elapsed().as_secs_f64() + 1.5 * longest_step.get() + 2.0 * ckpt.cost.get() >= w);
             let (signal, wall) = agreed_stop(sim, signal, wall)?;
             let stop = if max_steps > 0 && summary.steps >= max_steps as u64 {
                 Some(Stop::MaxSteps)
@@ -474,7 +487,7 @@ pub fn run_with(
                 return Ok(summary);
             }
             let step_start = Instant::now();
-            was_paused();
+            take_resumed(&control.resumed);
             let (dt, landing) = match step_toward(sim, t_out) {
                 Ok(s) => s,
                 Err(error) => {
@@ -500,7 +513,7 @@ pub fn run_with(
                 snapshots += 1;
                 report_resolution(sim, control.quiet);
             }
-            steps_clock.record(step_start.elapsed().as_secs_f64(), was_paused());
+            longest_step.record(step_start.elapsed().as_secs_f64(), take_resumed(&control.resumed));
             if ckpt.due(sim) && sim.t < t_end {
                 summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
             }
@@ -513,22 +526,22 @@ pub fn run_with(
 
 #[cfg(test)]
 mod tests {
-    use super::StepClock;
+    use super::Longest;
 
     /// A step that held a pause (SIGSTOP … SIGCONT) leaves the estimate alone, unless it is
     /// the only step known; every other step raises it to its length.
     #[test]
     fn a_paused_step_does_not_lengthen_the_step_estimate() {
-        let mut clock = StepClock::default();
+        let mut clock = Longest::default();
         clock.record(30.0, false);
         clock.record(1800.0, true);
-        assert_eq!(clock.longest(), 30.0);
+        assert_eq!(clock.get(), 30.0);
         clock.record(45.0, false);
-        assert_eq!(clock.longest(), 45.0);
+        assert_eq!(clock.get(), 45.0);
         clock.record(40.0, false);
-        assert_eq!(clock.longest(), 45.0);
-        let mut first = StepClock::default();
+        assert_eq!(clock.get(), 45.0);
+        let mut first = Longest::default();
         first.record(600.0, true);
-        assert_eq!(first.longest(), 600.0, "with no other step known, a paused one counts");
+        assert_eq!(first.get(), 600.0, "with no other step known, a paused one counts");
     }
 }
