@@ -341,9 +341,167 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// The softening of `prm` in words.
+fn softening_text(prm: &dustysph::gravity::GravityParams) -> String {
+    use dustysph::gravity::Softening;
+    match (&prm.softening, prm.fixed_h) {
+        (Softening::Plummer(eps), _) => format!("Plummer softening {eps}"),
+        (Softening::Kernel(_), Some(h)) => format!("kernel softening of fixed length {h}"),
+        (Softening::Kernel(_), None) => "kernel softening at each particle's h".into(),
+    }
+}
+
+/// The sample of about 1000 particles the force errors are measured on, and the quantile
+/// function of the relative errors of `a` against direct summation over them.
+fn force_errors(
+    a: &[dustysph::gravity::GravitySums],
+    x: &[[f64; 3]],
+    m: &[f64],
+    h: &[f64],
+    prm: &dustysph::gravity::GravityParams,
+) -> (Vec<usize>, impl Fn(f64) -> f64) {
+    let sample: Vec<usize> = (0..x.len()).step_by((x.len() / 1000).max(1)).collect();
+    let direct = dustysph::gravity::direct_gravity(&sample, x, m, h, prm);
+    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let mut err: Vec<f64> = sample
+        .iter()
+        .zip(&direct)
+        .map(|(&i, d)| norm([a[i].a[0] - d.a[0], a[i].a[1] - d.a[1], a[i].a[2] - d.a[2]]) / norm(d.a))
+        .collect();
+    err.sort_by(f64::total_cmp);
+    (sample, move |f: f64| err[((err.len() - 1) as f64 * f).round() as usize])
+}
+
+/// `bench gravity` on many ranks with divided sources (issue 7, stage 2): each rank keeps only
+/// its contiguous Morton segment of the particles, builds its tree over them, exchanges
+/// locally essential trees (`dustysph::essential`) and computes gravity on its own particles.
+/// Reports the times of each part (slowest rank), the imported nodes and particles, the words
+/// received as a fraction of the rank's own particle data, and the force errors against
+/// direct summation and against the single-process tree.
+fn gravity_across_ranks(
+    args: &BenchArgs,
+    sim: &Simulation,
+    prm: &dustysph::gravity::GravityParams,
+    cfg: &dustysph::config::Config,
+) -> Result<(), Failure> {
+    use dustysph::essential::{exchange, target_boxes, EssentialTree};
+    use dustysph::gravity::{tree_gravity, GravitySums, Source};
+    use dustysph::tree::{morton_sort, Tree};
+    let (team, p) = (&sim.team, &sim.particles);
+    let (order, _) = morton_sort(&p.x);
+    let xs: Vec<[f64; 3]> = order.iter().map(|&i| p.x[i as usize]).collect();
+    let ms: Vec<f64> = order.iter().map(|&i| p.m[i as usize]).collect();
+    let hs: Vec<f64> = order.iter().map(|&i| prm.fixed_h.unwrap_or(p.h[i as usize])).collect();
+    let (n, size, rank) = (xs.len(), team.size(), team.rank());
+    let mine = n * rank / size..n * (rank + 1) / size;
+    let (x, m, h) = (&xs[mine.clone()], &ms[mine.clone()], &hs[mine.clone()]);
+    let steps = args.steps.max(1);
+    let (mut t_tree, mut t_exchange, mut t_walk) = (0.0, 0.0, 0.0);
+    let (mut a, mut imported, mut words) = (Vec::new(), Vec::new(), 0usize);
+    let before = dustysph::comm::traffic();
+    for _ in 0..steps {
+        let t0 = Instant::now();
+        let tree = Tree::build(x, h, m, cfg.sph.bucket_size, cfg.sph.group_size);
+        let t1 = Instant::now();
+        let own = Source { tree: &tree, x, m, h };
+        (imported, words) = exchange(team, &[own], prm, &target_boxes(&tree, x, h));
+        let t2 = Instant::now();
+        let mut sources = vec![own];
+        sources.extend(imported.iter().map(EssentialTree::source));
+        a = tree_gravity(&tree, x, h, &[], &sources, prm);
+        t_tree += (t1 - t0).as_secs_f64();
+        t_exchange += (t2 - t1).as_secs_f64();
+        t_walk += t2.elapsed().as_secs_f64();
+    }
+    let traffic = dustysph::comm::traffic().since(&before);
+    let nodes: usize = imported.iter().map(|t| t.tree.nodes.len()).sum();
+    let particles: usize = imported.iter().map(|t| t.x.len()).sum();
+    let received = (traffic.words_received / steps as u64) as f64;
+    let per_rank = [t_tree, t_exchange, t_walk, nodes as f64, particles as f64, received, words as f64];
+    let all = team.all_gather(&per_rank);
+    let slowest = |k: usize, scale: f64| all.iter().map(|r| r[k]).fold(0.0, f64::max) / scale;
+    let mean = |k: usize| all.iter().map(|r| r[k]).sum::<f64>() / size as f64;
+    let a_all: Vec<GravitySums> = team.concat(&a);
+    if !team.is_root() {
+        return Ok(());
+    }
+    // the single-process tree on the error sample, for comparison
+    let (sample, pick) = force_errors(&a_all, &xs, &ms, &hs, prm);
+    let whole = Tree::build(&xs, &hs, &ms, cfg.sph.bucket_size, cfg.sph.group_size);
+    let single = tree_gravity(&whole, &xs, &hs, &[], &[Source { tree: &whole, x: &xs, m: &ms, h: &hs }], prm);
+    let (_, pick_single) = force_errors(&single, &xs, &ms, &hs, prm);
+    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let mut vs_single: Vec<f64> = sample
+        .iter()
+        .map(|&i| {
+            let d = [a_all[i].a[0] - single[i].a[0], a_all[i].a[1] - single[i].a[1], a_all[i].a[2] - single[i].a[2]];
+            norm(d) / norm(single[i].a)
+        })
+        .collect();
+    vs_single.sort_by(f64::total_cmp);
+    let own_words = (n / size * 5) as f64;
+    let (tb, te, tw) = (slowest(0, steps as f64), slowest(1, steps as f64), slowest(2, steps as f64));
+    let fraction = mean(5) / own_words;
+    let others = (n - n / size) as f64;
+    let threads = rayon::current_num_threads();
+    let theta = prm.theta;
+    if args.json {
+        say!(
+            "{{\"problem\": \"gravity\", \"ranks\": {size}, \"threads\": {threads}, \"n_particles\": {n}, \
+             \"opening_angle\": {theta}, \"tree_build_s\": {tb:.6}, \"exchange_s\": {te:.6}, \"wall_s\": {:.6}, \
+             \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \"imported_nodes\": {:.0}, \
+             \"imported_particles\": {:.0}, \"imported_particle_fraction\": {:.4}, \"words_received\": {:.0}, \
+             \"received_fraction\": {fraction:.4}, \
+             \"median_error\": {:.3e}, \"p99_error\": {:.3e}, \"single_median_error\": {:.3e}, \
+             \"single_p99_error\": {:.3e}, \"max_difference_from_single\": {:.3e}, \"peak_rss_bytes\": {}}}",
+            te + tw,
+            n as f64 / (te + tw),
+            mean(3),
+            mean(4),
+            mean(4) / others,
+            mean(5),
+            pick(0.5),
+            pick(0.99),
+            pick_single(0.5),
+            pick_single(0.99),
+            vs_single.last().copied().unwrap_or(0.0),
+            peak_rss_bytes().unwrap_or(0)
+        );
+    } else {
+        say!(
+            "bench gravity: Plummer sphere, N = {n} on {size} ranks of {threads} threads, opening angle {theta}, {}, divided sources",
+            softening_text(prm)
+        );
+        say!("  tree build (own particles)  {tb:>12.6} s");
+        say!("  essential-tree exchange     {te:>12.6} s");
+        say!("  gravity on own particles    {tw:>12.6} s  ({:.4e} particles/s in all)", n as f64 / (te + tw));
+        say!(
+            "  imported per rank           {:.0} nodes, {:.0} particles ({:.1}% of the others'), {:.0} words ({:.1}% of 5 words per own particle)",
+            mean(3),
+            mean(4),
+            100.0 * mean(4) / others,
+            mean(5),
+            100.0 * fraction
+        );
+        say!(
+            "  force error vs direct       median {:.2e}, 99th percentile {:.2e} ({} particles)",
+            pick(0.5),
+            pick(0.99),
+            sample.len()
+        );
+        say!(
+            "  single-process tree         median {:.2e}, 99th percentile {:.2e}",
+            pick_single(0.5),
+            pick_single(0.99)
+        );
+        say!("  largest difference from it  {:.2e} (relative)", vs_single.last().copied().unwrap_or(0.0));
+    }
+    Ok(())
+}
+
 /// Tree gravity alone on a Plummer sphere: build + evaluation time and accuracy.
 fn gravity(args: &BenchArgs) -> Result<(), Failure> {
-    use dustysph::gravity::{direct_gravity, tree_gravity, GravityParams, Softening, Source};
+    use dustysph::gravity::{tree_gravity, GravityParams, Softening, Source};
     use dustysph::tree::{morton_sort, Tree};
     let mut keys = vec![format!("setup.n_gas={}", args.n.max(100))];
     if let Some(k) = &args.kernel {
@@ -355,8 +513,17 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
     // the particles with their SPH smoothing lengths (the engine's first density pass)
     let sim = Simulation::new(cfg.clone(), setups::build(&cfg)?).map_err(engine_failure)?;
     let p = &sim.particles;
-    let prm = GravityParams { g: 1.0, theta, softening: Softening::Kernel(cfg.softening_table()), fixed_h: None };
+    // the configured softening (the Plummer setup's default: kernel softening at each h)
+    let prm = cfg.gravity_params().unwrap_or(GravityParams {
+        g: 1.0,
+        theta,
+        softening: Softening::Kernel(cfg.softening_table()),
+        fixed_h: None,
+    });
     let steps = args.steps.max(1);
+    if sim.team.size() > 1 {
+        return gravity_across_ranks(args, &sim, &prm, &cfg);
+    }
     let (mut t_tree, mut t_walk) = (0.0, 0.0);
     let (mut xs, mut ms, mut hs, mut a) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..steps {
@@ -364,7 +531,7 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
         let (order, sorted) = morton_sort(&p.x);
         xs = order.iter().map(|&i| p.x[i as usize]).collect();
         ms = order.iter().map(|&i| p.m[i as usize]).collect();
-        hs = order.iter().map(|&i| p.h[i as usize]).collect();
+        hs = order.iter().map(|&i| prm.fixed_h.unwrap_or(p.h[i as usize])).collect();
         let tree = Tree::build_with_keys(&sorted, &xs, &hs, &ms, cfg.sph.bucket_size, cfg.sph.group_size);
         let t1 = Instant::now();
         let src = Source { tree: &tree, x: &xs, m: &ms, h: &hs };
@@ -372,16 +539,7 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
         t_tree += (t1 - t0).as_secs_f64();
         t_walk += t1.elapsed().as_secs_f64();
     }
-    let sample: Vec<usize> = (0..xs.len()).step_by((xs.len() / 1000).max(1)).collect();
-    let direct = direct_gravity(&sample, &xs, &ms, &hs, &prm);
-    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let mut err: Vec<f64> = sample
-        .iter()
-        .zip(&direct)
-        .map(|(&i, d)| norm([a[i].a[0] - d.a[0], a[i].a[1] - d.a[1], a[i].a[2] - d.a[2]]) / norm(d.a))
-        .collect();
-    err.sort_by(f64::total_cmp);
-    let pick = |f: f64| err[((err.len() - 1) as f64 * f).round() as usize];
+    let (sample, pick) = force_errors(&a, &xs, &ms, &hs, &prm);
     let (tb, tw, n) = (t_tree / steps as f64, t_walk / steps as f64, xs.len());
     let threads = rayon::current_num_threads();
     if args.json {
@@ -395,7 +553,10 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
             peak_rss_bytes().unwrap_or(0)
         );
     } else {
-        say!("bench gravity: Plummer sphere, N = {n}, {threads} threads, opening angle {theta}, kernel softening");
+        say!(
+            "bench gravity: Plummer sphere, N = {n}, {threads} threads, opening angle {theta}, {}",
+            softening_text(&prm)
+        );
         say!("  tree build               {tb:>12.6} s");
         say!("  gravity on every particle {tw:>11.6} s  ({:.4e} particles/s)", n as f64 / tw);
         say!(

@@ -350,3 +350,58 @@ fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     let _ = std::fs::remove_dir_all(straight);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The number after `"key": ` in a line of JSON.
+fn json_number(line: &str, key: &str) -> f64 {
+    let at = line.find(&format!("\"{key}\": ")).unwrap_or_else(|| panic!("{key} missing from {line}")) + key.len() + 4;
+    let end = line[at..].find([',', '}']).map_or(line.len(), |e| at + e);
+    line[at..end].trim().parse().unwrap_or_else(|e| panic!("{key} in {line}: {e}"))
+}
+
+#[test]
+fn gravity_with_divided_sources_matches_one_process_to_the_trees_accuracy() {
+    // issue 7, stage 2: each rank keeps only its Morton segment and receives the others'
+    // locally essential trees
+    if !mpirun_available() {
+        return;
+    }
+    for ranks in [2, 4] {
+        // fixed kernel softening, as the disc's (adaptive softening at the Plummer sphere's
+        // large outer h opens most of the core for the outer groups, on one rank as on many)
+        let o = mpirun(
+            ranks,
+            &[
+                "bench",
+                "gravity",
+                "--n",
+                "20000",
+                "--steps",
+                "1",
+                "--json",
+                "--threads",
+                "1",
+                "--set",
+                "gravity.softening=\"fixed\"",
+                "--set",
+                "gravity.softening_length=0.02",
+            ],
+        );
+        assert!(o.status.success(), "{}", text(&o));
+        let out = String::from_utf8_lossy(&o.stdout);
+        let line = out.lines().last().unwrap();
+        assert_eq!(json_number(line, "ranks"), ranks as f64, "{line}");
+        let (median, p99) = (json_number(line, "median_error"), json_number(line, "p99_error"));
+        let (median_1, p99_1) = (json_number(line, "single_median_error"), json_number(line, "single_p99_error"));
+        // each rank's tree is built over its own particles, so the errors are not the single
+        // tree's, but of its size; a missing or doubled remote piece would add errors of the
+        // order of its mass fraction (a tenth or more)
+        assert!(p99_1 < 1e-2, "the single tree's own accuracy: {line}");
+        assert!(median < 2.0 * median_1 && p99 < 2.0 * p99_1, "{ranks} ranks: {line}");
+        assert!(json_number(line, "max_difference_from_single") < 2e-2, "{ranks} ranks: {line}");
+        // an essential tree is a part of the others' particles, not all of them (at 20,000
+        // particles, 79% on 2 ranks and 50% on 4; the part falls as N grows, 38% at 10⁵)
+        let part = json_number(line, "imported_particle_fraction");
+        assert!(part > 0.0 && part < 0.9, "{ranks} ranks: {line}");
+        assert!(json_number(line, "words_received") > 0.0, "{line}");
+    }
+}

@@ -41,6 +41,23 @@ pub trait Comm: Send + Sync {
     fn size(&self) -> usize;
     /// Every rank's `mine`, in rank order (a collective call: every rank must make it).
     fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>>;
+    /// What every rank sent to this one, in rank order, when rank r sends `to_each[s]` to
+    /// rank s (a collective call; `to_each` has `size` entries, this rank's own included). The
+    /// default goes through [`Comm::all_gather`] of everything; MPI uses `MPI_Alltoallv`.
+    fn all_to_all(&self, to_each: &[Vec<f64>]) -> Vec<Vec<f64>> {
+        let (rank, size) = (self.rank(), self.size());
+        // lengths first, then the messages, so that each rank can find its own
+        let mut mine: Vec<f64> = to_each.iter().map(|m| m.len() as f64).collect();
+        to_each.iter().for_each(|m| mine.extend_from_slice(m));
+        self.all_gather(&mine)
+            .iter()
+            .map(|w| {
+                let lengths: Vec<usize> = w[..size].iter().map(|&l| l as usize).collect();
+                let start = size + lengths[..rank].iter().sum::<usize>();
+                w[start..start + lengths[rank]].to_vec()
+            })
+            .collect()
+    }
 }
 
 /// One process alone.
@@ -231,6 +248,26 @@ impl Team {
         all
     }
 
+    /// What every rank sent to this one, in rank order, when each sends `to_each[s]` to rank
+    /// s (collective; `to_each.len()` is `size`). Counted in [`traffic`] without the words a
+    /// rank sends itself.
+    pub fn all_to_all(&self, to_each: &[Vec<f64>]) -> Vec<Vec<f64>> {
+        assert_eq!(to_each.len(), self.size(), "all_to_all needs one message per rank");
+        if self.size() == 1 {
+            return to_each.to_vec();
+        }
+        let me = self.rank();
+        CALLS.fetch_add(1, Ordering::Relaxed);
+        let sent: usize = to_each.iter().enumerate().filter(|&(r, _)| r != me).map(|(_, m)| m.len()).sum();
+        WORDS_SENT.fetch_add(sent as u64, Ordering::Relaxed);
+        let t0 = std::time::Instant::now();
+        let got = self.0.all_to_all(to_each);
+        NANOS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        let received: usize = got.iter().enumerate().filter(|&(r, _)| r != me).map(|(_, m)| m.len()).sum();
+        WORDS_RECEIVED.fetch_add(received as u64, Ordering::Relaxed);
+        got
+    }
+
     /// Every rank's values, concatenated in rank order (collective).
     pub fn concat<T: Words + Clone>(&self, mine: &[T]) -> Vec<T> {
         if self.size() == 1 {
@@ -384,6 +421,67 @@ impl Words for GravitySums {
     }
 }
 
+/// Ranks as threads of one process: a [`Comm`] for tests, and for trying the distributed
+/// algorithms without MPI. [`InProcess::run`] starts one thread per rank.
+pub struct InProcess {
+    rank: usize,
+    shared: Arc<Exchange>,
+}
+
+/// The mailboxes of an [`InProcess`] team: each collective call fills them, waits for every
+/// rank, reads, and waits again before the next call may refill them.
+struct Exchange {
+    size: usize,
+    posted: std::sync::Mutex<Vec<Vec<Vec<f64>>>>,
+    barrier: std::sync::Barrier,
+}
+
+impl InProcess {
+    /// Run `f` on `size` ranks, one thread each, and return each rank's result in rank order.
+    pub fn run<R: Send>(size: usize, f: impl Fn(Team) -> R + Sync) -> Vec<R> {
+        let shared = Arc::new(Exchange {
+            size,
+            posted: std::sync::Mutex::new(vec![Vec::new(); size]),
+            barrier: std::sync::Barrier::new(size),
+        });
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..size)
+                .map(|rank| {
+                    let team = Team::new(Arc::new(InProcess { rank, shared: shared.clone() }));
+                    let f = &f;
+                    s.spawn(move || f(team))
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("a rank panicked")).collect()
+        })
+    }
+
+    /// Post this rank's messages (one per rank), then read what each rank posted for `pick`.
+    fn exchange(&self, mine: Vec<Vec<f64>>, pick: impl Fn(&[Vec<f64>]) -> Vec<f64>) -> Vec<Vec<f64>> {
+        let ex = &self.shared;
+        ex.posted.lock().unwrap()[self.rank] = mine;
+        ex.barrier.wait();
+        let got = ex.posted.lock().unwrap().iter().map(|m| pick(m)).collect();
+        ex.barrier.wait();
+        got
+    }
+}
+
+impl Comm for InProcess {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.shared.size
+    }
+    fn all_gather(&self, mine: &[f64]) -> Vec<Vec<f64>> {
+        self.exchange(vec![mine.to_vec()], |m| m[0].clone())
+    }
+    fn all_to_all(&self, to_each: &[Vec<f64>]) -> Vec<Vec<f64>> {
+        self.exchange(to_each.to_vec(), |m| m[self.rank].clone())
+    }
+}
+
 static WORLD: OnceLock<Team> = OnceLock::new();
 
 /// Make `team` the team of every simulation this process creates from now on (once, before
@@ -401,7 +499,7 @@ pub fn world() -> Team {
 #[cfg(feature = "mpi")]
 pub mod mpi_world {
     use super::Comm;
-    use mpi::datatype::PartitionMut;
+    use mpi::datatype::{Partition, PartitionMut};
     use mpi::topology::SimpleCommunicator;
     use mpi::traits::*;
     use mpi::Count;
@@ -461,14 +559,7 @@ pub mod mpi_world {
             let world = SimpleCommunicator::world();
             let mut counts = vec![0 as Count; self.size];
             world.all_gather_into(&(mine.len() as Count), &mut counts[..]);
-            let displs: Vec<Count> = counts
-                .iter()
-                .scan(0, |acc, &c| {
-                    let d = *acc;
-                    *acc += c;
-                    Some(d)
-                })
-                .collect();
+            let displs = displacements(&counts);
             let total: usize = counts.iter().map(|&c| c as usize).sum();
             let mut buf = vec![0.0f64; total];
             {
@@ -477,6 +568,34 @@ pub mod mpi_world {
             }
             counts.iter().zip(&displs).map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec()).collect()
         }
+        fn all_to_all(&self, to_each: &[Vec<f64>]) -> Vec<Vec<f64>> {
+            let world = SimpleCommunicator::world();
+            let send_counts: Vec<Count> = to_each.iter().map(|m| m.len() as Count).collect();
+            let mut recv_counts = vec![0 as Count; self.size];
+            world.all_to_all_into(&send_counts[..], &mut recv_counts[..]);
+            let send: Vec<f64> = to_each.concat();
+            let (send_displs, recv_displs) = (displacements(&send_counts), displacements(&recv_counts));
+            let total: usize = recv_counts.iter().map(|&c| c as usize).sum();
+            let mut buf = vec![0.0f64; total];
+            {
+                let outgoing = Partition::new(&send[..], &send_counts[..], &send_displs[..]);
+                let mut incoming = PartitionMut::new(&mut buf[..], &recv_counts[..], &recv_displs[..]);
+                world.all_to_all_varcount_into(&outgoing, &mut incoming);
+            }
+            recv_counts.iter().zip(&recv_displs).map(|(&c, &d)| buf[d as usize..(d + c) as usize].to_vec()).collect()
+        }
+    }
+
+    /// The offsets of consecutive pieces of the given lengths.
+    fn displacements(counts: &[Count]) -> Vec<Count> {
+        counts
+            .iter()
+            .scan(0, |acc, &c| {
+                let d = *acc;
+                *acc += c;
+                Some(d)
+            })
+            .collect()
     }
 }
 

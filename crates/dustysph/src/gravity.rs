@@ -21,7 +21,7 @@
 use crate::kernel::Kernel;
 use crate::lanes::{padding, total, Neighbours, FAR, LANES};
 use crate::schedule::for_each_group;
-use crate::tree::{box_distance2, point_box_distance2, GroupWork, NodeKind, Tree};
+use crate::tree::{box_distance2, point_box_distance2, GroupWork, Node, NodeKind, Tree};
 use crate::vec3::Vec3;
 use std::f64::consts::PI;
 
@@ -401,7 +401,7 @@ fn interaction_list(src: &Source, prm: &GravityParams, lo: Vec3, hi: Vec3, h_max
     nodes.clear();
     softened.clear();
     ranges.clear();
-    let soften_nodes = prm.fixed_h.is_some() && matches!(prm.softening, Softening::Kernel(_));
+    let soften_nodes = prm.softens_nodes();
     if src.tree.nodes.is_empty() {
         return;
     }
@@ -409,28 +409,61 @@ fn interaction_list(src: &Source, prm: &GravityParams, lo: Vec3, hi: Vec3, h_max
     stack.push(0);
     while let Some(ni) = stack.pop() {
         let n = &src.tree.nodes[ni as usize];
-        if n.moments.mass == 0.0 {
-            continue;
+        match opening(n, prm, soften_nodes, lo, hi, h_max) {
+            Opening::Empty => {}
+            Opening::Newtonian => nodes.push(ni),
+            Opening::Softened => softened.push(ni),
+            Opening::Open => match n.kind {
+                NodeKind::Internal { first_child, n_children } => {
+                    stack.extend((first_child..first_child + n_children as u32).rev());
+                }
+                NodeKind::Leaf => ranges.push((n.start, n.end)),
+            },
         }
-        let side = (0..3).map(|d| n.hi[d] - n.lo[d]).fold(0.0, f64::max);
-        let d_com2 = point_box_distance2(n.moments.com, lo, hi);
-        let d_box2 = box_distance2(lo, hi, n.lo, n.hi);
-        let soft = prm.softening.newtonian_beyond(prm.fixed_h.unwrap_or(h_max.max(n.h_max)));
-        let geometric = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2;
-        if geometric && d_box2 > soft * soft {
-            nodes.push(ni);
-            continue;
-        }
-        if geometric && soften_nodes {
-            softened.push(ni);
-            continue;
-        }
-        match n.kind {
-            NodeKind::Internal { first_child, n_children } => {
-                stack.extend((first_child..first_child + n_children as u32).rev());
-            }
-            NodeKind::Leaf => ranges.push((n.start, n.end)),
-        }
+    }
+}
+
+/// What a walk for the targets in `[lo, hi]` with softening lengths up to `h_max` does with a
+/// node (the opening criterion of the module's doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Opening {
+    /// No mass: nothing.
+    Empty,
+    /// Accepted beyond the softening: a Newtonian multipole.
+    Newtonian,
+    /// Accepted inside the softening support (fixed kernel softening): a softened multipole.
+    Softened,
+    /// Opened: its children, or a leaf's particles pair by pair.
+    Open,
+}
+
+/// The opening criterion, shared by the walk and by the locally essential trees
+/// (`crate::essential`). It is monotone in the target box and `h_max`: a node accepted for a
+/// box is accepted for every box inside it and every smaller `h_max`.
+#[inline(always)]
+pub(crate) fn opening(n: &Node, prm: &GravityParams, soften_nodes: bool, lo: Vec3, hi: Vec3, h_max: f64) -> Opening {
+    if n.moments.mass == 0.0 {
+        return Opening::Empty;
+    }
+    let side = (0..3).map(|d| n.hi[d] - n.lo[d]).fold(0.0, f64::max);
+    let d_com2 = point_box_distance2(n.moments.com, lo, hi);
+    let d_box2 = box_distance2(lo, hi, n.lo, n.hi);
+    let soft = prm.softening.newtonian_beyond(prm.fixed_h.unwrap_or(h_max.max(n.h_max)));
+    let geometric = d_box2 > 0.0 && side * side < prm.theta * prm.theta * d_com2;
+    if geometric && d_box2 > soft * soft {
+        Opening::Newtonian
+    } else if geometric && soften_nodes {
+        Opening::Softened
+    } else {
+        Opening::Open
+    }
+}
+
+impl GravityParams {
+    /// Whether accepted nodes inside the softening support are taken as softened multipoles
+    /// (a fixed kernel softening) rather than opened.
+    pub(crate) fn softens_nodes(&self) -> bool {
+        self.fixed_h.is_some() && matches!(self.softening, Softening::Kernel(_))
     }
 }
 

@@ -22,6 +22,7 @@ pub mod drag;
 pub mod driver;
 pub mod engine;
 pub mod eos;
+pub mod essential;
 pub mod gravity;
 pub mod hydro;
 pub mod io;

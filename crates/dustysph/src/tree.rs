@@ -82,7 +82,7 @@ pub struct Node {
 
 /// The tree: nodes (root first, children of a node contiguous), the leaf list and the query
 /// groups, both in particle order.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Tree {
     /// All nodes; `nodes[0]` is the root.
     pub nodes: Vec<Node>,
