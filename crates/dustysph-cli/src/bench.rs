@@ -394,14 +394,19 @@ fn gravity_across_ranks(
     let hs: Vec<f64> = order.iter().map(|&i| prm.fixed_h.unwrap_or(p.h[i as usize])).collect();
     let (n, size, rank) = (xs.len(), team.size(), team.rank());
     let mine = n * rank / size..n * (rank + 1) / size;
-    let (x, m, h) = (&xs[mine.clone()], &ms[mine.clone()], &hs[mine.clone()]);
+    // this rank's particles in their own Morton order (the tree needs it; its keys are of the
+    // rank's own bounding box, which the global order does not follow)
+    let (local, keys) = morton_sort(&xs[mine.clone()]);
+    let pick = |v: &[f64]| -> Vec<f64> { local.iter().map(|&i| v[mine.start + i as usize]).collect() };
+    let x: &[[f64; 3]] = &local.iter().map(|&i| xs[mine.start + i as usize]).collect::<Vec<_>>();
+    let (m, h) = (&pick(&ms)[..], &pick(&hs)[..]);
     let steps = args.steps.max(1);
     let (mut t_tree, mut t_exchange, mut t_walk) = (0.0, 0.0, 0.0);
     let (mut a, mut imported, mut words) = (Vec::new(), Vec::new(), 0usize);
     let before = dustysph::comm::traffic();
     for _ in 0..steps {
         let t0 = Instant::now();
-        let tree = Tree::build(x, h, m, cfg.sph.bucket_size, cfg.sph.group_size);
+        let tree = Tree::build_with_keys(&keys, x, h, m, cfg.sph.bucket_size, cfg.sph.group_size);
         let t1 = Instant::now();
         let own = Source { tree: &tree, x, m, h };
         (imported, words) = exchange(team, &[own], prm, &target_boxes(&tree, x, h));
@@ -421,7 +426,11 @@ fn gravity_across_ranks(
     let all = team.all_gather(&per_rank);
     let slowest = |k: usize, scale: f64| all.iter().map(|r| r[k]).fold(0.0, f64::max) / scale;
     let mean = |k: usize| all.iter().map(|r| r[k]).sum::<f64>() / size as f64;
-    let a_all: Vec<GravitySums> = team.concat(&a);
+    let mut in_global_order = vec![GravitySums::default(); a.len()];
+    for (k, &i) in local.iter().enumerate() {
+        in_global_order[i as usize] = a[k];
+    }
+    let a_all: Vec<GravitySums> = team.concat(&in_global_order);
     if !team.is_root() {
         return Ok(());
     }

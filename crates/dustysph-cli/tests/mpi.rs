@@ -399,9 +399,9 @@ fn gravity_with_divided_sources_matches_one_process_to_the_trees_accuracy() {
         assert!(median < 2.0 * median_1 && p99 < 2.0 * p99_1, "{ranks} ranks: {line}");
         assert!(json_number(line, "max_difference_from_single") < 2e-2, "{ranks} ranks: {line}");
         // an essential tree is a part of the others' particles, not all of them (at 20,000
-        // particles, 79% on 2 ranks and 50% on 4; the part falls as N grows, 38% at 10⁵)
+        // particles, 46% on 2 ranks and 38% on 4; the part falls as N grows, 32% at 10⁵)
         let part = json_number(line, "imported_particle_fraction");
-        assert!(part > 0.0 && part < 0.9, "{ranks} ranks: {line}");
+        assert!(part > 0.0 && part < 0.7, "{ranks} ranks: {line}");
         assert!(json_number(line, "words_received") > 0.0, "{line}");
     }
 }

@@ -314,6 +314,35 @@ mod tests {
         Tree::build(x, h, m, 8, 32)
     }
 
+    /// The particles `idx` of `x, m, h` in their own Morton order, with their tree: what one
+    /// rank holds.
+    struct Local {
+        idx: Vec<usize>,
+        x: Vec<Vec3>,
+        m: Vec<f64>,
+        h: Vec<f64>,
+        tree: Tree,
+    }
+
+    fn local(idx: impl Iterator<Item = usize>, x: &[Vec3], m: &[f64], h: &[f64]) -> Local {
+        let idx: Vec<usize> = idx.collect();
+        let (order, keys) = morton_sort(&idx.iter().map(|&i| x[i]).collect::<Vec<_>>());
+        let idx: Vec<usize> = order.iter().map(|&k| idx[k as usize]).collect();
+        let (x, m, h): (Vec<Vec3>, Vec<f64>, Vec<f64>) = (
+            idx.iter().map(|&i| x[i]).collect(),
+            idx.iter().map(|&i| m[i]).collect(),
+            idx.iter().map(|&i| h[i]).collect(),
+        );
+        let tree = Tree::build_with_keys(&keys, &x, &h, &m, 8, 32);
+        Local { idx, x, m, h, tree }
+    }
+
+    impl Local {
+        fn source(&self) -> Source<'_> {
+            Source { tree: &self.tree, x: &self.x, m: &self.m, h: &self.h }
+        }
+    }
+
     /// Gravity on the targets from the source `src` alone.
     fn field(tgt: &Tree, x: &[Vec3], h: &[f64], src: Source, prm: &GravityParams) -> Vec<GravitySums> {
         tree_gravity(tgt, x, h, &[], &[src], prm)
@@ -383,36 +412,28 @@ mod tests {
     /// as two source sets: gravity on each rank's particles from its own trees and the others'
     /// essential trees.
     fn distributed(size: usize, x: &[Vec3], m: &[f64], h: &[f64], prm: &GravityParams) -> Vec<GravitySums> {
-        let per_rank: Vec<Vec<GravitySums>> = InProcess::run(size, |team| {
+        let per_rank: Vec<Vec<(usize, GravitySums)>> = InProcess::run(size, |team| {
             let n = x.len();
             let mine = n * team.rank() / size..n * (team.rank() + 1) / size;
             // two phases on each rank: alternate particles
-            let phase = |k: usize| {
-                let idx: Vec<usize> = mine.clone().filter(|i| i % 2 == k).collect();
-                let px: Vec<Vec3> = idx.iter().map(|&i| x[i]).collect();
-                let pm: Vec<f64> = idx.iter().map(|&i| m[i]).collect();
-                let ph: Vec<f64> = idx.iter().map(|&i| h[i]).collect();
-                let t = build(&px, &ph, &pm);
-                (idx, px, pm, ph, t)
-            };
-            let phases = [phase(0), phase(1)];
-            let own: Vec<Source> = phases.iter().map(|(_, x, m, h, tree)| Source { tree, x, m, h }).collect();
-            let boxes: Vec<TargetBox> = phases.iter().flat_map(|(_, x, _, h, t)| target_boxes(t, x, h)).collect();
+            let phases = [0, 1].map(|k| local(mine.clone().filter(|i| i % 2 == k), x, m, h));
+            let own: Vec<Source> = phases.iter().map(Local::source).collect();
+            let boxes: Vec<TargetBox> = phases.iter().flat_map(|p| target_boxes(&p.tree, &p.x, &p.h)).collect();
             let (imported, _) = exchange(&team, &own, prm, &boxes);
             let mut sources = own.clone();
             sources.extend(imported.iter().map(EssentialTree::source));
-            let mut out = vec![GravitySums::default(); n];
-            for (idx, px, _, ph, t) in &phases {
-                for (k, s) in tree_gravity(t, px, ph, &[], &sources, prm).into_iter().enumerate() {
-                    out[idx[k]] = s;
-                }
+            let mut out = Vec::new();
+            for p in &phases {
+                let a = tree_gravity(&p.tree, &p.x, &p.h, &[], &sources, prm);
+                out.extend(p.idx.iter().copied().zip(a));
             }
-            (out, mine)
-        })
-        .into_iter()
-        .map(|(out, mine)| out[mine].to_vec())
-        .collect();
-        per_rank.concat()
+            out
+        });
+        let mut all = vec![GravitySums::default(); x.len()];
+        for (i, s) in per_rank.into_iter().flatten() {
+            all[i] = s;
+        }
+        all
     }
 
     #[test]
@@ -452,24 +473,20 @@ mod tests {
         let (x, m, h) = clump(3000, 33, [0.0; 3]);
         let prm = params(Some(0.05), false);
         let size = 3;
-        let slice = |r: usize| x.len() * r / size..x.len() * (r + 1) / size;
-        let trees: Vec<Tree> = (0..size).map(|r| build(&x[slice(r)], &h[slice(r)], &m[slice(r)])).collect();
+        let ranks: Vec<Local> =
+            (0..size).map(|r| local(x.len() * r / size..x.len() * (r + 1) / size, &x, &m, &h)).collect();
         let results = InProcess::run(size, |team| {
             let r = team.rank();
-            let (xr, mr, hr) = (&x[slice(r)], &m[slice(r)], &h[slice(r)]);
-            let own = Source { tree: &trees[r], x: xr, m: mr, h: hr };
-            let (imported, sent) = exchange(&team, &[own], &prm, &target_boxes(&trees[r], xr, hr));
-            let mut via_essential = vec![own];
+            let me = &ranks[r];
+            let (imported, sent) = exchange(&team, &[me.source()], &prm, &target_boxes(&me.tree, &me.x, &me.h));
+            let mut via_essential = vec![me.source()];
             via_essential.extend(imported.iter().map(EssentialTree::source));
-            let whole: Vec<Source> = (0..size)
-                .map(|q| Source { tree: &trees[q], x: &x[slice(q)], m: &m[slice(q)], h: &h[slice(q)] })
-                .collect();
-            let mut via_whole = vec![whole[r]];
-            via_whole.extend((0..size).filter(|&q| q != r).map(|q| whole[q]));
-            let a = tree_gravity(&trees[r], xr, hr, &[], &via_essential, &prm);
-            let b = tree_gravity(&trees[r], xr, hr, &[], &via_whole, &prm);
+            let mut via_whole = vec![me.source()];
+            via_whole.extend((0..size).filter(|&q| q != r).map(|q| ranks[q].source()));
+            let a = tree_gravity(&me.tree, &me.x, &me.h, &[], &via_essential, &prm);
+            let b = tree_gravity(&me.tree, &me.x, &me.h, &[], &via_whole, &prm);
             // less than the whole tree and particles to each other rank
-            let everything = (size - 1) * (trees[r].nodes.len() * NODE_WORDS + xr.len() * PARTICLE_WORDS);
+            let everything = (size - 1) * (me.tree.nodes.len() * NODE_WORDS + me.x.len() * PARTICLE_WORDS);
             (a == b, imported.len(), sent, everything)
         });
         for (r, (same, n, sent, everything)) in results.into_iter().enumerate() {
