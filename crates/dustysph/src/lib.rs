@@ -24,6 +24,7 @@ pub mod engine;
 pub mod eos;
 pub mod essential;
 pub mod gravity;
+pub mod halo;
 pub mod hydro;
 pub mod io;
 pub mod kernel;

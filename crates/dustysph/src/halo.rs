@@ -1,0 +1,285 @@
+//! Halo (ghost) particles: what a rank that holds only its own particles must import from the
+//! others before a neighbour loop (issue 7, stage 2; as in GADGET-2's and Phantom's MPI
+//! exports, Springel 2005, MNRAS 364, 1105, §5).
+//!
+//! A neighbour loop walks the tree once per query group, for the box of the group's active
+//! particles and a search radius (`Tree::candidates_near_box`): within `radius` of the box for
+//! the density's gather (PHYSICS.md §1.2), within `max(radius, support h_b)` for the forces'
+//! gather–scatter (§2). The particles of another rank that such a walk would find are exactly
+//! those that the same query finds in that rank's tree, whatever the tree: so each rank sends
+//! its queries (one all-gather of 7 words each), every rank answers each other rank's queries
+//! over its own tree ([`exports`]), and one all-to-all brings each rank its halo ([`exchange`]).
+//!
+//! With the halo merged into the rank's own particles in the global order of the
+//! space-filling curve, every neighbour list holds the single-process neighbours in the
+//! single-process order, with extra candidates beyond the kernel's support only; those add an
+//! exact zero to the density's running sums. So the density is the single-process density bit
+//! for bit (tested below on 1 to 4 ranks, open and periodic), as long as each particle's
+//! Newton–Raphson iteration for h stays inside the search radius (the loop widens the search
+//! and repeats it otherwise; its bisection fall-back, rare, brackets with the search radius).
+
+use crate::comm::{Team, Words};
+use crate::domain::Domain;
+use crate::tree::{Candidates, Reach, Tree};
+use crate::vec3::Vec3;
+
+/// One neighbour query: the lower and upper corners of a group's active particles \[length\]
+/// and the search radius \[length\].
+pub type Query = (Vec3, Vec3, f64);
+
+/// The particles of `tree` (tree order, over `x` with smoothing lengths `h`) that any of
+/// `queries` finds under `reach` in `domain`, each once, in ascending order.
+pub fn exports(tree: &Tree, x: &[Vec3], h: &[f64], domain: &Domain, queries: &[Query], reach: Reach) -> Vec<u32> {
+    let mut wanted = vec![false; x.len()];
+    let mut cand = Candidates::default();
+    for &(lo, hi, radius) in queries {
+        tree.candidates_near_box(lo, hi, radius, reach, x, h, domain, &mut cand);
+        cand.idx.iter().for_each(|&b| wanted[b as usize] = true);
+    }
+    (0..x.len() as u32).filter(|&b| wanted[b as usize]).collect()
+}
+
+/// Send every other rank the records of the particles its `queries` find here, and receive
+/// this rank's halo (collective): `queries` are this rank's, `find` answers another rank's
+/// over this rank's particles (usually [`exports`]), `record` makes the record of particle
+/// `b`. Returns the records received, rank by rank in rank order, each rank's in its order.
+pub fn exchange<T: Words>(
+    team: &Team,
+    queries: &[Query],
+    find: impl Fn(&[Query]) -> Vec<u32>,
+    record: impl Fn(u32) -> T,
+) -> Vec<T> {
+    let mut mine = Vec::with_capacity(queries.len() * 7);
+    for (lo, hi, radius) in queries {
+        mine.extend_from_slice(lo);
+        mine.extend_from_slice(hi);
+        mine.push(*radius);
+    }
+    let everyone = team.all_gather(&mine);
+    let to_each: Vec<Vec<f64>> = everyone
+        .iter()
+        .enumerate()
+        .map(|(rank, words)| {
+            let mut out = Vec::new();
+            if rank != team.rank() {
+                let theirs: Vec<Query> =
+                    words.chunks_exact(7).map(|c| ([c[0], c[1], c[2]], [c[3], c[4], c[5]], c[6])).collect();
+                find(&theirs).into_iter().for_each(|b| record(b).put(&mut out));
+            }
+            out
+        })
+        .collect();
+    let received = team.all_to_all(&to_each);
+    received
+        .iter()
+        .enumerate()
+        .filter(|&(rank, _)| rank != team.rank())
+        .flat_map(|(_, words)| words.chunks_exact(T::WORDS).map(T::get))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::comm::InProcess;
+    use crate::density::{solve_h, DensityResult};
+    use crate::kernel::{Kernel, Quintic};
+    use crate::lanes::Neighbours;
+    use crate::tree::morton_sort;
+
+    /// A particle as a halo record: its place on the global curve, position, h and mass.
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    struct Ghost {
+        order: u64,
+        x: Vec3,
+        h: f64,
+        m: f64,
+    }
+
+    impl Words for Ghost {
+        const WORDS: usize = 6;
+        fn put(&self, out: &mut Vec<f64>) {
+            out.extend([self.order as f64, self.x[0], self.x[1], self.x[2], self.h, self.m]);
+        }
+        fn get(w: &[f64]) -> Self {
+            Ghost { order: w[0] as u64, x: [w[1], w[2], w[3]], h: w[4], m: w[5] }
+        }
+    }
+
+    /// A clumpy cloud of `n` particles in the unit box, in Morton order, with keys, unequal
+    /// masses and a first guess of h.
+    fn cloud(n: usize) -> (Vec<Vec3>, Vec<u64>, Vec<f64>, Vec<f64>) {
+        let mut s = 12345u64;
+        let mut u = move || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let x: Vec<Vec3> = (0..n)
+            .map(|i| {
+                if i % 3 == 0 {
+                    // a denser clump
+                    [0.3 + 0.2 * u(), 0.6 + 0.2 * u(), 0.4 + 0.2 * u()]
+                } else {
+                    [u(), u(), u()]
+                }
+            })
+            .collect();
+        let (order, keys) = morton_sort(&x);
+        let x: Vec<Vec3> = order.iter().map(|&i| x[i as usize]).collect();
+        let m: Vec<f64> = (0..n).map(|i| (1.0 + 0.5 * (i % 5) as f64) / n as f64).collect();
+        let h = vec![1.2 * (1.0 / n as f64).cbrt(); n];
+        (x, keys, m, h)
+    }
+
+    /// The engine's density loop, reduced: for each query group of `tree` with a particle
+    /// `computes`, the candidates within `support × 1.05 h_max` of the group's box (widened
+    /// and repeated while some particle needs more), then each particle's h–ρ solve.
+    fn densities<K: Kernel>(
+        tree: &Tree,
+        x: &[Vec3],
+        h: &[f64],
+        m: &[f64],
+        domain: &Domain,
+        computes: impl Fn(usize) -> bool,
+    ) -> Vec<Option<DensityResult>> {
+        let mut out = vec![None; x.len()];
+        let (mut cand, mut nb) = (Candidates::default(), Neighbours::default());
+        for &g in &tree.groups {
+            let node = tree.nodes[g as usize];
+            let range = node.start as usize..node.end as usize;
+            if !range.clone().any(&computes) {
+                continue;
+            }
+            let (lo, hi, h_max) = tree.active_extent(g as usize, x, h, &[]).unwrap();
+            let mut h_search = 1.05 * h_max;
+            'search: loop {
+                let r = K::SUPPORT * h_search;
+                tree.candidates_near_box(lo, hi, r, Reach::Gather, x, h, domain, &mut cand);
+                for a in range.clone().filter(|&a| computes(a)) {
+                    nb.clear();
+                    for (&b, p) in cand.idx.iter().zip(&cand.pos) {
+                        let d = [x[a][0] - p[0], x[a][1] - p[1], x[a][2] - p[2]];
+                        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r * r {
+                            nb.push(*p, m[b as usize]);
+                        }
+                    }
+                    nb.pad();
+                    match solve_h::<K>(x[a], m[a], h[a], 1.0, 1e-6, h_search, &nb) {
+                        Ok(res) => out[a] = Some(res),
+                        Err(crate::density::DensityError::NeedsLargerSearch(hn)) => {
+                            h_search = 1.1 * hn;
+                            continue 'search;
+                        }
+                    }
+                }
+                break;
+            }
+        }
+        out
+    }
+
+    /// The density of every particle computed on `size` ranks, each holding a contiguous
+    /// piece of the curve plus its halo.
+    fn on_ranks(size: usize, domain: &Domain, reach: f64) -> (Vec<DensityResult>, Vec<usize>) {
+        let (x, keys, m, h) = cloud(20000);
+        let results = InProcess::run(size, |team| {
+            let mine = x.len() * team.rank() / size..x.len() * (team.rank() + 1) / size;
+            let (xo, ho, mo) = (&x[mine.clone()], &h[mine.clone()], &m[mine.clone()]);
+            let tree = Tree::build_with_keys(&keys[mine.clone()], xo, ho, mo, 8, 32);
+            // this rank's queries: its groups' boxes, with a radius of `reach` h_max supports
+            // (generous: h may grow)
+            let queries: Vec<Query> = tree
+                .groups
+                .iter()
+                .map(|&g| {
+                    let (lo, hi, h_max) = tree.active_extent(g as usize, xo, ho, &[]).unwrap();
+                    (lo, hi, Quintic::SUPPORT * reach * h_max)
+                })
+                .collect();
+            let halo = exchange(
+                &team,
+                &queries,
+                |q| exports(&tree, xo, ho, domain, q, Reach::Gather),
+                |b| Ghost {
+                    order: (mine.start + b as usize) as u64,
+                    x: xo[b as usize],
+                    h: ho[b as usize],
+                    m: mo[b as usize],
+                },
+            );
+            // own and halo particles merged in the global order of the curve
+            let mut all: Vec<Ghost> =
+                mine.clone().map(|i| Ghost { order: i as u64, x: x[i], h: h[i], m: m[i] }).collect();
+            all.extend(halo.iter().copied());
+            all.sort_by_key(|g| g.order);
+            let (xa, ha, ma): (Vec<Vec3>, Vec<f64>, Vec<f64>) = (
+                all.iter().map(|g| g.x).collect(),
+                all.iter().map(|g| g.h).collect(),
+                all.iter().map(|g| g.m).collect(),
+            );
+            let ka: Vec<u64> = all.iter().map(|g| keys[g.order as usize]).collect();
+            let merged = Tree::build_with_keys(&ka, &xa, &ha, &ma, 8, 32);
+            let own = |a: usize| mine.contains(&(all[a].order as usize));
+            let res = densities::<Quintic>(&merged, &xa, &ha, &ma, domain, own);
+            let got: Vec<(usize, DensityResult)> =
+                all.iter().zip(res).filter_map(|(g, r)| r.map(|r| (g.order as usize, r))).collect();
+            (got, halo.len())
+        });
+        let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 0.0, neighbours: 0 }; x.len()];
+        let mut seen = vec![0u32; x.len()];
+        let mut halo_sizes = Vec::new();
+        for (got, halo) in results {
+            for (i, r) in got {
+                out[i] = r;
+                seen[i] += 1;
+            }
+            halo_sizes.push(halo);
+        }
+        assert!(seen.iter().all(|&s| s == 1), "every particle computed once");
+        (out, halo_sizes)
+    }
+
+    #[test]
+    fn densities_with_halos_are_the_single_process_densities_bit_for_bit() {
+        for domain in [Domain::open([0.0; 3], [1.0; 3]), Domain::periodic([0.0; 3], [1.0; 3])] {
+            let (single, none) = on_ranks(1, &domain, 1.5);
+            assert_eq!(none, vec![0]);
+            let mut counts: Vec<u32> = single.iter().map(|r| r.neighbours).collect();
+            counts.sort_unstable();
+            assert!(single.iter().all(|r| r.rho > 0.0 && r.omega > 0.0), "{:?}", domain.periodic);
+            assert!(
+                counts[counts.len() / 2] > 80 && counts[0] > 0,
+                "neighbours: {} .. {}",
+                counts[0],
+                counts[counts.len() - 1]
+            );
+            for size in [2, 3, 4] {
+                let (many, halos) = on_ranks(size, &domain, 1.5);
+                let n = single.len();
+                // a halo is a part of the others' particles, not all of them
+                assert!(halos.iter().all(|&k| k > 0 && k < n - n / size), "{size} ranks: halos {halos:?}");
+                for (i, (a, b)) in single.iter().zip(&many).enumerate() {
+                    assert!(
+                        a.h.to_bits() == b.h.to_bits()
+                            && a.rho.to_bits() == b.rho.to_bits()
+                            && a.omega.to_bits() == b.omega.to_bits()
+                            && a.neighbours == b.neighbours,
+                        "{size} ranks, periodic {:?}, particle {i}: {a:?} vs {b:?}",
+                        domain.periodic
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_halo_short_of_the_support_changes_the_densities() {
+        // the test above can fail: with queries reaching only half a support the imported
+        // particles miss neighbours, and the particles near the cuts get other densities
+        let domain = Domain::open([0.0; 3], [1.0; 3]);
+        let (single, _) = on_ranks(1, &domain, 1.5);
+        let (short, _) = on_ranks(2, &domain, 0.5);
+        let differ = single.iter().zip(&short).filter(|(a, b)| a.rho != b.rho).count();
+        assert!(differ > 10, "{differ} densities differ");
+    }
+}
