@@ -11,6 +11,12 @@
 //!   softening at the particles' SPH h, opening angle 0.5 or `--set gravity.opening_angle`):
 //!   tree build and one evaluation for every particle, `--steps` times, with the force error
 //!   against direct summation over 1000 of them.
+//! * `bench decomposition`: the disc of `bench disc` (with its `--set` overrides) cut along
+//!   one space-filling curve over all its particles into `--pieces` pieces, as stage 2 of the
+//!   MPI design would share it out: each piece's halo for the density, force and drag loops
+//!   (`dustysph::halo`) and its locally essential trees for gravity (`dustysph::essential`),
+//!   with every particle active (the largest step end), as fractions of its own particles.
+//!   Computed in one process: no MPI needed.
 //! * `bench drag`: the dusty box (gas and dust lattices, `--n` particles in all) for `--steps`
 //!   steps: the drag loop next to the density and force loops.
 //! * `bench uniform` (or any setup): `--steps` steps of the tree, density and force loops.
@@ -48,6 +54,9 @@ pub struct BenchArgs {
     /// Override a config key, as for `run` (e.g. setup.n_gas=125000 setup.n_dust=125000).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// (decomposition) the numbers of pieces of the curve to measure, e.g. 2,4,8,32.
+    #[arg(long, value_delimiter = ',', default_values_t = [2usize, 4, 8, 32])]
+    pub pieces: Vec<usize>,
     /// (disc) Progress on stderr at every output time even when it is not a terminal, one line
     /// each (for the log of a long run); on a terminal it is always shown, on one line.
     #[arg(long)]
@@ -59,6 +68,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     match args.target.as_deref() {
         Some("disc") => disc(args),
         Some("gravity") => gravity(args),
+        Some("decomposition") => decomposition(args),
         Some("drag") => loops("dustybox", args),
         other => loops(other.unwrap_or("uniform"), args),
     }
@@ -337,6 +347,148 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
     for (name, s) in [("tree", tree), ("density", dens), ("force", force), ("drag", drag), ("step", wall)] {
         let rate = if s > 0.0 { format!("{:.4e}", n_all as f64 / s) } else { "-".into() };
         say!("{name:<10} {s:>14.6} {rate:>18}");
+    }
+    Ok(())
+}
+
+/// Words of a halo particle's record for the neighbour loops: curve key, position, velocity,
+/// h, mass, density, Ω, sound speed, internal energy, viscosity α, dust fraction or gas
+/// density at the site (an estimate of what stage 2's force and drag loops read).
+const HALO_RECORD_WORDS: usize = 16;
+/// Words of a particle's whole state in the engine (about 200 B: docs/mpi.md).
+const STATE_WORDS: usize = 25;
+
+/// `bench decomposition`: what stage 2 of the MPI design would exchange, piece by piece.
+fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
+    use dustysph::essential::{target_boxes, EssentialTree};
+    use dustysph::gravity::Source;
+    use dustysph::halo::{exports, Query};
+    use dustysph::tree::{morton_sort, Reach, Tree};
+    let cfg = resolve(Some("disc"), &disc_keys(args))?;
+    let sim = Simulation::new(cfg.clone(), setups::build(&cfg)?).map_err(engine_failure)?;
+    let support = cfg.sph.kernel.support();
+    let prm = sim.gravity.clone();
+    // one curve over every particle of every phase
+    let phases: Vec<&dustysph::particles::Particles> = sim.phases().collect();
+    let all_x: Vec<[f64; 3]> = phases.iter().flat_map(|p| p.x.iter().copied()).collect();
+    let (order, keys) = morton_sort(&all_x);
+    let phase_start: Vec<usize> = std::iter::once(0)
+        .chain(phases.iter().scan(0, |n, p| {
+            *n += p.len();
+            Some(*n)
+        }))
+        .collect();
+    let locate = |g: usize| {
+        let k = phase_start.partition_point(|&s| s <= g) - 1;
+        (k, g - phase_start[k])
+    };
+    let n = all_x.len();
+    say!("bench decomposition: the disc, {n} particles in {} phases, every particle active", phases.len());
+    say!("  (halo: density, force and drag neighbours from the other pieces; essential trees: self-gravity)");
+    let mut json = Vec::new();
+    for &size in &args.pieces {
+        let size = size.clamp(1, n);
+        // piece r, phase k: its particles in curve order, with their keys and tree
+        struct Piece {
+            x: Vec<[f64; 3]>,
+            h: Vec<f64>,
+            m: Vec<f64>,
+            tree: Tree,
+        }
+        let pieces: Vec<Vec<Piece>> = (0..size)
+            .map(|r| {
+                let range = n * r / size..n * (r + 1) / size;
+                (0..phases.len())
+                    .map(|k| {
+                        let (mut x, mut h, mut m, mut kk) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+                        for g in range.clone() {
+                            let (phase, i) = locate(order[g] as usize);
+                            if phase == k {
+                                x.push(phases[k].x[i]);
+                                h.push(phases[k].h[i]);
+                                m.push(phases[k].m[i]);
+                                kk.push(keys[g]);
+                            }
+                        }
+                        let tree = Tree::build_with_keys(&kk, &x, &h, &m, cfg.sph.bucket_size, cfg.sph.group_size);
+                        Piece { x, h, m, tree }
+                    })
+                    .collect()
+            })
+            .collect();
+        let (mut halo, mut let_words, mut let_particles, mut own) =
+            (vec![0usize; size], vec![0usize; size], vec![0usize; size], vec![0usize; size]);
+        for r in 0..size {
+            own[r] = pieces[r].iter().map(|p| p.x.len()).sum();
+            // this piece's queries, per phase: density (gather) and forces (symmetric)
+            let queries = |p: &Piece, scale: f64| -> Vec<Query> {
+                p.tree
+                    .groups
+                    .iter()
+                    .filter_map(|&g| p.tree.active_extent(g as usize, &p.x, &p.h, &[]))
+                    .map(|(lo, hi, h_max)| (lo, hi, support * scale * h_max))
+                    .collect()
+            };
+            let boxes: Vec<_> = pieces[r].iter().flat_map(|p| target_boxes(&p.tree, &p.x, &p.h)).collect();
+            for q in (0..size).filter(|&q| q != r) {
+                for (k, src) in pieces[q].iter().enumerate() {
+                    // every phase's groups of piece r look for phase k's neighbours: the same
+                    // phase for density and forces, gas and dust for the drag
+                    let mut found: Vec<u32> = Vec::new();
+                    for (kt, tgt) in pieces[r].iter().enumerate() {
+                        if kt == k && k == 0 {
+                            found.extend(exports(
+                                &src.tree,
+                                &src.x,
+                                &src.h,
+                                &sim.domain,
+                                &queries(tgt, 1.05),
+                                Reach::Gather,
+                            ));
+                        }
+                        if kt == 0 || k == 0 {
+                            let sym = Reach::Symmetric { support };
+                            found.extend(exports(&src.tree, &src.x, &src.h, &sim.domain, &queries(tgt, 1.0), sym));
+                        }
+                    }
+                    found.sort_unstable();
+                    found.dedup();
+                    halo[r] += found.len();
+                    if let Some(prm) = &prm {
+                        let source = Source { tree: &src.tree, x: &src.x, m: &src.m, h: &src.h };
+                        let et = EssentialTree::of(&source, prm, &boxes);
+                        let mut w = Vec::new();
+                        et.put(&mut w);
+                        let_words[r] += w.len();
+                        let_particles[r] += et.x.len();
+                    }
+                }
+            }
+        }
+        let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / size as f64;
+        let max = |v: &[usize]| v.iter().copied().max().unwrap_or(0) as f64;
+        let own_mean = mean(&own);
+        let words = |h: f64, l: f64| h * HALO_RECORD_WORDS as f64 + l;
+        let fraction = words(mean(&halo), mean(&let_words)) / (own_mean * STATE_WORDS as f64);
+        say!(
+            "  {size:>5} pieces: {own_mean:.0} own particles; halo {:.0} ({:.1}%, largest {:.0}); essential trees {:.0} particles, {:.0} words; in all {:.1}% of the piece's own state",
+            mean(&halo),
+            100.0 * mean(&halo) / own_mean,
+            max(&halo),
+            mean(&let_particles),
+            mean(&let_words),
+            100.0 * fraction
+        );
+        json.push(format!(
+            "{{\"pieces\": {size}, \"own\": {own_mean:.0}, \"halo\": {:.0}, \"halo_max\": {:.0}, \"essential_particles\": {:.0}, \"essential_words\": {:.0}, \"fraction_of_state\": {fraction:.4}}}",
+            mean(&halo),
+            max(&halo),
+            mean(&let_particles),
+            mean(&let_words)
+        ));
+    }
+    if args.json {
+        say!("{{\"problem\": \"decomposition\", \"n_particles\": {n}, \"halo_record_words\": {HALO_RECORD_WORDS}, \"state_words\": {STATE_WORDS}, \"cuts\": [{}]}}", json.join(", "));
     }
     Ok(())
 }

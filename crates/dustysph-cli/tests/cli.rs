@@ -530,6 +530,44 @@ fn a_run_starts_from_a_phantom_dump_and_bad_dumps_are_refused() {
 }
 
 #[test]
+fn bench_decomposition_measures_halos_and_essential_trees_that_grow_with_the_pieces() {
+    let o = dustysph(&[
+        "bench",
+        "decomposition",
+        "--json",
+        "--pieces",
+        "2,8",
+        "--set",
+        "setup.n_gas=2000",
+        "--set",
+        "setup.n_dust=1000",
+        "--set",
+        "setup.relax_iterations=0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let line = out.lines().last().unwrap();
+    assert!(line.starts_with("{\"problem\": \"decomposition\", \"n_particles\": 3000"), "{line}");
+    // the number after `"key": ` at each occurrence
+    let values = |key: &str| -> Vec<f64> {
+        line.match_indices(&format!("\"{key}\": "))
+            .map(|(at, m)| {
+                let rest = &line[at + m.len()..];
+                rest[..rest.find([',', '}']).unwrap()].parse().unwrap()
+            })
+            .collect()
+    };
+    assert_eq!(values("pieces"), vec![2.0, 8.0], "{line}");
+    assert_eq!(values("own"), vec![1500.0, 375.0], "{line}");
+    let (halo, fraction) = (values("halo"), values("fraction_of_state"));
+    assert!(halo.iter().all(|&h| h > 0.0) && values("essential_words").iter().all(|&w| w > 0.0), "{line}");
+    // smaller pieces: more of their neighbours lie in other pieces
+    assert!(fraction[1] > fraction[0] && halo[1] / 375.0 > halo[0] / 1500.0, "{line}");
+    // a piece cannot import more particles than the others hold
+    assert!(halo[0] <= 1500.0 && values("halo_max").iter().all(|&h| h < 3000.0), "{line}");
+}
+
+#[test]
 fn bench_disc_prints_one_line_of_json_with_the_contract_keys() {
     let o = dustysph(&[
         "bench",
