@@ -30,6 +30,7 @@ pub mod io;
 pub mod kernel;
 pub mod lanes;
 pub mod particles;
+pub mod partition;
 pub mod riemann;
 pub mod schedule;
 pub mod setups;

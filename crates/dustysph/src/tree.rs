@@ -113,6 +113,12 @@ pub type GroupWork<'a, T> = (u32, (Vec3, Vec3, f64), &'a mut [T]);
 /// The Morton key of every position within the cube enclosing all of them.
 pub fn morton_keys(x: &[Vec3]) -> Vec<u64> {
     let (lo, hi) = bounding_box(x);
+    morton_keys_in(x, lo, hi)
+}
+
+/// The Morton key of every position within the cube of side `max(hi - lo)` from `lo` (a box
+/// that may be larger than the positions': one common to several ranks, `crate::partition`).
+pub fn morton_keys_in(x: &[Vec3], lo: Vec3, hi: Vec3) -> Vec<u64> {
     let side = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max).max(1e-300);
     let scale = ((1u64 << 21) - 1) as f64 / side;
     x.par_iter()
