@@ -366,6 +366,9 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
     use dustysph::tree::{morton_sort, Reach, Tree};
     let cfg = resolve(Some("disc"), &disc_keys(args))?;
     let sim = Simulation::new(cfg.clone(), setups::build(&cfg)?).map_err(engine_failure)?;
+    if sim.team.size() > 1 {
+        return decomposition_across_ranks(args, &sim);
+    }
     let support = cfg.sph.kernel.support();
     let prm = sim.gravity.clone();
     // one curve over every particle of every phase
@@ -489,6 +492,105 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
     }
     if args.json {
         say!("{{\"problem\": \"decomposition\", \"n_particles\": {n}, \"halo_record_words\": {HALO_RECORD_WORDS}, \"state_words\": {STATE_WORDS}, \"cuts\": [{}]}}", json.join(", "));
+    }
+    Ok(())
+}
+
+/// `mpirun -np N dustysph bench decomposition`: the gas of the disc with divided memory, end
+/// to end over MPI (issue 7, stage 2): the particles dealt out round robin, cut along the
+/// curve by `partition` (keys in the common box, balanced cuts, migration), each rank's halo
+/// by `halo::exchange`, and the density loop over own + halo particles, compared bit for bit
+/// with the same loop over all particles in one process.
+fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), Failure> {
+    use dustysph::halo::{densities, exchange, exports, Ghost, Query};
+    use dustysph::partition::{balanced_cuts, common_box, migrate};
+    use dustysph::tree::{morton_keys_in, Reach, Tree};
+    let (team, gas, cfg) = (&sim.team, &sim.particles, &sim.cfg);
+    let (size, rank, n) = (team.size(), team.rank(), gas.len());
+    let ghost = |i: usize| Ghost { order: i as u64, x: gas.x[i], h: gas.h[i], m: gas.m[i] };
+    // where the particles happen to be: dealt out round robin
+    let dealt: Vec<Ghost> = (rank..n).step_by(size).map(ghost).collect();
+    let x: Vec<[f64; 3]> = dealt.iter().map(|g| g.x).collect();
+    let (lo, hi) = common_box(team, &x);
+    let keys = morton_keys_in(&x, lo, hi);
+    let before = dustysph::comm::traffic();
+    let cuts = balanced_cuts(team, &keys, &vec![1.0; keys.len()]);
+    let mut own = migrate(team, &cuts, &keys, &dealt);
+    own.sort_by_key(|(k, g)| (*k, g.order)); // equal keys: the single-process tie-break
+    let migrated = dustysph::comm::traffic().since(&before);
+    let (ko, go): (Vec<u64>, Vec<Ghost>) = own.into_iter().unzip();
+    let (xo, ho, mo): (Vec<_>, Vec<_>, Vec<_>) =
+        (go.iter().map(|g| g.x).collect(), go.iter().map(|g| g.h).collect(), go.iter().map(|g| g.m).collect());
+    let tree = Tree::build_with_keys(&ko, &xo, &ho, &mo, cfg.sph.bucket_size, cfg.sph.group_size);
+    let support = cfg.sph.kernel.support();
+    let queries: Vec<Query> = tree
+        .groups
+        .iter()
+        .filter_map(|&g| tree.active_extent(g as usize, &xo, &ho, &[]))
+        .map(|(lo, hi, h_max)| (lo, hi, support * 1.5 * h_max))
+        .collect();
+    let before = dustysph::comm::traffic();
+    let halo =
+        exchange(team, &queries, |q| exports(&tree, &xo, &ho, &sim.domain, q, Reach::Gather), |b| go[b as usize]);
+    let halo_traffic = dustysph::comm::traffic().since(&before);
+    // own and halo particles in the single-process order, with their keys
+    let mut all: Vec<Ghost> = go.iter().chain(&halo).copied().collect();
+    all.sort_by_key(|g| g.order);
+    let xa: Vec<[f64; 3]> = all.iter().map(|g| g.x).collect();
+    let (ha, ma): (Vec<f64>, Vec<f64>) = (all.iter().map(|g| g.h).collect(), all.iter().map(|g| g.m).collect());
+    let ka = morton_keys_in(&xa, lo, hi);
+    let merged = Tree::build_with_keys(&ka, &xa, &ha, &ma, cfg.sph.bucket_size, cfg.sph.group_size);
+    let mine: std::collections::HashSet<u64> = go.iter().map(|g| g.order).collect();
+    let prm = (cfg.sph.hfact, cfg.sph.tolh);
+    let res = dustysph::with_kernel!(cfg.sph.kernel, K => densities::<K>(&merged, &xa, &ha, &ma, &sim.domain, prm,
+        |a| mine.contains(&all[a].order)));
+    let mut words = Vec::new();
+    for (g, r) in all.iter().zip(&res) {
+        if let Some(r) = r {
+            words.extend([f64::from_bits(g.order), r.h, r.rho, r.omega, r.neighbours as f64]);
+        }
+    }
+    let per_rank = [go.len() as f64, halo.len() as f64, halo_traffic.words_received as f64, migrated.words_sent as f64];
+    let stats = team.all_gather(&per_rank);
+    let results = team.all_gather(&words);
+    if !team.is_root() {
+        return Ok(());
+    }
+    // the same loop over every particle in one process, for comparison
+    let keys_all = morton_keys_in(&gas.x, lo, hi);
+    let whole = Tree::build_with_keys(&keys_all, &gas.x, &gas.h, &gas.m, cfg.sph.bucket_size, cfg.sph.group_size);
+    let single = dustysph::with_kernel!(cfg.sph.kernel, K => densities::<K>(&whole, &gas.x, &gas.h, &gas.m, &sim.domain, prm, |_| true));
+    let (mut differ, mut seen) = (0usize, vec![0u32; n]);
+    for w in results.iter().flat_map(|r| r.chunks_exact(5)) {
+        let i = w[0].to_bits() as usize;
+        seen[i] += 1;
+        let s = single[i].expect("every particle computed");
+        let same = s.h.to_bits() == w[1].to_bits()
+            && s.rho.to_bits() == w[2].to_bits()
+            && s.omega.to_bits() == w[3].to_bits()
+            && s.neighbours as f64 == w[4];
+        differ += usize::from(!same);
+    }
+    let missing = seen.iter().filter(|&&s| s != 1).count();
+    let col = |k: usize| stats.iter().map(|s| s[k]).collect::<Vec<f64>>();
+    let (own_n, halo_n) = (col(0), col(1));
+    let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(", ");
+    if args.json {
+        say!(
+            "{{\"problem\": \"decomposition\", \"ranks\": {size}, \"n_gas\": {n}, \"own\": [{}], \"halo\": [{}], \
+             \"halo_words_received\": [{}], \"migration_words_sent\": [{}], \"densities_differing\": {differ}, \
+             \"particles_not_once\": {missing}}}",
+            fmt(&own_n),
+            fmt(&halo_n),
+            fmt(&col(2)),
+            fmt(&col(3))
+        );
+    } else {
+        say!("bench decomposition: the gas of the disc, {n} particles, on {size} ranks with divided memory");
+        say!("  own particles per rank (cut by partition::balanced_cuts)  {}", fmt(&own_n));
+        say!("  halo particles per rank (halo::exchange)                   {}", fmt(&halo_n));
+        say!("  words received for the halo per rank                       {}", fmt(&col(2)));
+        say!("  densities differing from one process: {differ} of {n}; particles not computed exactly once: {missing}");
     }
     Ok(())
 }

@@ -405,3 +405,36 @@ fn gravity_with_divided_sources_matches_one_process_to_the_trees_accuracy() {
         assert!(json_number(line, "words_received") > 0.0, "{line}");
     }
 }
+
+#[test]
+fn densities_with_divided_memory_are_the_single_process_densities_bit_for_bit() {
+    // issue 7, stage 2, end to end over MPI: the disc's gas dealt out round robin, cut along
+    // the curve and migrated (`partition`), each rank's halo imported (`halo`), and the density
+    // loop over own + halo particles
+    if !mpirun_available() {
+        return;
+    }
+    for ranks in [2, 3] {
+        let sets = ["setup.n_gas=4000", "setup.n_dust=1000", "setup.relax_iterations=0"];
+        let mut args = vec!["bench", "decomposition", "--json", "--threads", "1"];
+        for s in &sets {
+            args.extend(["--set", s]);
+        }
+        let o = mpirun(ranks, &args);
+        assert!(o.status.success(), "{}", text(&o));
+        let out = String::from_utf8_lossy(&o.stdout);
+        let line = out.lines().last().unwrap();
+        assert_eq!(json_number(line, "ranks"), ranks as f64, "{line}");
+        assert_eq!(json_number(line, "densities_differing"), 0.0, "{ranks} ranks: {line}");
+        assert_eq!(json_number(line, "particles_not_once"), 0.0, "{ranks} ranks: {line}");
+        // equal weights: the cut gives every rank its share, to one particle
+        let list = |key: &str| -> Vec<f64> {
+            let at = line.find(&format!("\"{key}\": [")).unwrap() + key.len() + 5;
+            line[at..at + line[at..].find(']').unwrap()].split(", ").map(|v| v.parse().unwrap()).collect()
+        };
+        let own = list("own");
+        assert_eq!(own.iter().sum::<f64>(), 4000.0, "{line}");
+        assert!(own.iter().all(|&k| (k - 4000.0 / ranks as f64).abs() <= 1.0), "{line}");
+        assert!(list("halo").iter().all(|&k| k > 0.0 && k < 4000.0), "{line}");
+    }
+}

@@ -19,7 +19,10 @@
 //! and repeats it otherwise; its bisection fall-back, rare, brackets with the search radius).
 
 use crate::comm::{Team, Words};
+use crate::density::{solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
+use crate::kernel::Kernel;
+use crate::lanes::Neighbours;
 use crate::tree::{Candidates, Reach, Tree};
 use crate::vec3::Vec3;
 
@@ -78,33 +81,86 @@ pub fn exchange<T: Words>(
         .collect()
 }
 
+/// A particle as a halo or migration record for the density: its place on the global curve
+/// (any order all ranks agree on), position, h and mass.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ghost {
+    /// Place on the curve (sorting by it gives the single-process order).
+    pub order: u64,
+    /// Position \[length\].
+    pub x: Vec3,
+    /// Smoothing length \[length\].
+    pub h: f64,
+    /// Mass \[mass\].
+    pub m: f64,
+}
+
+impl Words for Ghost {
+    const WORDS: usize = 6;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend([f64::from_bits(self.order), self.x[0], self.x[1], self.x[2], self.h, self.m]);
+    }
+    fn get(w: &[f64]) -> Self {
+        Ghost { order: w[0].to_bits(), x: [w[1], w[2], w[3]], h: w[4], m: w[5] }
+    }
+}
+
+/// The engine's density loop (`engine::loops`), reduced to one phase and one thread, for
+/// checking halos: for each query group of `tree` with a particle that `computes`, the
+/// candidates within `support × 1.05 h_max` of the group's box (widened and repeated while a
+/// particle needs more), then each particle's h–ρ solve (`density::solve_h`). Its results
+/// are the engine's bits for the same particles and first guesses of h.
+pub fn densities<K: Kernel>(
+    tree: &Tree,
+    x: &[Vec3],
+    h: &[f64],
+    m: &[f64],
+    domain: &Domain,
+    (hfact, tolh): (f64, f64),
+    computes: impl Fn(usize) -> bool,
+) -> Vec<Option<DensityResult>> {
+    let mut out = vec![None; x.len()];
+    let (mut cand, mut nb) = (Candidates::default(), Neighbours::default());
+    for &g in &tree.groups {
+        let node = tree.nodes[g as usize];
+        let range = node.start as usize..node.end as usize;
+        if !range.clone().any(&computes) {
+            continue;
+        }
+        let (lo, hi, h_max) = tree.active_extent(g as usize, x, h, &[]).expect("a group has particles");
+        let mut h_search = 1.05 * h_max;
+        'search: loop {
+            let r = K::SUPPORT * h_search;
+            tree.candidates_near_box(lo, hi, r, Reach::Gather, x, h, domain, &mut cand);
+            for a in range.clone().filter(|&a| computes(a)) {
+                nb.clear();
+                for (&b, p) in cand.idx.iter().zip(&cand.pos) {
+                    let d = [x[a][0] - p[0], x[a][1] - p[1], x[a][2] - p[2]];
+                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r * r {
+                        nb.push(*p, m[b as usize]);
+                    }
+                }
+                nb.pad();
+                match solve_h::<K>(x[a], m[a], h[a], hfact, tolh, h_search, &nb) {
+                    Ok(res) => out[a] = Some(res),
+                    Err(DensityError::NeedsLargerSearch(hn)) => {
+                        h_search = 1.1 * hn;
+                        continue 'search;
+                    }
+                }
+            }
+            break;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::comm::InProcess;
-    use crate::density::{solve_h, DensityResult};
-    use crate::kernel::{Kernel, Quintic};
-    use crate::lanes::Neighbours;
+    use crate::kernel::Quintic;
     use crate::tree::morton_sort;
-
-    /// A particle as a halo record: its place on the global curve, position, h and mass.
-    #[derive(Clone, Copy, Debug, PartialEq)]
-    struct Ghost {
-        order: u64,
-        x: Vec3,
-        h: f64,
-        m: f64,
-    }
-
-    impl Words for Ghost {
-        const WORDS: usize = 6;
-        fn put(&self, out: &mut Vec<f64>) {
-            out.extend([self.order as f64, self.x[0], self.x[1], self.x[2], self.h, self.m]);
-        }
-        fn get(w: &[f64]) -> Self {
-            Ghost { order: w[0] as u64, x: [w[1], w[2], w[3]], h: w[4], m: w[5] }
-        }
-    }
 
     /// A clumpy cloud of `n` particles in the unit box, in Morton order, with keys, unequal
     /// masses and a first guess of h.
@@ -129,53 +185,6 @@ mod tests {
         let m: Vec<f64> = (0..n).map(|i| (1.0 + 0.5 * (i % 5) as f64) / n as f64).collect();
         let h = vec![1.2 * (1.0 / n as f64).cbrt(); n];
         (x, keys, m, h)
-    }
-
-    /// The engine's density loop, reduced: for each query group of `tree` with a particle
-    /// `computes`, the candidates within `support × 1.05 h_max` of the group's box (widened
-    /// and repeated while some particle needs more), then each particle's h–ρ solve.
-    fn densities<K: Kernel>(
-        tree: &Tree,
-        x: &[Vec3],
-        h: &[f64],
-        m: &[f64],
-        domain: &Domain,
-        computes: impl Fn(usize) -> bool,
-    ) -> Vec<Option<DensityResult>> {
-        let mut out = vec![None; x.len()];
-        let (mut cand, mut nb) = (Candidates::default(), Neighbours::default());
-        for &g in &tree.groups {
-            let node = tree.nodes[g as usize];
-            let range = node.start as usize..node.end as usize;
-            if !range.clone().any(&computes) {
-                continue;
-            }
-            let (lo, hi, h_max) = tree.active_extent(g as usize, x, h, &[]).unwrap();
-            let mut h_search = 1.05 * h_max;
-            'search: loop {
-                let r = K::SUPPORT * h_search;
-                tree.candidates_near_box(lo, hi, r, Reach::Gather, x, h, domain, &mut cand);
-                for a in range.clone().filter(|&a| computes(a)) {
-                    nb.clear();
-                    for (&b, p) in cand.idx.iter().zip(&cand.pos) {
-                        let d = [x[a][0] - p[0], x[a][1] - p[1], x[a][2] - p[2]];
-                        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r * r {
-                            nb.push(*p, m[b as usize]);
-                        }
-                    }
-                    nb.pad();
-                    match solve_h::<K>(x[a], m[a], h[a], 1.0, 1e-6, h_search, &nb) {
-                        Ok(res) => out[a] = Some(res),
-                        Err(crate::density::DensityError::NeedsLargerSearch(hn)) => {
-                            h_search = 1.1 * hn;
-                            continue 'search;
-                        }
-                    }
-                }
-                break;
-            }
-        }
-        out
     }
 
     /// The density of every particle computed on `size` ranks, each holding a contiguous
@@ -220,7 +229,7 @@ mod tests {
             let ka: Vec<u64> = all.iter().map(|g| keys[g.order as usize]).collect();
             let merged = Tree::build_with_keys(&ka, &xa, &ha, &ma, 8, 32);
             let own = |a: usize| mine.contains(&(all[a].order as usize));
-            let res = densities::<Quintic>(&merged, &xa, &ha, &ma, domain, own);
+            let res = densities::<Quintic>(&merged, &xa, &ha, &ma, domain, (1.0, 1e-6), own);
             let got: Vec<(usize, DensityResult)> =
                 all.iter().zip(res).filter_map(|(g, r)| r.map(|r| (g.order as usize, r))).collect();
             (got, halo.len())
