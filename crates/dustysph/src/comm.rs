@@ -129,6 +129,20 @@ impl Words for (u32, u8) {
     }
 }
 
+/// A box and a length \[length\]: a neighbour query with its radius (`crate::halo::Query`), or
+/// a box of gravity targets with their largest softening (`crate::essential::TargetBox`).
+impl Words for (Vec3, Vec3, f64) {
+    const WORDS: usize = 7;
+    fn put(&self, out: &mut Vec<f64>) {
+        out.extend_from_slice(&self.0);
+        out.extend_from_slice(&self.1);
+        out.push(self.2);
+    }
+    fn get(w: &[f64]) -> Self {
+        ([w[0], w[1], w[2]], [w[3], w[4], w[5]], w[6])
+    }
+}
+
 impl Words for Vec3 {
     const WORDS: usize = 3;
     fn put(&self, out: &mut Vec<f64>) {
@@ -276,6 +290,13 @@ impl Team {
         let mut w = Vec::with_capacity(mine.len() * T::WORDS);
         mine.iter().for_each(|v| v.put(&mut w));
         self.all_gather(&w).iter().flat_map(|r| r.chunks_exact(T::WORDS).map(T::get)).collect()
+    }
+
+    /// Every rank's list, in rank order (collective).
+    pub fn gather_lists<T: Words>(&self, mine: &[T]) -> Vec<Vec<T>> {
+        let mut w = Vec::with_capacity(mine.len() * T::WORDS);
+        mine.iter().for_each(|v| v.put(&mut w));
+        self.all_gather(&w).iter().map(|r| r.chunks_exact(T::WORDS).map(T::get).collect()).collect()
     }
 
     /// Rank 0's `x`, on every rank (collective).

@@ -229,23 +229,15 @@ pub fn exchange(
     prm: &GravityParams,
     boxes: &[TargetBox],
 ) -> (Vec<EssentialTree>, usize) {
-    let mut mine = Vec::with_capacity(boxes.len() * 7);
-    for (lo, hi, h_max) in boxes {
-        mine.extend_from_slice(lo);
-        mine.extend_from_slice(hi);
-        mine.push(*h_max);
-    }
-    let everyone = team.all_gather(&mine);
-    let to_each: Vec<Vec<f64>> = everyone
+    let to_each: Vec<Vec<f64>> = team
+        .gather_lists(boxes)
         .iter()
         .enumerate()
-        .map(|(rank, words)| {
+        .map(|(rank, theirs)| {
             let mut out = Vec::new();
             if rank != team.rank() {
-                let theirs: Vec<TargetBox> =
-                    words.chunks_exact(7).map(|c| ([c[0], c[1], c[2]], [c[3], c[4], c[5]], c[6])).collect();
                 for src in sources {
-                    EssentialTree::of(src, prm, &theirs).put(&mut out);
+                    EssentialTree::of(src, prm, theirs).put(&mut out);
                 }
             }
             out

@@ -52,22 +52,14 @@ pub fn exchange<T: Words>(
     find: impl Fn(&[Query]) -> Vec<u32>,
     record: impl Fn(u32) -> T,
 ) -> Vec<T> {
-    let mut mine = Vec::with_capacity(queries.len() * 7);
-    for (lo, hi, radius) in queries {
-        mine.extend_from_slice(lo);
-        mine.extend_from_slice(hi);
-        mine.push(*radius);
-    }
-    let everyone = team.all_gather(&mine);
-    let to_each: Vec<Vec<f64>> = everyone
+    let to_each: Vec<Vec<f64>> = team
+        .gather_lists(queries)
         .iter()
         .enumerate()
-        .map(|(rank, words)| {
+        .map(|(rank, theirs)| {
             let mut out = Vec::new();
             if rank != team.rank() {
-                let theirs: Vec<Query> =
-                    words.chunks_exact(7).map(|c| ([c[0], c[1], c[2]], [c[3], c[4], c[5]], c[6])).collect();
-                find(&theirs).into_iter().for_each(|b| record(b).put(&mut out));
+                find(theirs).into_iter().for_each(|b| record(b).put(&mut out));
             }
             out
         })
