@@ -74,6 +74,11 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     }
 }
 
+/// The kernel's configuration name (`quintic`, `cubic`, ...), as `bench disc` reports it.
+fn kernel_key(k: dustysph::kernel::KernelChoice) -> String {
+    k.to_toml().unwrap_or_default().trim_matches('"').to_string()
+}
+
 /// Peak resident memory of this process \[bytes\] (Linux: VmHWM).
 fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -185,7 +190,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let updates = sim.updates - updates0;
     let n_particles = sim.live_count() + sim.accreted.len() as u64;
     let report = Report {
-        kernel: sim.cfg.sph.kernel.to_toml().unwrap_or_default().trim_matches('"').to_string(),
+        kernel: kernel_key(sim.cfg.sph.kernel),
         threads: rayon::current_num_threads(),
         ranks: sim.team.size(),
         comm: traffic.since(&traffic0),
@@ -325,16 +330,35 @@ fn loops(target: &str, args: &BenchArgs) -> Result<(), Failure> {
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     sim.timings = Default::default();
     let steps = args.steps.max(1);
-    let start = Instant::now();
+    let (start, updates0) = (Instant::now(), sim.updates);
     for _ in 0..steps {
         let dt = sim.dt_next;
         sim.step(dt).map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     }
-    let wall = start.elapsed().as_secs_f64() / steps as f64;
+    let total = start.elapsed().as_secs_f64();
+    let wall = total / steps as f64;
     let t = sim.timings;
     let per = |d: Duration| d.as_secs_f64() / steps as f64;
     let (tree, dens, force, drag) = (per(t.tree), per(t.density), per(t.force), per(t.drag));
     let n_all = sim.active();
+    if args.json {
+        let updates = sim.updates - updates0;
+        say!(
+            "{{\"problem\": \"{}\", \"setup\": \"{target}\", \"kernel\": \"{}\", \"threads\": {}, \"n_particles\": {n_all}, \
+             \"steps\": {steps}, \"wall_s\": {total:.6}, \"particle_updates\": {updates}, \"particle_updates_per_s\": {:.3}, \
+             \"peak_rss_bytes\": {}, \"phases_s\": {{\"tree\": {:.6}, \"density\": {:.6}, \"force\": {:.6}, \"drag\": {:.6}}}}}",
+            args.target.as_deref().unwrap_or("uniform"),
+            kernel_key(sim.cfg.sph.kernel),
+            rayon::current_num_threads(),
+            updates as f64 / total,
+            peak_rss_bytes().unwrap_or(0),
+            tree * steps as f64,
+            dens * steps as f64,
+            force * steps as f64,
+            drag * steps as f64
+        );
+        return Ok(());
+    }
     let neighbours = 4.0 * std::f64::consts::PI / 3.0 * (sim.cfg.sph.kernel.support() * sim.cfg.sph.hfact).powi(3);
     say!(
         "bench {target}: N = {n} gas + {} dust, {} threads, kernel {}, ~{neighbours:.0} neighbours, {steps} steps, {} force re-evaluations",
@@ -386,6 +410,7 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
         (k, g - phase_start[k])
     };
     let n = all_x.len();
+    let started = Instant::now();
     say!("bench decomposition: the disc, {n} particles in {} phases, every particle active", phases.len());
     say!("  (halo: density, force and drag neighbours from the other pieces; essential trees: self-gravity)");
     let mut json = Vec::new();
@@ -491,7 +516,17 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
         ));
     }
     if args.json {
-        say!("{{\"problem\": \"decomposition\", \"n_particles\": {n}, \"halo_record_words\": {HALO_RECORD_WORDS}, \"state_words\": {STATE_WORDS}, \"cuts\": [{}]}}", json.join(", "));
+        // no physics is computed: no particle updates
+        say!(
+            "{{\"problem\": \"decomposition\", \"kernel\": \"{}\", \"threads\": {}, \"n_particles\": {n}, \
+             \"wall_s\": {:.6}, \"particle_updates\": 0, \"particle_updates_per_s\": 0, \"peak_rss_bytes\": {}, \
+             \"halo_record_words\": {HALO_RECORD_WORDS}, \"state_words\": {STATE_WORDS}, \"cuts\": [{}]}}",
+            kernel_key(cfg.sph.kernel),
+            rayon::current_num_threads(),
+            started.elapsed().as_secs_f64(),
+            peak_rss_bytes().unwrap_or(0),
+            json.join(", ")
+        );
     }
     Ok(())
 }
@@ -509,6 +544,7 @@ fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), 
     let (size, rank, n) = (team.size(), team.rank(), gas.len());
     let ghost = |i: usize| Ghost { order: i as u64, x: gas.x[i], h: gas.h[i], m: gas.m[i] };
     // where the particles happen to be: dealt out round robin
+    let started = Instant::now();
     let dealt: Vec<Ghost> = (rank..n).step_by(size).map(ghost).collect();
     let x: Vec<[f64; 3]> = dealt.iter().map(|g| g.x).collect();
     let (lo, hi) = common_box(team, &x);
@@ -551,6 +587,8 @@ fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), 
         }
     }
     let per_rank = [go.len() as f64, halo.len() as f64, halo_traffic.words_received as f64, migrated.words_sent as f64];
+    // the distributed part's time, slowest rank (the single-process check below is not timed)
+    let distributed_s = team.all_gather(&[started.elapsed().as_secs_f64()]).iter().map(|w| w[0]).fold(0.0, f64::max);
     let stats = team.all_gather(&per_rank);
     let results = team.all_gather(&words);
     if !team.is_root() {
@@ -577,9 +615,16 @@ fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), 
     let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.0}")).collect::<Vec<_>>().join(", ");
     if args.json {
         say!(
-            "{{\"problem\": \"decomposition\", \"ranks\": {size}, \"n_gas\": {n}, \"own\": [{}], \"halo\": [{}], \
+            "{{\"problem\": \"decomposition\", \"kernel\": \"{}\", \"threads\": {}, \"n_particles\": {n}, \
+             \"wall_s\": {:.6}, \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \"peak_rss_bytes\": {}, \
+             \"ranks\": {size}, \"n_gas\": {n}, \"own\": [{}], \"halo\": [{}], \
              \"halo_words_received\": [{}], \"migration_words_sent\": [{}], \"densities_differing\": {differ}, \
              \"particles_not_once\": {missing}}}",
+            kernel_key(cfg.sph.kernel),
+            rayon::current_num_threads(),
+            distributed_s,
+            n as f64 / distributed_s,
+            peak_rss_bytes().unwrap_or(0),
             fmt(&own_n),
             fmt(&halo_n),
             fmt(&col(2)),
@@ -710,13 +755,14 @@ fn gravity_across_ranks(
     let theta = prm.theta;
     if args.json {
         say!(
-            "{{\"problem\": \"gravity\", \"ranks\": {size}, \"threads\": {threads}, \"n_particles\": {n}, \
+            "{{\"problem\": \"gravity\", \"kernel\": \"{}\", \"ranks\": {size}, \"threads\": {threads}, \"n_particles\": {n}, \
              \"opening_angle\": {theta}, \"tree_build_s\": {tb:.6}, \"exchange_s\": {te:.6}, \"wall_s\": {:.6}, \
              \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \"imported_nodes\": {:.0}, \
              \"imported_particles\": {:.0}, \"imported_particle_fraction\": {:.4}, \"words_received\": {:.0}, \
              \"received_fraction\": {fraction:.4}, \
              \"median_error\": {:.3e}, \"p99_error\": {:.3e}, \"single_median_error\": {:.3e}, \
              \"single_p99_error\": {:.3e}, \"max_difference_from_single\": {:.3e}, \"peak_rss_bytes\": {}}}",
+            kernel_key(cfg.sph.kernel),
             te + tw,
             n as f64 / (te + tw),
             mean(3),
@@ -807,9 +853,10 @@ fn gravity(args: &BenchArgs) -> Result<(), Failure> {
     let threads = rayon::current_num_threads();
     if args.json {
         say!(
-            "{{\"problem\": \"gravity\", \"threads\": {threads}, \"n_particles\": {n}, \"opening_angle\": {theta}, \
+            "{{\"problem\": \"gravity\", \"kernel\": \"{}\", \"threads\": {threads}, \"n_particles\": {n}, \"opening_angle\": {theta}, \
              \"tree_build_s\": {tb:.6}, \"wall_s\": {tw:.6}, \"particle_updates\": {n}, \"particle_updates_per_s\": {:.3}, \
              \"median_error\": {:.3e}, \"p99_error\": {:.3e}, \"peak_rss_bytes\": {}}}",
+            kernel_key(cfg.sph.kernel),
             n as f64 / tw,
             pick(0.5),
             pick(0.99),

@@ -530,6 +530,34 @@ fn a_run_starts_from_a_phantom_dump_and_bad_dumps_are_refused() {
 }
 
 #[test]
+fn every_bench_prints_one_line_of_json_with_the_contract_keys() {
+    // issue 8: `bench disc` (tested below) and `bench uniform`, `bench gravity`, `bench drag`
+    let small = ["--n", "1500", "--steps", "1", "--json", "--threads", "1"];
+    for target in ["uniform", "gravity", "drag"] {
+        let mut args = vec!["bench", target];
+        args.extend(small);
+        let o = dustysph(&args);
+        assert!(o.status.success(), "{target}: {}", stderr(&o));
+        let out = String::from_utf8_lossy(&o.stdout);
+        let line = out.lines().last().unwrap();
+        assert!(line.starts_with('{') && line.ends_with('}'), "{target}: {line}");
+        assert!(line.contains(&format!("\"problem\": \"{target}\"")), "{line}");
+        for key in [
+            "kernel",
+            "threads",
+            "n_particles",
+            "wall_s",
+            "particle_updates",
+            "particle_updates_per_s",
+            "peak_rss_bytes",
+        ] {
+            assert!(line.contains(&format!("\"{key}\": ")), "{target}: {key} missing from {line}");
+        }
+        assert!(line.contains("\"threads\": 1,") && line.contains("\"kernel\": \""), "{line}");
+    }
+}
+
+#[test]
 fn bench_decomposition_measures_halos_and_essential_trees_that_grow_with_the_pieces() {
     let o = dustysph(&[
         "bench",
@@ -547,7 +575,8 @@ fn bench_decomposition_measures_halos_and_essential_trees_that_grow_with_the_pie
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
     let line = out.lines().last().unwrap();
-    assert!(line.starts_with("{\"problem\": \"decomposition\", \"n_particles\": 3000"), "{line}");
+    assert!(line.starts_with("{\"problem\": \"decomposition\", \"kernel\": \"quintic\""), "{line}");
+    assert!(line.contains("\"n_particles\": 3000,") && line.contains("\"particle_updates\": 0,"), "{line}");
     // the number after `"key": ` at each occurrence
     let values = |key: &str| -> Vec<f64> {
         line.match_indices(&format!("\"{key}\": "))
