@@ -1067,6 +1067,12 @@ mod tests {
     /// Largest relative error of [`softened_multipole_field`] against the softened pair sum of
     /// a fixed cluster of 24 particles scaled to size `size` (h = 1, quintic: support 3), over
     /// targets at distances from 0.5 to 5 (inside the core, across the support, and beyond).
+    /// Positions and masses in Morton order (`Tree::build` needs it).
+    fn morton_sorted(x: Vec<Vec3>, m: Vec<f64>) -> (Vec<Vec3>, Vec<f64>) {
+        let order = crate::tree::morton_order(&x);
+        (order.iter().map(|&i| x[i as usize]).collect(), order.iter().map(|&i| m[i as usize]).collect())
+    }
+
     fn softened_node_error(size: f64) -> (f64, f64) {
         let table = SofteningTable::new::<crate::kernel::Quintic>();
         let prm = GravityParams { g: 1.3, theta: 0.5, softening: Softening::Kernel(table.clone()), fixed_h: Some(1.0) };
@@ -1075,6 +1081,7 @@ mod tests {
             .map(|_| [size * (rng.uniform() - 0.5), size * (rng.uniform() - 0.3), size * (rng.uniform() - 0.6)])
             .collect();
         let m: Vec<f64> = (0..24).map(|_| 0.5 + rng.uniform()).collect();
+        let (x, m) = morton_sorted(x, m);
         let h = vec![1.0; x.len()];
         let tree = Tree::build(&x, &h, &m, 64, 64);
         let mo = tree.nodes[0].moments;
@@ -1117,7 +1124,7 @@ mod tests {
         let table = SofteningTable::new::<crate::kernel::Quintic>();
         let mut rng = crate::setups::uniform::SplitMix::new(5);
         let x: Vec<Vec3> = (0..10).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
-        let m = vec![1.0; 10];
+        let (x, m) = morton_sorted(x, vec![1.0; 10]);
         let tree = Tree::build(&x, &m, &m, 64, 64);
         let mo = tree.nodes[0].moments;
         for d in [[3.5, 0.0, 0.0], [2.0, -2.5, 1.0], [0.0, 0.1, -7.0]] {
@@ -1143,6 +1150,7 @@ mod tests {
         let mut rng = crate::setups::uniform::SplitMix::new(5);
         let x: Vec<Vec3> = (0..400).map(|_| [8.0 * rng.uniform(), 8.0 * rng.uniform(), 2.0 * rng.uniform()]).collect();
         let m: Vec<f64> = (0..x.len()).map(|_| 0.5 + rng.uniform()).collect();
+        let (x, m) = morton_sorted(x, m);
         let h = vec![1.0; x.len()];
         let tree = Tree::build(&x, &h, &m, 8, 8);
         let src = Source { tree: &tree, x: &x, m: &m, h: &h };

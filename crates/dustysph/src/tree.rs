@@ -230,8 +230,15 @@ impl Tree {
     }
 
     /// As [`Tree::build`], with the (sorted) Morton keys of the particles already known.
+    ///
+    /// Panics if the keys are not sorted: a tree over unsorted particles gives the right
+    /// forces, but its nodes are not compact, and its walks were measured 5× slower (the
+    /// ninth session's `bench gravity` on many ranks). The check costs one pass over the keys.
     pub fn build_with_keys(keys: &[u64], x: &[Vec3], h: &[f64], m: &[f64], bucket: usize, group_size: usize) -> Tree {
-        debug_assert!(keys.windows(2).all(|w| w[0] <= w[1]), "particles must be in Morton order");
+        assert!(
+            keys.windows(2).all(|w| w[0] <= w[1]),
+            "Tree::build: the particles must be in Morton order of their own keys (tree::morton_sort)"
+        );
         let mut tree = Tree { nodes: Vec::with_capacity(2 * x.len() / bucket.max(1) + 8), ..Default::default() };
         if x.is_empty() {
             return tree;
