@@ -386,7 +386,7 @@ const STATE_WORDS: usize = 25;
 fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
     use dustysph::essential::{target_boxes, EssentialTree};
     use dustysph::gravity::Source;
-    use dustysph::halo::{exports, Query};
+    use dustysph::halo::{exports, group_queries, Query};
     use dustysph::tree::{morton_sort, Reach, Tree};
     let cfg = resolve(Some("disc"), &disc_keys(args))?;
     let sim = Simulation::new(cfg.clone(), setups::build(&cfg)?).map_err(engine_failure)?;
@@ -449,34 +449,23 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
         for r in 0..size {
             own[r] = pieces[r].iter().map(|p| p.x.len()).sum();
             // this piece's queries, per phase: density (gather) and forces (symmetric)
-            let queries = |p: &Piece, scale: f64| -> Vec<Query> {
-                p.tree
-                    .groups
-                    .iter()
-                    .filter_map(|&g| p.tree.active_extent(g as usize, &p.x, &p.h, &[]))
-                    .map(|(lo, hi, h_max)| (lo, hi, support * scale * h_max))
-                    .collect()
-            };
+            let gather: Vec<Vec<Query>> =
+                pieces[r].iter().map(|p| group_queries(&p.tree, &p.x, &p.h, support * 1.05)).collect();
+            let symmetric: Vec<Vec<Query>> =
+                pieces[r].iter().map(|p| group_queries(&p.tree, &p.x, &p.h, support)).collect();
             let boxes: Vec<_> = pieces[r].iter().flat_map(|p| target_boxes(&p.tree, &p.x, &p.h)).collect();
             for q in (0..size).filter(|&q| q != r) {
                 for (k, src) in pieces[q].iter().enumerate() {
                     // every phase's groups of piece r look for phase k's neighbours: the same
                     // phase for density and forces, gas and dust for the drag
                     let mut found: Vec<u32> = Vec::new();
-                    for (kt, tgt) in pieces[r].iter().enumerate() {
+                    for kt in 0..pieces[r].len() {
                         if kt == k && k == 0 {
-                            found.extend(exports(
-                                &src.tree,
-                                &src.x,
-                                &src.h,
-                                &sim.domain,
-                                &queries(tgt, 1.05),
-                                Reach::Gather,
-                            ));
+                            found.extend(exports(&src.tree, &src.x, &src.h, &sim.domain, &gather[kt], Reach::Gather));
                         }
                         if kt == 0 || k == 0 {
                             let sym = Reach::Symmetric { support };
-                            found.extend(exports(&src.tree, &src.x, &src.h, &sim.domain, &queries(tgt, 1.0), sym));
+                            found.extend(exports(&src.tree, &src.x, &src.h, &sim.domain, &symmetric[kt], sym));
                         }
                     }
                     found.sort_unstable();
@@ -537,7 +526,7 @@ fn decomposition(args: &BenchArgs) -> Result<(), Failure> {
 /// by `halo::exchange`, and the density loop over own + halo particles, compared bit for bit
 /// with the same loop over all particles in one process.
 fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), Failure> {
-    use dustysph::halo::{densities, exchange, exports, Ghost, Query};
+    use dustysph::halo::{densities, exchange, exports, group_queries, Ghost};
     use dustysph::partition::{balanced_cuts, common_box, migrate};
     use dustysph::tree::{morton_keys_in, Reach, Tree};
     let (team, gas, cfg) = (&sim.team, &sim.particles, &sim.cfg);
@@ -558,13 +547,7 @@ fn decomposition_across_ranks(args: &BenchArgs, sim: &Simulation) -> Result<(), 
     let (xo, ho, mo): (Vec<_>, Vec<_>, Vec<_>) =
         (go.iter().map(|g| g.x).collect(), go.iter().map(|g| g.h).collect(), go.iter().map(|g| g.m).collect());
     let tree = Tree::build_with_keys(&ko, &xo, &ho, &mo, cfg.sph.bucket_size, cfg.sph.group_size);
-    let support = cfg.sph.kernel.support();
-    let queries: Vec<Query> = tree
-        .groups
-        .iter()
-        .filter_map(|&g| tree.active_extent(g as usize, &xo, &ho, &[]))
-        .map(|(lo, hi, h_max)| (lo, hi, support * 1.5 * h_max))
-        .collect();
+    let queries = group_queries(&tree, &xo, &ho, cfg.sph.kernel.support() * 1.5);
     let before = dustysph::comm::traffic();
     let halo =
         exchange(team, &queries, |q| exports(&tree, &xo, &ho, &sim.domain, q, Reach::Gather), |b| go[b as usize]);
@@ -661,12 +644,8 @@ fn force_errors(
 ) -> (Vec<usize>, impl Fn(f64) -> f64) {
     let sample: Vec<usize> = (0..x.len()).step_by((x.len() / 1000).max(1)).collect();
     let direct = dustysph::gravity::direct_gravity(&sample, x, m, h, prm);
-    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let mut err: Vec<f64> = sample
-        .iter()
-        .zip(&direct)
-        .map(|(&i, d)| norm([a[i].a[0] - d.a[0], a[i].a[1] - d.a[1], a[i].a[2] - d.a[2]]) / norm(d.a))
-        .collect();
+    use dustysph::vec3::{norm, sub};
+    let mut err: Vec<f64> = sample.iter().zip(&direct).map(|(&i, d)| norm(sub(a[i].a, d.a)) / norm(d.a)).collect();
     err.sort_by(f64::total_cmp);
     (sample, move |f: f64| err[((err.len() - 1) as f64 * f).round() as usize])
 }
@@ -738,14 +717,9 @@ fn gravity_across_ranks(
     let whole = Tree::build(&xs, &hs, &ms, cfg.sph.bucket_size, cfg.sph.group_size);
     let single = tree_gravity(&whole, &xs, &hs, &[], &[Source { tree: &whole, x: &xs, m: &ms, h: &hs }], prm);
     let (_, pick_single) = force_errors(&single, &xs, &ms, &hs, prm);
-    let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let mut vs_single: Vec<f64> = sample
-        .iter()
-        .map(|&i| {
-            let d = [a_all[i].a[0] - single[i].a[0], a_all[i].a[1] - single[i].a[1], a_all[i].a[2] - single[i].a[2]];
-            norm(d) / norm(single[i].a)
-        })
-        .collect();
+    use dustysph::vec3::{norm, sub};
+    let mut vs_single: Vec<f64> =
+        sample.iter().map(|&i| norm(sub(a_all[i].a, single[i].a)) / norm(single[i].a)).collect();
     vs_single.sort_by(f64::total_cmp);
     let own_words = (n / size * 5) as f64;
     let (tb, te, tw) = (slowest(0, steps as f64), slowest(1, steps as f64), slowest(2, steps as f64));

@@ -287,9 +287,7 @@ impl Team {
         if self.size() == 1 {
             return mine.to_vec();
         }
-        let mut w = Vec::with_capacity(mine.len() * T::WORDS);
-        mine.iter().for_each(|v| v.put(&mut w));
-        self.all_gather(&w).iter().flat_map(|r| r.chunks_exact(T::WORDS).map(T::get)).collect()
+        self.gather_lists(mine).concat()
     }
 
     /// Every rank's list, in rank order (collective).
@@ -297,6 +295,28 @@ impl Team {
         let mut w = Vec::with_capacity(mine.len() * T::WORDS);
         mine.iter().for_each(|v| v.put(&mut w));
         self.all_gather(&w).iter().map(|r| r.chunks_exact(T::WORDS).map(T::get).collect()).collect()
+    }
+
+    /// Requests and answers (collective): every rank publishes its `requests` (one
+    /// all-gather), answers each other rank's with one message (`answer`), and receives the
+    /// others' answers to its own (one all-to-all). Returns those answers in rank order,
+    /// leaving out this rank's own, and how many words this rank sent.
+    pub fn answer_requests<R: Words>(
+        &self,
+        requests: &[R],
+        answer: impl Fn(&[R]) -> Vec<f64>,
+    ) -> (Vec<Vec<f64>>, usize) {
+        let me = self.rank();
+        let to_each: Vec<Vec<f64>> = self
+            .gather_lists(requests)
+            .iter()
+            .enumerate()
+            .map(|(rank, theirs)| if rank == me { Vec::new() } else { answer(theirs) })
+            .collect();
+        let sent = to_each.iter().map(Vec::len).sum();
+        let mut received = self.all_to_all(&to_each);
+        received.remove(me);
+        (received, sent)
     }
 
     /// Rank 0's `x`, on every rank (collective).

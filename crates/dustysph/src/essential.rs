@@ -208,15 +208,8 @@ pub fn target_boxes(tree: &Tree, x: &[Vec3], h: &[f64]) -> Vec<TargetBox> {
 
 /// The bounding box of the particles `range` and their largest `h`.
 fn extent(range: std::ops::Range<usize>, x: &[Vec3], h: &[f64]) -> TargetBox {
-    let mut b = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3], 0.0f64);
-    for i in range {
-        for d in 0..3 {
-            b.0[d] = b.0[d].min(x[i][d]);
-            b.1[d] = b.1[d].max(x[i][d]);
-        }
-        b.2 = b.2.max(h[i]);
-    }
-    b
+    let (lo, hi) = crate::tree::bounding_box(&x[range.clone()]);
+    (lo, hi, h[range].iter().copied().fold(0.0, f64::max))
 }
 
 /// Send every other rank the essential trees of `sources` for its target boxes, and receive
@@ -229,27 +222,15 @@ pub fn exchange(
     prm: &GravityParams,
     boxes: &[TargetBox],
 ) -> (Vec<EssentialTree>, usize) {
-    let to_each: Vec<Vec<f64>> = team
-        .gather_lists(boxes)
-        .iter()
-        .enumerate()
-        .map(|(rank, theirs)| {
-            let mut out = Vec::new();
-            if rank != team.rank() {
-                for src in sources {
-                    EssentialTree::of(src, prm, theirs).put(&mut out);
-                }
-            }
-            out
-        })
-        .collect();
-    let sent = to_each.iter().map(Vec::len).sum();
-    let received = team.all_to_all(&to_each);
-    let mut trees = Vec::new();
-    for (rank, words) in received.iter().enumerate() {
-        if rank == team.rank() {
-            continue;
+    let (received, sent) = team.answer_requests(boxes, |theirs| {
+        let mut out = Vec::new();
+        for src in sources {
+            EssentialTree::of(src, prm, theirs).put(&mut out);
         }
+        out
+    });
+    let mut trees = Vec::new();
+    for words in &received {
         let mut rest = &words[..];
         while !rest.is_empty() {
             let (t, r) = EssentialTree::get(rest);

@@ -52,24 +52,22 @@ pub fn exchange<T: Words>(
     find: impl Fn(&[Query]) -> Vec<u32>,
     record: impl Fn(u32) -> T,
 ) -> Vec<T> {
-    let to_each: Vec<Vec<f64>> = team
-        .gather_lists(queries)
+    let (received, _) = team.answer_requests(queries, |theirs| {
+        let mut out = Vec::new();
+        find(theirs).into_iter().for_each(|b| record(b).put(&mut out));
+        out
+    });
+    received.iter().flat_map(|words| words.chunks_exact(T::WORDS).map(T::get)).collect()
+}
+
+/// One query per query group of `tree` over `x` with smoothing lengths `h`: the group's box
+/// and `reach` times its largest h as the radius (`support × 1.05` for the density's first
+/// search, `support` for the forces', more where h may grow before the loop).
+pub fn group_queries(tree: &Tree, x: &[Vec3], h: &[f64], reach: f64) -> Vec<Query> {
+    tree.groups
         .iter()
-        .enumerate()
-        .map(|(rank, theirs)| {
-            let mut out = Vec::new();
-            if rank != team.rank() {
-                find(theirs).into_iter().for_each(|b| record(b).put(&mut out));
-            }
-            out
-        })
-        .collect();
-    let received = team.all_to_all(&to_each);
-    received
-        .iter()
-        .enumerate()
-        .filter(|&(rank, _)| rank != team.rank())
-        .flat_map(|(_, words)| words.chunks_exact(T::WORDS).map(T::get))
+        .filter_map(|&g| tree.active_extent(g as usize, x, h, &[]))
+        .map(|(lo, hi, h_max)| (lo, hi, reach * h_max))
         .collect()
 }
 
@@ -189,14 +187,7 @@ mod tests {
             let tree = Tree::build_with_keys(&keys[mine.clone()], xo, ho, mo, 8, 32);
             // this rank's queries: its groups' boxes, with a radius of `reach` h_max supports
             // (generous: h may grow)
-            let queries: Vec<Query> = tree
-                .groups
-                .iter()
-                .map(|&g| {
-                    let (lo, hi, h_max) = tree.active_extent(g as usize, xo, ho, &[]).unwrap();
-                    (lo, hi, Quintic::SUPPORT * reach * h_max)
-                })
-                .collect();
+            let queries = group_queries(&tree, xo, ho, Quintic::SUPPORT * reach);
             let halo = exchange(
                 &team,
                 &queries,
