@@ -350,6 +350,17 @@ impl Team {
     /// This rank's share of a loop's active groups (`work` from [`Tree::active_groups`] with the
     /// same `tree` and `active`): all of them on a single rank.
     pub fn share<'a, T>(&self, work: Vec<GroupWork<'a, T>>, tree: &Tree, active: &[bool]) -> Vec<GroupWork<'a, T>> {
+        if let Some(plan) = &tree.halo {
+            // divided memory: the groups with own particles (those with halo particles too are
+            // computed whole; `complete` then overwrites the halo's results)
+            return work
+                .into_iter()
+                .filter(|(g, _, _)| {
+                    let node = &tree.nodes[*g as usize];
+                    (node.start as usize) < plan.own.end && plan.own.start < node.end as usize
+                })
+                .collect();
+        }
         if self.size() == 1 {
             return work;
         }
@@ -392,6 +403,9 @@ impl Team {
     /// order) holds this rank's share of the active particles of `tree` (`active` empty: all);
     /// on return it holds everyone's (collective).
     pub fn complete<T: Words>(&self, tree: &Tree, active: &[bool], out: &mut [T]) {
+        if let Some(plan) = &tree.halo {
+            return self.complete_halo(plan, active, out);
+        }
         if self.size() == 1 {
             return;
         }
@@ -402,6 +416,31 @@ impl Team {
                 (node.start as usize..node.end as usize).filter(|&i| active.is_empty() || active[i])
             })
         });
+    }
+
+    /// With divided memory: send the results of the own particles to the ranks that hold them
+    /// as halo, and receive the halo's from their owners (collective). `active` (empty: all)
+    /// is the same on every copy of a particle, so both sides skip the same entries.
+    pub fn complete_halo<T: Words>(&self, plan: &crate::halo::Plan, active: &[bool], out: &mut [T]) {
+        if self.size() == 1 {
+            return;
+        }
+        let is_active = |i: &&u32| active.is_empty() || active[**i as usize];
+        let to_each: Vec<Vec<f64>> = plan
+            .send
+            .iter()
+            .map(|list| {
+                let mut w = Vec::new();
+                list.iter().filter(is_active).for_each(|&i| out[i as usize].put(&mut w));
+                w
+            })
+            .collect();
+        let got = self.all_to_all(&to_each);
+        for (list, words) in plan.recv.iter().zip(&got) {
+            for (&i, w) in list.iter().filter(is_active).zip(words.chunks_exact(T::WORDS)) {
+                out[i as usize] = T::get(w);
+            }
+        }
     }
 
     /// Send this rank's entries of `out` (the indices `computed_by(rank)` lists, in order) to

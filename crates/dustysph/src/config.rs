@@ -721,8 +721,29 @@ config_section! {
         /// overrun it (judged by the longest step so far, leaving out steps that held a
         /// SIGSTOP/SIGCONT pause), write a checkpoint and exit cleanly.
         wallclock_limit: WallClock = WallClock(None), "wall-clock time", Dim::NONE, Range::ANY;
+        /// How MPI ranks hold the particles: "replicated" (every rank holds all, each computes
+        /// its share of every loop) or "divided" (each rank holds its segment of the
+        /// space-filling curve and a halo; global time steps without gravity or sinks, explicit
+        /// drag; docs/mpi.md). The same bits either way; one process ignores it.
+        mpi_memory: MpiMemory = MpiMemory::Replicated, "", Dim::NONE, Range::ANY;
+        /// With `run.mpi_memory = "divided"`: the halo's reach over the kernel support of the
+        /// smoothing lengths at the tree build (h may grow by up to this over 1.1 before the
+        /// next build).
+        mpi_halo_margin: f64 = 1.5, "", Dim::NONE, Range::within(1.1, 10.0);
     }
 }
+
+/// How MPI ranks hold the particles (`run.mpi_memory`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MpiMemory {
+    /// Every rank holds every particle and computes its share of each loop (stage 1).
+    Replicated,
+    /// Each rank holds its own segment of the curve and a halo (stage 2).
+    Divided,
+}
+
+enum_config_value!(MpiMemory, [MpiMemory::Replicated, MpiMemory::Divided]);
 
 config_section! {
     /// Initial conditions of the built-in setups (keys marked with a setup apply to it only).

@@ -383,7 +383,8 @@ fn agreed_stop(sim: &Simulation, signal: usize, wall: bool) -> Result<(usize, bo
 /// Stop with an error unless every rank holds the same state (collective; nothing to check
 /// with one rank).
 fn check_ranks_agree(sim: &Simulation) -> Result<(), RunError> {
-    if sim.team.size() == 1 {
+    // with divided memory each rank holds a different part
+    if sim.team.size() == 1 || sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided {
         return Ok(());
     }
     let digests: Vec<u64> = sim.team.concat(&[sim.digest()]);
@@ -440,12 +441,12 @@ pub fn run_with(
     let mut snapshots = match resume {
         Some(r) => r.snapshots,
         None => {
-            summary.snapshots.push(write_snapshot(sim, dir, 0)?);
-            report_resolution(sim, control.quiet);
+            summary.snapshots.push(sim.with_whole(|s| write_snapshot(s, dir, 0))?);
+            sim.with_whole(|s| report_resolution(s, control.quiet));
             1
         }
     };
-    write_ev(&mut ev, sim, 0.0)?;
+    sim.with_whole(|s| write_ev(&mut ev, s, 0.0))?;
     let mut ckpt = Checkpointer {
         next_index: resume.map_or(0, |r| r.checkpoint + 1),
         last: Instant::now(),
@@ -454,7 +455,7 @@ pub fn run_with(
     };
     if resume.is_none() && sim.cfg.output.checkpoint_every != Interval::Never {
         // a run killed in its first interval restarts from its start
-        ckpt.write(sim, dir, snapshots)?;
+        sim.with_whole(|s| ckpt.write(s, dir, snapshots))?;
     }
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let wall_limit = sim.cfg.run.wallclock_limit.0;
@@ -481,7 +482,7 @@ pub fn run_with(
                 None
             };
             if let Some(why) = stop {
-                summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+                summary.checkpoint = Some(sim.with_whole(|s| ckpt.write(s, dir, snapshots))?);
                 summary.stopped = Some(why);
                 finish(&mut summary, sim);
                 return Ok(summary);
@@ -491,13 +492,13 @@ pub fn run_with(
             let (dt, landing) = match step_toward(sim, t_out) {
                 Ok(s) => s,
                 Err(error) => {
-                    let snapshot = write_snapshot(sim, dir, snapshots).ok();
+                    let snapshot = sim.with_whole(|s| write_snapshot(s, dir, snapshots)).ok();
                     return Err(RunError::Engine { error, snapshot });
                 }
             };
             summary.steps += 1;
             let updates = (sim.updates - updates_start) as f64;
-            write_ev(&mut ev, sim, dt)?;
+            sim.with_whole(|s| write_ev(&mut ev, s, dt))?;
             let wall = start.elapsed().as_secs_f64().max(1e-9);
             report(&Progress {
                 t: sim.t,
@@ -509,17 +510,17 @@ pub fn run_with(
             });
             if landing {
                 check_ranks_agree(sim)?;
-                summary.snapshots.push(write_snapshot(sim, dir, snapshots)?);
+                summary.snapshots.push(sim.with_whole(|s| write_snapshot(s, dir, snapshots))?);
                 snapshots += 1;
-                report_resolution(sim, control.quiet);
+                sim.with_whole(|s| report_resolution(s, control.quiet));
             }
             longest_step.record(step_start.elapsed().as_secs_f64(), take_resumed(&control.resumed));
             if ckpt.due(sim) && sim.t < t_end {
-                summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+                summary.checkpoint = Some(sim.with_whole(|s| ckpt.write(s, dir, snapshots))?);
             }
         }
     }
-    summary.checkpoint = Some(ckpt.write(sim, dir, snapshots)?);
+    summary.checkpoint = Some(sim.with_whole(|s| ckpt.write(s, dir, snapshots))?);
     finish(&mut summary, sim);
     Ok(summary)
 }

@@ -26,6 +26,30 @@ use crate::lanes::Neighbours;
 use crate::tree::{Candidates, Reach, Tree};
 use crate::vec3::Vec3;
 
+/// Where a rank's particles of one phase come from, when it holds its own segment of the curve
+/// and a halo: its arrays are the halo from lower ranks, its own particles, then the halo from
+/// higher ranks (all in the global curve order, since every rank owns a contiguous range of
+/// keys). A loop computes the groups that hold own particles; the results of the own particles
+/// that other ranks hold as halo are then sent to them (`comm::Team::complete`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Plan {
+    /// This rank's own particles.
+    pub own: std::ops::Range<usize>,
+    /// Per rank, the own particles it holds as halo (ascending; its copies are in this order).
+    pub send: Vec<Vec<u32>>,
+    /// Per rank, this rank's halo particles that it owns (ascending).
+    pub recv: Vec<Vec<u32>>,
+    /// Every particle's h when the halo was found (what its reach was measured from).
+    pub h_built: Vec<f64>,
+}
+
+impl Plan {
+    /// Whether particle `i` is this rank's own.
+    pub fn owns(&self, i: usize) -> bool {
+        self.own.contains(&i)
+    }
+}
+
 /// One neighbour query: the lower and upper corners of a group's active particles \[length\]
 /// and the search radius \[length\].
 pub type Query = (Vec3, Vec3, f64);

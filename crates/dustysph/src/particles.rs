@@ -75,6 +75,30 @@ pub struct NewParticle {
     pub fixed: bool,
 }
 
+/// Which optional arrays a particle's record carries ([`Particles::put_record`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RecordShape {
+    /// The velocity gradient (9 words).
+    pub grad_v: bool,
+    /// The gas density at a dust particle (1 word).
+    pub site: bool,
+}
+
+impl RecordShape {
+    /// Words of the arrays every particle holds.
+    pub const BASE: usize = 27;
+
+    /// Words of one record.
+    pub fn words(self) -> usize {
+        Self::BASE + 9 * usize::from(self.grad_v) + usize::from(self.site)
+    }
+
+    /// As `[grad_v, site]` words, for agreeing on it across ranks.
+    pub fn flags(self) -> [f64; 2] {
+        [f64::from(u8::from(self.grad_v)), f64::from(u8::from(self.site))]
+    }
+}
+
 /// Fewest entries one thread gathers in [`Particles::permute`].
 const PERMUTE_CHUNK: usize = 4096;
 
@@ -154,6 +178,67 @@ impl Particles {
         let perm: Vec<u32> = (0..self.len() as u32).filter(|&i| keep[i as usize]).collect();
         self.grad_v.clear();
         self.permute(&perm);
+    }
+
+    /// The optional arrays this set holds (`grad_v`, `rho_gas_site`), for its records.
+    pub fn shape(&self) -> RecordShape {
+        let n = self.len();
+        RecordShape { grad_v: n > 0 && self.grad_v.len() == n, site: n > 0 && self.rho_gas_site.len() == n }
+    }
+
+    /// Append particle `i`'s whole state to `out` as words (`RecordShape::words` of them): what
+    /// a particle carries when it moves to another rank or is copied there as halo.
+    pub fn put_record(&self, i: usize, shape: RecordShape, out: &mut Vec<f64>) {
+        out.push(f64::from_bits(self.id[i]));
+        for v in [self.x[i], self.v[i], self.a[i], self.a_ext[i]] {
+            out.extend_from_slice(&v);
+        }
+        out.extend_from_slice(&[self.phi[i], self.m[i], self.h[i], self.rho[i], self.omega[i], self.u[i]]);
+        out.extend_from_slice(&[
+            self.du_dt[i],
+            f64::from(u8::from(self.fixed[i])),
+            f64::from(u8::from(self.active[i])),
+        ]);
+        out.extend_from_slice(&[f64::from(self.bin[i]), f64::from_bits(self.step_ticks[i][0])]);
+        out.extend_from_slice(&[f64::from_bits(self.step_ticks[i][1]), self.dt_want[i], self.soft[i]]);
+        if shape.grad_v {
+            self.grad_v[i].iter().for_each(|row| out.extend_from_slice(row));
+        }
+        if shape.site {
+            out.push(self.rho_gas_site[i]);
+        }
+    }
+
+    /// Append the particle of record `w` (from [`Particles::put_record`] with `shape`); the
+    /// optional arrays must be held as `shape` says.
+    pub fn push_record(&mut self, w: &[f64], shape: RecordShape) {
+        let v3 = |k: usize| [w[k], w[k + 1], w[k + 2]];
+        self.id.push(w[0].to_bits());
+        self.x.push(v3(1));
+        self.v.push(v3(4));
+        self.a.push(v3(7));
+        self.a_ext.push(v3(10));
+        self.phi.push(w[13]);
+        self.m.push(w[14]);
+        self.h.push(w[15]);
+        self.rho.push(w[16]);
+        self.omega.push(w[17]);
+        self.u.push(w[18]);
+        self.du_dt.push(w[19]);
+        self.fixed.push(w[20] != 0.0);
+        self.active.push(w[21] != 0.0);
+        self.bin.push(w[22] as u8);
+        self.step_ticks.push([w[23].to_bits(), w[24].to_bits()]);
+        self.dt_want.push(w[25]);
+        self.soft.push(w[26]);
+        let mut k = RecordShape::BASE;
+        if shape.grad_v {
+            self.grad_v.push([v3(k), v3(k + 3), v3(k + 6)]);
+            k += 9;
+        }
+        if shape.site {
+            self.rho_gas_site.push(w[k]);
+        }
     }
 
     /// Indices sorted by particle id (for output in a stable order).

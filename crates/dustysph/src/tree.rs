@@ -93,6 +93,9 @@ pub struct Tree {
     /// split of a full bucket leaves ~bucket/8 per child), too few to share a neighbour walk;
     /// groups of tens of particles amortise it.
     pub groups: Vec<u32>,
+    /// With divided memory (`halo`): which of the particles are this rank's own and who holds
+    /// copies of them; None when the tree holds the whole phase.
+    pub halo: Option<std::sync::Arc<crate::halo::Plan>>,
 }
 
 /// Spread the low 21 bits of `v` so that there are two zero bits between each.

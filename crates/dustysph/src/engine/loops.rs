@@ -97,14 +97,20 @@ pub(super) fn density_pass<K: Kernel>(
     team: &Team,
 ) -> Result<usize, EngineError> {
     let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; p.len()];
+    // with divided memory only the own particles: a halo particle has too few neighbours here
+    let computes: Vec<bool> = match &tree.halo {
+        Some(plan) => (0..p.len()).map(|i| plan.owns(i) && p.active[i]).collect(),
+        None => Vec::new(),
+    };
     {
         let p = &*p;
         let tree = &*tree;
-        let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, &p.active), tree, &p.active);
+        let active = if tree.halo.is_some() { &computes[..] } else { &p.active[..] };
+        let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, active), tree, active);
         let failures: Vec<Option<EngineError>> = map_groups(
             work,
             tree,
-            &p.active,
+            active,
             || (Candidates::default(), CandidateSoa::default(), Neighbours::default()),
             |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
                 let node = tree.nodes[group as usize];
@@ -116,7 +122,7 @@ pub(super) fn density_pass<K: Kernel>(
                     soa.load(cand, &p.h, &p.m);
                     let mut need: Option<(u64, f64)> = None;
                     for (k, a) in (node.start as usize..node.end as usize).enumerate() {
-                        if !p.active[a] {
+                        if !active[a] {
                             continue;
                         }
                         // this particle's neighbours within the search radius, gathered once
@@ -166,7 +172,8 @@ pub(super) fn density_pass<K: Kernel>(
             p.h[i] = r.h;
             p.rho[i] = r.rho;
             p.omega[i] = r.omega;
-            capped += usize::from(r.neighbours == CAPPED && !p.fixed[i]);
+            let own = tree.halo.as_ref().is_none_or(|plan| plan.owns(i));
+            capped += usize::from(r.neighbours == CAPPED && !p.fixed[i] && own);
         }
     }
     // the tree's h_max must bound the new h for the force searches

@@ -29,6 +29,7 @@
 //! will run the same loops over the active leaves only.
 
 mod blocks;
+mod divided;
 mod exponential;
 mod gravity;
 mod implicit;
@@ -438,8 +439,14 @@ fn first_non_finite(p: &Particles) -> Option<(u64, &'static str)> {
 }
 
 impl Simulation {
-    /// Set up from initial conditions and compute the forces at t = 0.
-    pub fn new(mut cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+    /// Set up from initial conditions and compute the forces at t = 0, on the installed team
+    /// (`comm::world`).
+    pub fn new(cfg: Config, ic: InitialConditions) -> Result<Self, EngineError> {
+        Self::new_on(cfg, ic, crate::comm::world())
+    }
+
+    /// [`Simulation::new`] on the ranks of `team` (collective): e.g. `comm::InProcess` ranks.
+    pub fn new_on(mut cfg: Config, ic: InitialConditions, team: Team) -> Result<Self, EngineError> {
         if let Some(sd) = ic.equilibrium.and_then(|e| e.spin_down) {
             return Self::after_spin_down(cfg, ic, sd);
         }
@@ -512,7 +519,7 @@ impl Simulation {
             a_grav: Vec::new(),
             tree: Tree::default(),
             refits_since_build: 0,
-            team: crate::comm::world(),
+            team,
         };
         sim.gravity = sim.cfg.gravity_params();
         sim.softening_table = sim.cfg.softening_table();
@@ -521,6 +528,7 @@ impl Simulation {
             sim.sinks.push(next_id, sc.mass, sc.position, sc.velocity, sc.accretion_radius, sc.softening, sc.spin);
         }
         sim.check_gravity_domain()?;
+        sim.check_divided(ic.equilibrium.is_some())?;
         let domain = sim.domain;
         for p in sim.phases_mut() {
             p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
@@ -628,6 +636,9 @@ impl Simulation {
             periodic / support * (1.0 - 1e-12)
         } else {
             let (lo, hi) = bounding_box(&self.particles.x);
+            // with divided memory, the box of every rank's particles
+            let [l0, l1, l2, h0, h1, h2] = self.min_over_ranks([lo[0], lo[1], lo[2], -hi[0], -hi[1], -hi[2]]);
+            let (lo, hi) = ([l0, l1, l2], [-h0, -h1, -h2]);
             let diag = ((0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>()).sqrt();
             10.0 * diag.max(1e-300) / support
         }
@@ -832,8 +843,20 @@ impl Simulation {
         self.evaluate(correct)
     }
 
-    /// Morton-sort every phase and rebuild its tree.
+    /// Morton-sort every phase and rebuild its tree (with divided memory, cut the curve between
+    /// the ranks and exchange the halos first: `engine/divided.rs`).
     fn rebuild_trees(&mut self) {
+        if !self.divided() {
+            return self.rebuild_whole_trees();
+        }
+        let t0 = Instant::now();
+        self.rebuild_divided();
+        self.timings.tree += t0.elapsed();
+        self.refits_since_build = 0;
+    }
+
+    /// Morton-sort every phase as this rank holds it and rebuild its tree.
+    fn rebuild_whole_trees(&mut self) {
         let t0 = Instant::now();
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let team = self.team.clone();
@@ -868,6 +891,10 @@ impl Simulation {
             // the first failure in phase order, as if the phases ran in order
             self.h_capped = capped.into_iter().sum::<Result<usize, EngineError>>()?;
         });
+        if self.divided() {
+            self.check_halo_reach()?;
+            self.h_capped = self.sum_over_ranks(self.h_capped as f64) as usize;
+        }
         if self.cfg.dust.reconstruct && self.has_drag() {
             crate::with_kernel!(self.cfg.sph.kernel, K => {
                 let team = self.team.clone();
@@ -1087,11 +1114,15 @@ impl Simulation {
                 }
             }
         }
-        self.dt_drag = dt_drag;
-        self.dt_next = dt_min;
         // velocity scale of the tolv test: the fastest particle or the sound speed, so that a
         // fluid at rest (round-off velocities) does not look unconverged
         c.v_max = self.sound_speed.iter().fold(c.v_max, |m, &cs| m.max(cs));
+        // with divided memory, over every rank's particles (min and max: exact)
+        let [dt_min, dt_drag, dv, v, du, u] =
+            self.min_over_ranks([dt_min, dt_drag, -c.dv_max, -c.v_max, -c.du_max, -c.u_max]);
+        (c.dv_max, c.v_max, c.du_max, c.u_max) = (-dv, -v, -du, -u);
+        self.dt_drag = dt_drag;
+        self.dt_next = dt_min;
         self.correction_error = c.error();
     }
 
@@ -1120,15 +1151,36 @@ impl Simulation {
     }
 
     /// Stop with the first particle (in id order, gas first) holding a NaN or infinity.
+    /// With divided memory, the first such particle of the lowest rank that holds one, on every
+    /// rank (collective).
     pub fn check_finite(&self) -> Result<(), EngineError> {
         let phases = std::iter::once(("gas".to_string(), &self.particles))
             .chain(self.dust.iter().enumerate().map(|(k, d)| (format!("dust species {k}"), &d.particles)));
-        for (phase, p) in phases {
+        let mut found = None;
+        for (k, (phase, p)) in phases.enumerate() {
             if let Some((id, quantity)) = first_non_finite(p) {
-                return Err(EngineError::NonFinite { id, phase, quantity, step: self.step });
+                found = Some((k, EngineError::NonFinite { id, phase, quantity, step: self.step }));
+                break;
             }
         }
-        Ok(())
+        if !self.divided() || self.team.size() == 1 {
+            return found.map_or(Ok(()), |(_, e)| Err(e));
+        }
+        let mine: Vec<f64> = match &found {
+            Some((k, EngineError::NonFinite { id, .. })) => vec![*k as f64, f64::from_bits(*id)],
+            _ => Vec::new(),
+        };
+        let all = self.team.all_gather(&mine);
+        match (found, all.iter().position(|w| !w.is_empty())) {
+            (_, None) => Ok(()),
+            (Some((_, e)), Some(r)) if r == self.team.rank() => Err(e),
+            (_, Some(r)) => Err(EngineError::NonFinite {
+                id: all[r][1].to_bits(),
+                phase: if all[r][0] == 0.0 { "gas".into() } else { format!("dust species {}", all[r][0] as usize - 1) },
+                quantity: "a quantity (found on another rank)",
+                step: self.step,
+            }),
+        }
     }
 
     /// Totals over all particles, summed sequentially in memory (tree) order, which depends only
@@ -1206,7 +1258,14 @@ impl Simulation {
     }
 
     /// Number of live (non-boundary) particles of all phases.
+    /// With divided memory, over every rank's own particles (collective).
     pub fn live_count(&self) -> u64 {
+        if self.divided() {
+            let own: u64 = (0..1 + self.dust.len())
+                .map(|k| self.phase(k).fixed[self.own_particles(k)].iter().filter(|&&f| !f).count() as u64)
+                .sum();
+            return self.sum_over_ranks(own as f64) as u64;
+        }
         self.phases().map(|p| p.fixed.iter().filter(|&&f| !f).count() as u64).sum()
     }
 

@@ -341,7 +341,9 @@ impl Simulation {
             team: crate::comm::world(),
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
-        sim.rebuild_trees();
+        sim.check_divided(false).map_err(|e| e.to_string())?;
+        // every rank holds the whole set; divided memory cuts it at the first step's build
+        sim.rebuild_whole_trees();
         let ids_after: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         if ids_before != ids_after {
             return Err(

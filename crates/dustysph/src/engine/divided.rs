@@ -1,0 +1,334 @@
+//! Divided memory across MPI ranks (issue 7, stage 2; `run.mpi_memory = "divided"`): each rank
+//! holds its own segment of the space-filling curve and a halo, as in GADGET-2 (Springel 2005,
+//! MNRAS 364, 1105, §5) and Phantom's MPI build, instead of every particle.
+//!
+//! At every tree build each phase is cut along the Morton curve of its global box
+//! (`partition::common_keys`, `balanced_cuts`: equal particle counts), and each particle
+//! moves to the rank that owns its key. Ties of equal keys are broken by the particle's place
+//! in the global order before the build, as the single-process sort breaks them by index, so
+//! the ranks' own segments, concatenated in rank order, are the single-process arrays. Each
+//! rank then publishes one query per query group of its own particles of every phase (box and
+//! `run.mpi_halo_margin` × support × h_max) and receives, from every other rank, the whole
+//! state of that rank's particles that a query finds (gather–scatter reach, with the same
+//! margin on their own h): its halo. The halo from lower ranks precedes the own particles and
+//! the halo from higher ranks follows them, which is the global curve order, so every
+//! neighbour list is the single-process list in the single-process order (`halo`).
+//!
+//! The loops compute the groups that hold own particles (`comm::Team::share` with the tree's
+//! `halo::Plan`), and `Team::complete` sends the own particles' results to the ranks that hold
+//! them as halo. Every other pass (kicks, drifts, the EOS, corrections) runs on own and halo
+//! particles alike and gives the copies the owners' bits. The time step, the tolv test and the
+//! particle counts are reduced over the ranks (min and max are exact); the snapshots,
+//! checkpoints and `.ev` rows are written by rank 0 from the gathered state (`with_whole`), so
+//! they are the single-process files.
+//!
+//! The halo stays valid until the next build as long as no particle's h grows by more than
+//! `run.mpi_halo_margin / 1.1` (the density search's widening) since the build: checked after
+//! every density loop, which stops with an error naming the key otherwise.
+
+use super::{EngineError, Simulation};
+use crate::config::{DragIntegration, MpiMemory};
+use crate::halo::{exports, group_queries, Plan, Query};
+use crate::particles::{Particles, RecordShape};
+use crate::tree::{Reach, Tree};
+use std::ops::Range;
+use std::sync::Arc;
+
+/// The density search's widening of h (`loops::density_pass`), which the halo must cover.
+const WIDENING: f64 = 1.1;
+
+/// Words before a particle's record in the migration and halo messages: its key and its place
+/// on the global curve.
+const HEAD: usize = 2;
+
+/// One phase's own particles after the migration, in global curve order.
+struct Owned {
+    p: Particles,
+    keys: Vec<u64>,
+    /// Each particle's place in the global order before the build (the tie-break).
+    order: Vec<u64>,
+    /// The tree over the own particles alone (for the queries and the exports).
+    tree: Tree,
+    shape: RecordShape,
+}
+
+/// Rank `rank`'s slice of `n` particles held whole by every rank.
+fn even_slice(n: usize, rank: usize, size: usize) -> Range<usize> {
+    n * rank / size..n * (rank + 1) / size
+}
+
+impl Simulation {
+    /// Whether the ranks divide the particles between them (`run.mpi_memory`).
+    pub(super) fn divided(&self) -> bool {
+        self.cfg.run.mpi_memory == MpiMemory::Divided
+    }
+
+    /// Refuse what divided memory does not support yet, naming the keys.
+    pub(super) fn check_divided(&self, relaxes: bool) -> Result<(), EngineError> {
+        if !self.divided() {
+            return Ok(());
+        }
+        let unsupported = [
+            (self.cfg.timestep.individual, "timestep.individual = true"),
+            (self.gravity.is_some(), "gravity.self_gravity = true"),
+            (!self.sinks.is_empty(), "[[sinks]] (a sink particle)"),
+            (self.cfg.gravity.external_accretion_radius > 0.0, "gravity.external_accretion_radius > 0"),
+            (
+                self.has_drag() && self.cfg.dust.integration != DragIntegration::Explicit,
+                "dust.integration other than \"explicit\"",
+            ),
+            (relaxes, "a setup that relaxes its initial gas (setup.relax_iterations > 0)"),
+        ];
+        match unsupported.iter().find(|(on, _)| *on) {
+            None => Ok(()),
+            Some((_, what)) => Err(EngineError::Setup(format!(
+                "run.mpi_memory = \"divided\" supports global time steps, explicit drag and no self-gravity, sinks \
+                 or accretion so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
+            ))),
+        }
+    }
+
+    /// This rank's own particles of phase `k`: the tree's plan, or this rank's even slice while
+    /// every rank holds the whole set (before the first divided build).
+    pub fn own_particles(&self, k: usize) -> Range<usize> {
+        match &self.phase_tree(k).halo {
+            Some(plan) => plan.own.clone(),
+            None => even_slice(self.phase(k).len(), self.team.rank(), self.team.size()),
+        }
+    }
+
+    /// Divide every phase along the curve, exchange the halos and build the trees.
+    pub(super) fn rebuild_divided(&mut self) {
+        let reach = self.cfg.run.mpi_halo_margin * self.cfg.sph.kernel.support();
+        let owned: Vec<Owned> = (0..1 + self.dust.len()).map(|k| self.migrate_phase(k)).collect();
+        let queries: Vec<Query> = owned.iter().flat_map(|o| group_queries(&o.tree, &o.p.x, &o.p.h, reach)).collect();
+        let theirs = self.team.gather_lists(&queries);
+        for (k, o) in owned.into_iter().enumerate() {
+            let (p, tree) = self.with_halo(o, &theirs, reach);
+            *self.phase_mut(k) = p;
+            *self.phase_tree_mut(k) = tree;
+        }
+    }
+
+    /// The record shape every rank uses for phase `k` (the optional arrays are held alike on
+    /// every rank that has particles).
+    fn agreed_shape(&self, k: usize) -> RecordShape {
+        let p = self.phase(k);
+        let mine = if p.is_empty() { [0.0; 3] } else { [1.0, p.shape().flags()[0], p.shape().flags()[1]] };
+        let all = self.team.all_gather(&mine);
+        let first = all.iter().find(|w| w[0] > 0.0).map_or([0.0; 3], |w| [w[0], w[1], w[2]]);
+        RecordShape { grad_v: first[1] > 0.0, site: first[2] > 0.0 }
+    }
+
+    /// Send phase `k`'s own particles to the ranks that own their keys now, and sort what this
+    /// rank receives into the global curve order.
+    fn migrate_phase(&self, k: usize) -> Owned {
+        let team = &self.team;
+        let (p, own) = (self.phase(k), self.own_particles(k));
+        let shape = self.agreed_shape(k);
+        let counts = team.all_gather(&[own.len() as f64]);
+        let offset: f64 = counts[..team.rank()].iter().map(|w| w[0]).sum();
+        let keys = crate::partition::common_keys(team, &p.x[own.clone()]);
+        let cuts = crate::partition::balanced_cuts(team, &keys, &vec![1.0; keys.len()]);
+        let mut to_each = vec![Vec::new(); team.size()];
+        for (j, i) in own.enumerate() {
+            let out = &mut to_each[cuts.owner(keys[j])];
+            out.extend([f64::from_bits(keys[j]), f64::from_bits(offset as u64 + j as u64)]);
+            p.put_record(i, shape, out);
+        }
+        let got = team.all_to_all(&to_each);
+        let width = HEAD + shape.words();
+        let mut records: Vec<&[f64]> = got.iter().flat_map(|w| w.chunks_exact(width)).collect();
+        records.sort_unstable_by_key(|r| (r[0].to_bits(), r[1].to_bits()));
+        let mut mine = Particles::default();
+        records.iter().for_each(|r| mine.push_record(&r[HEAD..], shape));
+        let keys: Vec<u64> = records.iter().map(|r| r[0].to_bits()).collect();
+        let order = records.iter().map(|r| r[1].to_bits()).collect();
+        let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
+        Owned { p: mine, keys, order, tree, shape }
+    }
+
+    /// Phase `o` with its halo: the particles of `o` that every other rank's queries
+    /// (`theirs`, in rank order) find go to that rank, and the halo from each rank arrives in
+    /// its curve order; returns the local particles and their tree with its plan.
+    fn with_halo(&self, o: Owned, theirs: &[Vec<Query>], reach: f64) -> (Particles, Tree) {
+        let (team, me) = (&self.team, self.team.rank());
+        let width = HEAD + o.shape.words();
+        let gather = Reach::Symmetric { support: reach };
+        let mut send: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
+        let mut to_each = vec![Vec::new(); team.size()];
+        for (r, queries) in theirs.iter().enumerate().filter(|&(r, _)| r != me) {
+            send[r] = exports(&o.tree, &o.p.x, &o.p.h, &self.domain, queries, gather);
+            for &b in &send[r] {
+                to_each[r].extend([f64::from_bits(o.keys[b as usize]), f64::from_bits(o.order[b as usize])]);
+                o.p.put_record(b as usize, o.shape, &mut to_each[r]);
+            }
+        }
+        let got = team.all_to_all(&to_each);
+        let (mut local, mut keys) = (Particles::default(), Vec::new());
+        let mut recv: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
+        let mut add_halo = |r: usize, local: &mut Particles, keys: &mut Vec<u64>| {
+            for rec in got[r].chunks_exact(width) {
+                recv[r].push(local.len() as u32);
+                keys.push(rec[0].to_bits());
+                local.push_record(&rec[HEAD..], o.shape);
+            }
+        };
+        (0..me).for_each(|r| add_halo(r, &mut local, &mut keys));
+        let lower = local.len();
+        let mut rec = Vec::with_capacity(o.shape.words());
+        for i in 0..o.p.len() {
+            rec.clear();
+            o.p.put_record(i, o.shape, &mut rec);
+            local.push_record(&rec, o.shape);
+        }
+        keys.extend_from_slice(&o.keys);
+        let own = lower..local.len();
+        (me + 1..team.size()).for_each(|r| add_halo(r, &mut local, &mut keys));
+        send.iter_mut().for_each(|list| list.iter_mut().for_each(|b| *b += lower as u32));
+        let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        let mut tree = Tree::build_with_keys(&keys, &local.x, &local.h, &local.m, bucket, group);
+        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built: local.h.clone() }));
+        (local, tree)
+    }
+
+    /// After a density loop: stop if some own particle's h grew beyond what the halo covers.
+    pub(super) fn check_halo_reach(&self) -> Result<(), EngineError> {
+        let limit = self.cfg.run.mpi_halo_margin / WIDENING;
+        let mut worst: Option<(u64, f64, f64)> = None;
+        for k in 0..1 + self.dust.len() {
+            let (p, tree) = (self.phase(k), self.phase_tree(k));
+            let Some(plan) = &tree.halo else { continue };
+            for i in plan.own.clone() {
+                let grown = p.h[i] / plan.h_built[i];
+                if grown > limit && worst.is_none_or(|(_, g, _)| grown > g) {
+                    worst = Some((p.id[i], grown, p.h[i]));
+                }
+            }
+        }
+        let words = worst.map_or(Vec::new(), |(id, g, h)| vec![f64::from_bits(id), g, h]);
+        let all = self.team.all_gather(&words);
+        match all.iter().find(|w| w.len() == 3) {
+            None => Ok(()),
+            Some(w) => Err(EngineError::Setup(format!(
+                "run.mpi_halo_margin = {}: particle {}'s h grew {:.3}× (to {:e}) since the last tree build, more than \
+                 the halo covers ({:.3}×); raise run.mpi_halo_margin (range 1.1 to 10)",
+                self.cfg.run.mpi_halo_margin,
+                w[0].to_bits(),
+                w[1],
+                w[2],
+                limit
+            ))),
+        }
+    }
+
+    /// The sum over the ranks of `mine` (collective; in rank order).
+    pub(super) fn sum_over_ranks(&self, mine: f64) -> f64 {
+        if !self.divided() || self.team.size() == 1 {
+            return mine;
+        }
+        self.team.all_gather(&[mine]).iter().map(|w| w[0]).sum()
+    }
+
+    /// The elementwise minimum over the ranks of `mine` (collective; exact).
+    pub(super) fn min_over_ranks<const N: usize>(&self, mine: [f64; N]) -> [f64; N] {
+        if !self.divided() || self.team.size() == 1 {
+            return mine;
+        }
+        let all = self.team.all_gather(&mine);
+        std::array::from_fn(|i| all.iter().fold(f64::INFINITY, |m, w| m.min(w[i])))
+    }
+
+    /// Run `f` on the whole state: with divided memory, rank 0 gathers every rank's own
+    /// particles (in rank order: the single-process arrays) and their per-particle arrays,
+    /// runs `f` on them and returns to its own; the other ranks run `f` on their local state
+    /// (they write nothing). Collective with divided memory.
+    pub fn with_whole<R>(&mut self, f: impl FnOnce(&Simulation) -> R) -> R {
+        if !self.divided() || self.team.size() == 1 || self.phase_tree(0).halo.is_none() {
+            return f(self);
+        }
+        let whole = self.gather_whole();
+        match whole {
+            None => f(self),
+            Some(mut w) => {
+                self.swap_whole(&mut w);
+                let r = f(self);
+                self.swap_whole(&mut w);
+                r
+            }
+        }
+    }
+
+    /// Every rank's own particles and per-particle arrays, on rank 0 (collective).
+    fn gather_whole(&self) -> Option<Whole> {
+        let root = self.team.is_root();
+        let mut whole = Whole::default();
+        for k in 0..1 + self.dust.len() {
+            let (p, own) = (self.phase(k), self.own_particles(k));
+            let shape = self.agreed_shape(k);
+            let mut mine = Vec::with_capacity(own.len() * shape.words());
+            own.clone().for_each(|i| p.put_record(i, shape, &mut mine));
+            let all = self.team.all_gather(&mine);
+            let mut set = Particles::default();
+            if root {
+                all.iter().flat_map(|w| w.chunks_exact(shape.words())).for_each(|r| set.push_record(r, shape));
+            }
+            whole.phases.push(set);
+            let side = |v: &[f64]| -> Vec<f64> {
+                let mine = if v.len() == p.len() { v[own.clone()].to_vec() } else { Vec::new() };
+                self.team.concat(&mine)
+            };
+            if k == 0 {
+                whole.pressure = side(&self.pressure);
+                whole.sound_speed = side(&self.sound_speed);
+                whole.gas_t_s = self.gas_t_s.iter().map(|t| side(t)).collect();
+            } else {
+                whole.t_s.push(side(&self.dust[k - 1].t_s));
+            }
+        }
+        root.then_some(whole)
+    }
+
+    /// Exchange this rank's arrays with `w`'s.
+    fn swap_whole(&mut self, w: &mut Whole) {
+        std::mem::swap(&mut self.particles, &mut w.phases[0]);
+        for (d, (p, t)) in self.dust.iter_mut().zip(w.phases[1..].iter_mut().zip(&mut w.t_s)) {
+            std::mem::swap(&mut d.particles, p);
+            std::mem::swap(&mut d.t_s, t);
+        }
+        std::mem::swap(&mut self.pressure, &mut w.pressure);
+        std::mem::swap(&mut self.sound_speed, &mut w.sound_speed);
+        std::mem::swap(&mut self.gas_t_s, &mut w.gas_t_s);
+    }
+}
+
+/// The whole state of every phase, gathered on rank 0 ([`Simulation::with_whole`]).
+#[derive(Default)]
+struct Whole {
+    phases: Vec<Particles>,
+    pressure: Vec<f64>,
+    sound_speed: Vec<f64>,
+    gas_t_s: Vec<Vec<f64>>,
+    t_s: Vec<Vec<f64>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::even_slice;
+
+    #[test]
+    fn even_slices_tile_the_particles() {
+        for n in [0, 1, 7, 100] {
+            for size in 1..6 {
+                let mut next = 0;
+                for r in 0..size {
+                    let s = even_slice(n, r, size);
+                    assert_eq!(s.start, next);
+                    next = s.end;
+                }
+                assert_eq!(next, n);
+            }
+        }
+    }
+}

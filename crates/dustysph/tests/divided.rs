@@ -1,0 +1,103 @@
+//! Divided memory (`run.mpi_memory = "divided"`, issue 7 stage 2) on ranks as threads
+//! (`comm::InProcess`): each rank holds its segment of the curve and a halo, and the state
+//! gathered from the ranks is the single-process state bit for bit, every particle once.
+mod common;
+use common::*;
+use dustysph::comm::InProcess;
+use dustysph::config::SetupName;
+use dustysph::engine::Totals;
+use dustysph::{setups, Particles, Simulation};
+
+/// Every phase's particles and the totals at `t_end`, from one process (`ranks` = None) or
+/// gathered from `ranks` divided ranks; also the largest share of own particles any rank held
+/// over the mean, and the most halo particles any rank held.
+fn run(setup: SetupName, sets: &[&str], t_end: f64, ranks: Option<usize>) -> (Vec<Particles>, Totals, f64, usize) {
+    let mut sets = sets.to_vec();
+    let Some(ranks) = ranks else {
+        let mut sim = simulation(&config(setup, &sets));
+        run_to(&mut sim, t_end);
+        let t = sim.totals();
+        return (sim.phases().cloned().collect(), t, 1.0, 0);
+    };
+    sets.push("run.mpi_memory=\"divided\"");
+    let cfg = config(setup, &sets);
+    let results = InProcess::run(ranks, |team| {
+        let mut sim = Simulation::new_on(cfg.clone(), setups::build(&cfg).unwrap(), team).unwrap();
+        run_to(&mut sim, t_end);
+        let (own, held): (Vec<usize>, Vec<usize>) = (0..1 + sim.dust.len())
+            .map(|k| {
+                let n = sim.own_particles(k).len();
+                (n, sim.phases().nth(k).unwrap().len() - n)
+            })
+            .unzip();
+        let whole = sim.with_whole(|s| s.team.is_root().then(|| (s.phases().cloned().collect::<Vec<_>>(), s.totals())));
+        (whole, own.iter().sum::<usize>(), held.iter().sum::<usize>())
+    });
+    let mean = results.iter().map(|r| r.1).sum::<usize>() as f64 / ranks as f64;
+    let largest = results.iter().map(|r| r.1).max().unwrap() as f64 / mean;
+    let halo = results.iter().map(|r| r.2).max().unwrap();
+    let (phases, totals) = results.into_iter().next().unwrap().0.expect("rank 0 gathers");
+    (phases, totals, largest, halo)
+}
+
+fn bits3(v: &[[f64; 3]]) -> Vec<u64> {
+    v.iter().flat_map(|x| x.map(f64::to_bits)).collect()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn assert_same(want: &[Particles], got: &[Particles], what: &str) {
+    assert_eq!(want.len(), got.len());
+    for (k, (a, b)) in want.iter().zip(got).enumerate() {
+        assert_eq!(a.id, b.id, "{what}: phase {k}: the ids differ (a particle lost, duplicated or out of order)");
+        assert_eq!(bits3(&a.x), bits3(&b.x), "{what}: phase {k}: positions differ");
+        assert_eq!(bits3(&a.v), bits3(&b.v), "{what}: phase {k}: velocities differ");
+        assert_eq!(bits3(&a.a), bits3(&b.a), "{what}: phase {k}: accelerations differ");
+        assert_eq!(bits(&a.u), bits(&b.u), "{what}: phase {k}: energies differ");
+        assert_eq!(bits(&a.h), bits(&b.h), "{what}: phase {k}: smoothing lengths differ");
+        assert_eq!(bits(&a.rho), bits(&b.rho), "{what}: phase {k}: densities differ");
+        assert_eq!(bits(&a.dt_want), bits(&b.dt_want), "{what}: phase {k}: time steps differ");
+    }
+}
+
+fn same_on_divided_ranks(setup: SetupName, sets: &[&str], t_end: f64) {
+    let (want, totals, _, _) = run(setup, sets, t_end, None);
+    for ranks in [1, 2, 3, 4] {
+        let what = format!("{setup:?} on {ranks} divided ranks");
+        let (got, got_totals, largest, halo) = run(setup, sets, t_end, Some(ranks));
+        assert_same(&want, &got, &what);
+        assert_eq!(bits3(&[totals.momentum]), bits3(&[got_totals.momentum]), "{what}: momentum");
+        assert_eq!(totals.mass.to_bits(), got_totals.mass.to_bits(), "{what}: mass");
+        // every rank held its share of the particles, and a halo smaller than the whole set
+        assert!(largest < 1.0 + 0.02 * ranks as f64, "{what}: a rank held {largest}× the mean");
+        let n: usize = want.iter().map(Particles::len).sum();
+        assert!(ranks == 1 || (halo > 0 && halo < n), "{what}: {halo} halo particles of {n}");
+    }
+}
+
+#[test]
+fn sod_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    same_on_divided_ranks(SetupName::Sod, &["setup.nx=32"], 0.05);
+}
+
+#[test]
+fn dustybox_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10"], 0.05);
+}
+
+#[test]
+fn dustywave_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    same_on_divided_ranks(SetupName::Dustywave, &["dust.reconstruct=true", "dust.integration=\"explicit\""], 0.05);
+}
+
+#[test]
+fn divided_memory_refuses_what_it_does_not_support_naming_the_key() {
+    let cfg = config(SetupName::Evrard, &["setup.nx=8", "run.mpi_memory=\"divided\""]);
+    let err = InProcess::run(2, |team| Simulation::new_on(cfg.clone(), setups::build(&cfg).unwrap(), team).err())
+        .remove(0)
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("run.mpi_memory") && err.contains("gravity.self_gravity"), "{err}");
+}
