@@ -351,6 +351,48 @@ fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Divided memory (`run.mpi_memory = "divided"`, stage 2): each rank holds its segment of the
+/// curve and a halo; the snapshots and `.ev` files are the single process's bit for bit.
+#[test]
+fn divided_memory_gives_the_single_process_bits_on_1_2_and_4_ranks() {
+    if !mpirun_available() {
+        return;
+    }
+    let divided = "run.mpi_memory=\"divided\"";
+    same_on_all_rank_counts("sod", &["setup.nx=32", "run.t_end=0.05", "run.dt_output=0.025", divided]);
+    same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10", divided]);
+    let explicit = "dust.integration=\"explicit\"";
+    same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true", explicit, divided]);
+}
+
+/// A checkpoint written by 4 ranks of divided memory (gathered on rank 0) continues on 2 as if
+/// never stopped.
+#[test]
+fn a_divided_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
+    if !mpirun_available() {
+        return;
+    }
+    let sets =
+        ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\"", "run.mpi_memory=\"divided\""];
+    let straight = run_on(1, 1, "sod", &sets[..4], "divided-straight");
+    let want = outcome(&straight, "long");
+    let dir = scratch("divided-restart");
+    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
+    for s in sets.iter().chain(&["run.max_steps=12"]) {
+        args.extend(["--set", s]);
+    }
+    let o = mpirun(4, &args);
+    assert!(o.status.success() && text(&o).contains("run.max_steps reached"), "{}", text(&o));
+    let o = mpirun(
+        2,
+        &["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1", "--set", "run.max_steps=0"],
+    );
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(want.0 == snapshot_bits(&last_snapshot(&dir, "long")), "the restarted run differs from the straight one");
+    let _ = std::fs::remove_dir_all(straight);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// The number after `"key": ` in a line of JSON.
 fn json_number(line: &str, key: &str) -> f64 {
     let at = line.find(&format!("\"{key}\": ")).unwrap_or_else(|| panic!("{key} missing from {line}")) + key.len() + 4;
