@@ -131,6 +131,17 @@ impl Words for (u32, u8) {
 
 /// A box and a length \[length\]: a neighbour query with its radius (`crate::halo::Query`), or
 /// a box of gravity targets with their largest softening (`crate::essential::TargetBox`).
+impl Words for (u64, u8) {
+    const WORDS: usize = 2;
+    fn put(&self, out: &mut Vec<f64>) {
+        self.0.put(out);
+        out.push(f64::from(self.1));
+    }
+    fn get(w: &[f64]) -> Self {
+        (u64::get(w), w[1] as u8)
+    }
+}
+
 impl Words for (Vec3, Vec3, f64) {
     const WORDS: usize = 7;
     fn put(&self, out: &mut Vec<f64>) {

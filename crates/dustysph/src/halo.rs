@@ -41,6 +41,8 @@ pub struct Plan {
     pub recv: Vec<Vec<u32>>,
     /// Every particle's h when the halo was found (what its reach was measured from).
     pub h_built: Vec<f64>,
+    /// Every particle's Morton key at the last sort (the order of the arrays until the next).
+    pub keys: Vec<u64>,
 }
 
 impl Plan {

@@ -92,6 +92,25 @@ fn dustywave_on_divided_ranks_is_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Dustywave, &["dust.reconstruct=true", "dust.integration=\"explicit\""], 0.05);
 }
 
+/// Individual block steps: bins, the limiter's wake-ups across the cuts, step ends with a few
+/// active particles, the halo exchanged again at every step end between sorts.
+#[test]
+fn block_steps_on_divided_ranks_are_the_single_process_bit_for_bit() {
+    let sedov = ["setup.nx=12", "timestep.individual=true"];
+    // the blast spreads the bins: several step ends per block, most with few particles active
+    let mut sim = simulation(&config(SetupName::Sedov, &sedov));
+    run_to(&mut sim, 0.3);
+    let all = sim.block_substeps * sim.particles.len() as u64;
+    assert!(
+        sim.block_substeps >= 16 && 4 * sim.updates < 3 * all,
+        "{} step ends, {} updates",
+        sim.block_substeps,
+        sim.updates
+    );
+    same_on_divided_ranks(SetupName::Sedov, &sedov, 0.3);
+    same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10", "timestep.individual=true"], 0.05);
+}
+
 #[test]
 fn divided_memory_refuses_what_it_does_not_support_naming_the_key() {
     let cfg = config(SetupName::Evrard, &["setup.nx=8", "run.mpi_memory=\"divided\""]);

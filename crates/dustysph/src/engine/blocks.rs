@@ -72,6 +72,9 @@ impl Simulation {
                 }
             }
         }
+        // with divided memory, over every rank's particles
+        let [lo, minus_hi] = self.min_over_ranks([lo, -hi]);
+        let hi = -minus_hi;
         let span = 2f64.powi(self.cfg.timestep.max_bins as i32);
         let block = if hi > 0.0 { hi.min(lo * span) } else { lo };
         block.min(self.cfg.timestep.dt_max.unwrap_or(f64::INFINITY))
@@ -136,6 +139,10 @@ impl Simulation {
         for (n, (t, s)) in cross.iter().copied().enumerate() {
             let (limited, wakes) = bins(self, &nodes, (t, s));
             changed |= self.limit_and_wake(t, s, limited, wakes, wake, (n < last).then_some(&mut nodes));
+        }
+        // with divided memory, on any rank
+        if self.divided() {
+            return self.any_over_ranks(changed);
         }
         changed
     }
@@ -212,7 +219,8 @@ impl Simulation {
                 }
             }
         }
-        next
+        // with divided memory, over every rank's particles (ticks below 2^53: exact)
+        self.min_over_ranks([next as f64])[0] as u64
     }
 
     /// Opening kick `v += ½Δt_i a` (and u) of the active live particles.
@@ -311,6 +319,9 @@ impl Simulation {
             }
         }
         v_max = self.sound_speed.iter().fold(v_max, |m, &c| m.max(c));
+        // with divided memory, over every rank's particles (maxima: exact)
+        let [dv, v, du, u] = self.min_over_ranks([-dv_max, -v_max, -du_max, -u_max]);
+        let (dv_max, v_max, du_max, u_max) = (-dv, -v, -du, -u);
         let rel = |d: f64, s: f64| if s > 0.0 { d / s } else { 0.0 };
         rel(dv_max, v_max).max(rel(du_max, u_max))
     }
@@ -375,10 +386,27 @@ impl Simulation {
     /// them to the drifted particles. Either way the trees are exact; the rule depends only on
     /// the state, so results stay independent of the thread count, and a checkpoint (written
     /// between blocks) always follows a build.
+    ///
+    /// With divided memory the counts are every rank's own particles, and in place of a refit
+    /// each rank keeps its own particles in their order and exchanges its halo again (the
+    /// particles have moved): the same arrays, in the same order, as the refitted ones.
     fn update_trees(&mut self, block_end: bool, n_active: usize) {
         let n: usize = self.phases().map(|p| p.len()).sum();
-        if block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS {
+        let (n, n_active) = match self.divided() {
+            true => {
+                let own = (0..1 + self.dust.len()).map(|k| self.own_particles(k).len()).sum::<usize>();
+                (self.sum_over_ranks(own as f64) as usize, self.sum_over_ranks(n_active as f64) as usize)
+            }
+            false => (n, n_active),
+        };
+        let rebuild = block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS;
+        if rebuild {
             self.rebuild_trees();
+        } else if self.divided() {
+            let t0 = std::time::Instant::now();
+            self.rebuild_divided(false);
+            self.timings.tree += t0.elapsed();
+            self.refits_since_build += 1;
         } else {
             self.refit_trees();
         }
@@ -404,11 +432,12 @@ impl Simulation {
             tick = next;
             self.t = if tick == ticks { t_start + dt } else { t_start + tick as f64 * tau };
             let mut n_active = 0;
-            for p in self.phases_mut() {
+            let own: Vec<_> = (0..1 + self.dust.len()).map(|k| self.own_particles(k)).collect();
+            for (p, own) in self.phases_mut().zip(&own) {
                 for i in 0..p.len() {
                     // boundary particles keep their densities current for their neighbours
                     p.active[i] = p.fixed[i] || p.step_ticks[i][1] == tick;
-                    n_active += usize::from(p.active[i]);
+                    n_active += usize::from(p.active[i] && own.contains(&i));
                 }
             }
             self.update_trees(tick == ticks, n_active);
@@ -447,8 +476,13 @@ impl Simulation {
             } else {
                 self.restore_inactive(&saved, true);
             }
-            self.updates +=
-                self.phases().map(|p| (0..p.len()).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64).sum::<u64>();
+            let updated: u64 = (0..1 + self.dust.len())
+                .map(|k| {
+                    let p = self.phase(k);
+                    self.own_particles(k).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64
+                })
+                .sum();
+            self.updates += self.sum_over_ranks(updated as f64) as u64;
             self.block_substeps += 1;
             if tick < ticks {
                 let t_bins = std::time::Instant::now();

@@ -69,7 +69,6 @@ impl Simulation {
             return Ok(());
         }
         let unsupported = [
-            (self.cfg.timestep.individual, "timestep.individual = true"),
             (self.gravity.is_some(), "gravity.self_gravity = true"),
             (!self.sinks.is_empty(), "[[sinks]] (a sink particle)"),
             (self.cfg.gravity.external_accretion_radius > 0.0, "gravity.external_accretion_radius > 0"),
@@ -82,25 +81,34 @@ impl Simulation {
         match unsupported.iter().find(|(on, _)| *on) {
             None => Ok(()),
             Some((_, what)) => Err(EngineError::Setup(format!(
-                "run.mpi_memory = \"divided\" supports global time steps, explicit drag and no self-gravity, sinks \
-                 or accretion so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
+                "run.mpi_memory = \"divided\" supports explicit drag and no self-gravity, sinks or accretion so \
+                 far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
             ))),
         }
     }
 
-    /// This rank's own particles of phase `k`: the tree's plan, or this rank's even slice while
-    /// every rank holds the whole set (before the first divided build).
+    /// This rank's own particles of phase `k`: all of them without divided memory; with it, the
+    /// tree's plan, or this rank's even slice while every rank holds the whole set (before the
+    /// first divided build).
     pub fn own_particles(&self, k: usize) -> Range<usize> {
+        if !self.divided() {
+            return 0..self.phase(k).len();
+        }
         match &self.phase_tree(k).halo {
             Some(plan) => plan.own.clone(),
             None => even_slice(self.phase(k).len(), self.team.rank(), self.team.size()),
         }
     }
 
-    /// Divide every phase along the curve, exchange the halos and build the trees.
-    pub(super) fn rebuild_divided(&mut self) {
+    /// Divide every phase along the curve (with `resort`; otherwise keep each rank's own
+    /// particles in their order since the last sort, as a refit keeps them), exchange the halos
+    /// and build the trees.
+    pub(super) fn rebuild_divided(&mut self, resort: bool) {
         let reach = self.cfg.run.mpi_halo_margin * self.cfg.sph.kernel.support();
-        let owned: Vec<Owned> = (0..1 + self.dust.len()).map(|k| self.migrate_phase(k)).collect();
+        let n_phases = 1 + self.dust.len();
+        let resort = resort || self.phase_tree(0).halo.is_none();
+        let owned: Vec<Owned> =
+            (0..n_phases).map(|k| if resort { self.migrate_phase(k) } else { self.keep_phase(k) }).collect();
         let queries: Vec<Query> = owned.iter().flat_map(|o| group_queries(&o.tree, &o.p.x, &o.p.h, reach)).collect();
         let theirs = self.team.gather_lists(&queries);
         for (k, o) in owned.into_iter().enumerate() {
@@ -149,6 +157,27 @@ impl Simulation {
         Owned { p: mine, keys, order, tree, shape }
     }
 
+    /// Phase `k`'s own particles as they are, in their order since the last sort.
+    fn keep_phase(&self, k: usize) -> Owned {
+        let (p, own) = (self.phase(k), self.own_particles(k));
+        let plan = self.phase_tree(k).halo.as_ref().expect("a divided tree");
+        let shape = self.agreed_shape(k);
+        let counts = self.team.all_gather(&[own.len() as f64]);
+        let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as u64;
+        let mut mine = Particles::default();
+        let mut rec = Vec::with_capacity(shape.words());
+        for i in own.clone() {
+            rec.clear();
+            p.put_record(i, shape, &mut rec);
+            mine.push_record(&rec, shape);
+        }
+        let keys = plan.keys[own.clone()].to_vec();
+        let order = (0..own.len() as u64).map(|j| offset + j).collect();
+        let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
+        Owned { p: mine, keys, order, tree, shape }
+    }
+
     /// Phase `o` with its halo: the particles of `o` that every other rank's queries
     /// (`theirs`, in rank order) find go to that rank, and the halo from each rank arrives in
     /// its curve order; returns the local particles and their tree with its plan.
@@ -189,7 +218,7 @@ impl Simulation {
         send.iter_mut().for_each(|list| list.iter_mut().for_each(|b| *b += lower as u32));
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let mut tree = Tree::build_with_keys(&keys, &local.x, &local.h, &local.m, bucket, group);
-        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built: local.h.clone() }));
+        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built: local.h.clone(), keys }));
         (local, tree)
     }
 
@@ -229,6 +258,11 @@ impl Simulation {
             return mine;
         }
         self.team.all_gather(&[mine]).iter().map(|w| w[0]).sum()
+    }
+
+    /// Whether `mine` holds on any rank (collective).
+    pub(super) fn any_over_ranks(&self, mine: bool) -> bool {
+        self.min_over_ranks([if mine { 0.0 } else { 1.0 }])[0] == 0.0
     }
 
     /// The elementwise minimum over the ranks of `mine` (collective; exact).

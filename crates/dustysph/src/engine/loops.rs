@@ -80,6 +80,15 @@ pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tr
     Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, bucket, group)
 }
 
+/// The particles a loop computes: the `active` ones, and with divided memory only this rank's
+/// own (a halo particle lacks neighbours here; its owner computes it).
+fn computed<'a>(tree: &Tree, active: &'a [bool]) -> std::borrow::Cow<'a, [bool]> {
+    match &tree.halo {
+        Some(plan) => (0..active.len()).map(|i| plan.owns(i) && active[i]).collect::<Vec<_>>().into(),
+        None => active.into(),
+    }
+}
+
 /// Marks a density result whose h was capped at the limit.
 const CAPPED: u32 = u32::MAX;
 
@@ -98,14 +107,11 @@ pub(super) fn density_pass<K: Kernel>(
 ) -> Result<usize, EngineError> {
     let mut out = vec![DensityResult { h: 0.0, rho: 0.0, omega: 1.0, neighbours: 0 }; p.len()];
     // with divided memory only the own particles: a halo particle has too few neighbours here
-    let computes: Vec<bool> = match &tree.halo {
-        Some(plan) => (0..p.len()).map(|i| plan.owns(i) && p.active[i]).collect(),
-        None => Vec::new(),
-    };
+    let computes = computed(tree, &p.active);
     {
         let p = &*p;
         let tree = &*tree;
-        let active = if tree.halo.is_some() { &computes[..] } else { &p.active[..] };
+        let active = &computes[..];
         let work = team.share(tree.active_groups(&mut out, &p.x, &p.h, active), tree, active);
         let failures: Vec<Option<EngineError>> = map_groups(
             work,
@@ -452,17 +458,21 @@ pub(super) fn neighbour_bins<K: Kernel>(
     if s.is_empty() {
         return (limited, Vec::new());
     }
-    let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, &t.active), t_tree, &t.active);
+    // with divided memory the own particles only: a halo particle's wakes would repeat its
+    // owner's from fewer neighbours
+    let computes = computed(t_tree, &t.active);
+    let active = &computes[..];
+    let work = team.share(t_tree.active_groups(&mut limited, &t.x, &t.h, active), t_tree, active);
     let wakes: Vec<Vec<(u32, u8)>> = map_groups(
         work,
         t_tree,
-        &t.active,
+        active,
         || (Candidates::default(), CandidateSoa::default()),
         |(cand, soa), (group, (lo, hi, h_active), chunk)| {
             let node = t_tree.nodes[group as usize];
             let mut wake = Vec::new();
             let live =
-                || (node.start as usize..node.end as usize).enumerate().filter(|&(_, a)| t.active[a] && !t.fixed[a]);
+                || (node.start as usize..node.end as usize).enumerate().filter(|&(_, a)| active[a] && !t.fixed[a]);
             let Some(lowest) = live().map(|(_, a)| t.bin[a]).min() else { return wake };
             let reach = Reach::Symmetric { support: K::SUPPORT };
             let support2 = K::SUPPORT * K::SUPPORT;
@@ -500,7 +510,18 @@ pub(super) fn neighbour_bins<K: Kernel>(
     team.complete(t_tree, &t.active, &mut limited);
     // every rank's wakes in rank order: the single-process order, as the shares are in tree order
     let wakes: Vec<(u32, u8)> = wakes.into_iter().flatten().collect();
+    if s_tree.halo.is_some() {
+        return (limited, wakes_by_id(s, &wakes, team));
+    }
     (limited, team.concat(&wakes))
+}
+
+/// With divided memory: every rank's wakes of particles of `s` (local indices), as the local
+/// indices of the particles this rank holds (own or halo) with those ids (collective).
+fn wakes_by_id(s: &Particles, wakes: &[(u32, u8)], team: &Team) -> Vec<(u32, u8)> {
+    let mine: Vec<(u64, u8)> = wakes.iter().map(|&(j, b)| (s.id[j as usize], b)).collect();
+    let local: std::collections::HashMap<u64, u32> = s.id.iter().enumerate().map(|(i, &id)| (id, i as u32)).collect();
+    team.concat(&mine).into_iter().filter_map(|(id, b)| local.get(&id).map(|&j| (j, b))).collect()
 }
 
 /// The bins of a node's particles that matter to the limiter.

@@ -850,7 +850,7 @@ impl Simulation {
             return self.rebuild_whole_trees();
         }
         let t0 = Instant::now();
-        self.rebuild_divided();
+        self.rebuild_divided(true);
         self.timings.tree += t0.elapsed();
         self.refits_since_build = 0;
     }
