@@ -43,6 +43,9 @@ pub struct Plan {
     pub h_built: Vec<f64>,
     /// Every particle's Morton key at the last sort (the order of the arrays until the next).
     pub keys: Vec<u64>,
+    /// The place of the first own particle in the global order (every rank's own particles,
+    /// in rank order).
+    pub offset: usize,
 }
 
 impl Plan {

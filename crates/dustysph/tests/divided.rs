@@ -111,6 +111,27 @@ fn block_steps_on_divided_ranks_are_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10", "timestep.individual=true"], 0.05);
 }
 
+/// Sinks replicated on every rank: their pull in the operator-split substeps (the reaction on
+/// them summed in the single process's chunks across the cuts) and accretion (every particle
+/// once, by one sink, in the single process's order).
+#[test]
+fn sinks_and_accretion_on_divided_ranks_are_the_single_process_bit_for_bit() {
+    let disc = [
+        "setup.n_gas=1500",
+        "setup.n_dust=1500",
+        "setup.relax_iterations=0",
+        "gravity.self_gravity=false",
+        "dust.integration=\"explicit\"",
+    ];
+    let t_end = 40.0 * 2.0 * std::f64::consts::PI; // 40 yr
+    let mut sim = simulation(&config(SetupName::Disc, &disc));
+    let n0 = sim.particles.len() + sim.dust[0].particles.len();
+    run_to(&mut sim, t_end);
+    assert!(!sim.accreted.is_empty() && sim.block_substeps > 4 * sim.step, "{} accreted", sim.accreted.len());
+    assert_eq!(sim.particles.len() + sim.dust[0].particles.len() + sim.accreted.len(), n0);
+    same_on_divided_ranks(SetupName::Disc, &disc, t_end);
+}
+
 #[test]
 fn divided_memory_refuses_what_it_does_not_support_naming_the_key() {
     let cfg = config(SetupName::Evrard, &["setup.nx=8", "run.mpi_memory=\"divided\""]);

@@ -26,7 +26,8 @@
 //! `run.mpi_halo_margin / 1.1` (the density search's widening) since the build: checked after
 //! every density loop, which stops with an error naming the key otherwise.
 
-use super::{EngineError, Simulation};
+use super::{Accreted, EngineError, Simulation};
+use crate::comm::Words;
 use crate::config::{DragIntegration, MpiMemory};
 use crate::halo::{exports, group_queries, Plan, Query};
 use crate::particles::{Particles, RecordShape};
@@ -47,7 +48,10 @@ struct Owned {
     keys: Vec<u64>,
     /// Each particle's place in the global order before the build (the tie-break).
     order: Vec<u64>,
-    /// The tree over the own particles alone (for the queries and the exports).
+    /// The smoothing lengths the halo's reach is measured from (the particles' own, or more
+    /// where a density loop found them larger: [`Simulation::widen_halo`]).
+    reach_h: Vec<f64>,
+    /// The tree over the own particles alone, with `reach_h` (for the queries and the exports).
     tree: Tree,
     shape: RecordShape,
 }
@@ -70,8 +74,6 @@ impl Simulation {
         }
         let unsupported = [
             (self.gravity.is_some(), "gravity.self_gravity = true"),
-            (!self.sinks.is_empty(), "[[sinks]] (a sink particle)"),
-            (self.cfg.gravity.external_accretion_radius > 0.0, "gravity.external_accretion_radius > 0"),
             (
                 self.has_drag() && self.cfg.dust.integration != DragIntegration::Explicit,
                 "dust.integration other than \"explicit\"",
@@ -81,8 +83,7 @@ impl Simulation {
         match unsupported.iter().find(|(on, _)| *on) {
             None => Ok(()),
             Some((_, what)) => Err(EngineError::Setup(format!(
-                "run.mpi_memory = \"divided\" supports explicit drag and no self-gravity, sinks or accretion so \
-                 far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
+                "run.mpi_memory = \"divided\" supports explicit drag and no self-gravity so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
             ))),
         }
     }
@@ -104,12 +105,23 @@ impl Simulation {
     /// particles in their order since the last sort, as a refit keeps them), exchange the halos
     /// and build the trees.
     pub(super) fn rebuild_divided(&mut self, resort: bool) {
+        self.divide(resort, None);
+    }
+
+    /// [`Self::rebuild_divided`], the halo's reach measured from `reach_h` (per phase, the own
+    /// particles') where given.
+    fn divide(&mut self, resort: bool, reach_h: Option<Vec<Vec<f64>>>) {
         let reach = self.cfg.run.mpi_halo_margin * self.cfg.sph.kernel.support();
         let n_phases = 1 + self.dust.len();
         let resort = resort || self.phase_tree(0).halo.is_none();
-        let owned: Vec<Owned> =
-            (0..n_phases).map(|k| if resort { self.migrate_phase(k) } else { self.keep_phase(k) }).collect();
-        let queries: Vec<Query> = owned.iter().flat_map(|o| group_queries(&o.tree, &o.p.x, &o.p.h, reach)).collect();
+        let owned: Vec<Owned> = (0..n_phases)
+            .map(|k| match resort {
+                true => self.migrate_phase(k),
+                false => self.keep_phase(k, reach_h.as_ref().map(|r| &r[k][..])),
+            })
+            .collect();
+        let queries: Vec<Query> =
+            owned.iter().flat_map(|o| group_queries(&o.tree, &o.p.x, &o.reach_h, reach)).collect();
         let theirs = self.team.gather_lists(&queries);
         for (k, o) in owned.into_iter().enumerate() {
             let (p, tree) = self.with_halo(o, &theirs, reach);
@@ -154,11 +166,12 @@ impl Simulation {
         let order = records.iter().map(|r| r[1].to_bits()).collect();
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
-        Owned { p: mine, keys, order, tree, shape }
+        Owned { reach_h: mine.h.clone(), p: mine, keys, order, tree, shape }
     }
 
-    /// Phase `k`'s own particles as they are, in their order since the last sort.
-    fn keep_phase(&self, k: usize) -> Owned {
+    /// Phase `k`'s own particles as they are, in their order since the last sort (the halo's
+    /// reach from `reach_h` where given).
+    fn keep_phase(&self, k: usize, reach_h: Option<&[f64]>) -> Owned {
         let (p, own) = (self.phase(k), self.own_particles(k));
         let plan = self.phase_tree(k).halo.as_ref().expect("a divided tree");
         let shape = self.agreed_shape(k);
@@ -173,9 +186,10 @@ impl Simulation {
         }
         let keys = plan.keys[own.clone()].to_vec();
         let order = (0..own.len() as u64).map(|j| offset + j).collect();
+        let reach_h = reach_h.map_or_else(|| mine.h.clone(), <[f64]>::to_vec);
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
-        let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
-        Owned { p: mine, keys, order, tree, shape }
+        let tree = Tree::build_with_keys(&keys, &mine.x, &reach_h, &mine.m, bucket, group);
+        Owned { p: mine, keys, order, reach_h, tree, shape }
     }
 
     /// Phase `o` with its halo: the particles of `o` that every other rank's queries
@@ -188,7 +202,7 @@ impl Simulation {
         let mut send: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
         let mut to_each = vec![Vec::new(); team.size()];
         for (r, queries) in theirs.iter().enumerate().filter(|&(r, _)| r != me) {
-            send[r] = exports(&o.tree, &o.p.x, &o.p.h, &self.domain, queries, gather);
+            send[r] = exports(&o.tree, &o.p.x, &o.reach_h, &self.domain, queries, gather);
             for &b in &send[r] {
                 to_each[r].extend([f64::from_bits(o.keys[b as usize]), f64::from_bits(o.order[b as usize])]);
                 o.p.put_record(b as usize, o.shape, &mut to_each[r]);
@@ -218,38 +232,54 @@ impl Simulation {
         send.iter_mut().for_each(|list| list.iter_mut().for_each(|b| *b += lower as u32));
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let mut tree = Tree::build_with_keys(&keys, &local.x, &local.h, &local.m, bucket, group);
-        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built: local.h.clone(), keys }));
+        let counts = team.all_gather(&[own.len() as f64]);
+        let offset = counts[..me].iter().map(|w| w[0]).sum::<f64>() as usize;
+        let mut h_built = local.h.clone();
+        h_built[own.clone()].copy_from_slice(&o.reach_h);
+        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built, keys, offset }));
         (local, tree)
     }
 
-    /// After a density loop: stop if some own particle's h grew beyond what the halo covers.
-    pub(super) fn check_halo_reach(&self) -> Result<(), EngineError> {
+    /// After phase `k` kept only the particles with `keep` (accretion, on every rank alike: a
+    /// halo copy goes with its owner), its plan's own particles and per-particle arrays; the
+    /// exchange lists wait for the next tree build, which follows at once.
+    pub(super) fn shrink_plan(&mut self, k: usize, keep: &[bool]) {
+        let Some(plan) = self.phase_tree(k).halo.clone() else { return };
+        let kept = |r: Range<usize>| keep[r].iter().filter(|&&k| k).count();
+        let start = kept(0..plan.own.start);
+        let own = start..start + kept(plan.own.clone());
+        let filter = |v: &[u64]| v.iter().zip(keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect::<Vec<_>>();
+        let h_built = plan.h_built.iter().zip(keep).filter(|(_, &k)| k).map(|(h, _)| *h).collect();
+        let counts = self.team.all_gather(&[own.len() as f64]);
+        let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as usize;
+        let shrunk = Plan { own, send: Vec::new(), recv: Vec::new(), h_built, keys: filter(&plan.keys), offset };
+        self.phase_tree_mut(k).halo = Some(Arc::new(shrunk));
+    }
+
+    /// After a density loop: whether some own particle's h (on any rank) grew beyond what the
+    /// halo covers (collective). Its density may then have missed a neighbour beyond the halo.
+    pub(super) fn halo_short(&self) -> bool {
         let limit = self.cfg.run.mpi_halo_margin / WIDENING;
-        let mut worst: Option<(u64, f64, f64)> = None;
-        for k in 0..1 + self.dust.len() {
+        let short = (0..1 + self.dust.len()).any(|k| {
             let (p, tree) = (self.phase(k), self.phase_tree(k));
-            let Some(plan) = &tree.halo else { continue };
-            for i in plan.own.clone() {
-                let grown = p.h[i] / plan.h_built[i];
-                if grown > limit && worst.is_none_or(|(_, g, _)| grown > g) {
-                    worst = Some((p.id[i], grown, p.h[i]));
-                }
-            }
+            tree.halo.as_ref().is_some_and(|plan| plan.own.clone().any(|i| p.h[i] > limit * plan.h_built[i]))
+        });
+        self.any_over_ranks(short)
+    }
+
+    /// Exchange the halos again, keeping the own particles in their order, with each own
+    /// particle's reach measured from the larger of its h in `before` (per phase, every local
+    /// particle's, as before a density loop) and its h now; then put `before` back, for the
+    /// density loop to start again from it.
+    pub(super) fn widen_halo(&mut self, before: Vec<Vec<f64>>) {
+        let mut reach_h = Vec::new();
+        for (k, h0) in before.iter().enumerate() {
+            let own = self.own_particles(k);
+            let p = self.phase_mut(k);
+            reach_h.push(own.clone().map(|i| p.h[i].max(h0[i])).collect::<Vec<_>>());
+            p.h.copy_from_slice(h0);
         }
-        let words = worst.map_or(Vec::new(), |(id, g, h)| vec![f64::from_bits(id), g, h]);
-        let all = self.team.all_gather(&words);
-        match all.iter().find(|w| w.len() == 3) {
-            None => Ok(()),
-            Some(w) => Err(EngineError::Setup(format!(
-                "run.mpi_halo_margin = {}: particle {}'s h grew {:.3}× (to {:e}) since the last tree build, more than \
-                 the halo covers ({:.3}×); raise run.mpi_halo_margin (range 1.1 to 10)",
-                self.cfg.run.mpi_halo_margin,
-                w[0].to_bits(),
-                w[1],
-                w[2],
-                limit
-            ))),
-        }
+        self.divide(false, Some(reach_h));
     }
 
     /// The sum over the ranks of `mine` (collective; in rank order).
@@ -334,6 +364,26 @@ impl Simulation {
         std::mem::swap(&mut self.pressure, &mut w.pressure);
         std::mem::swap(&mut self.sound_speed, &mut w.sound_speed);
         std::mem::swap(&mut self.gas_t_s, &mut w.gas_t_s);
+    }
+}
+
+impl Words for (Accreted, Option<usize>) {
+    const WORDS: usize = 11;
+    fn put(&self, out: &mut Vec<f64>) {
+        let (a, sink) = self;
+        out.extend([f64::from_bits(a.id), a.phase as f64, a.x[0], a.x[1], a.x[2], a.v[0], a.v[1], a.v[2], a.m, a.h]);
+        out.push(sink.map_or(-1.0, |s| s as f64));
+    }
+    fn get(w: &[f64]) -> Self {
+        let a = Accreted {
+            id: w[0].to_bits(),
+            phase: w[1] as usize,
+            x: [w[2], w[3], w[4]],
+            v: [w[5], w[6], w[7]],
+            m: w[8],
+            h: w[9],
+        };
+        (a, (w[10] >= 0.0).then_some(w[10] as usize))
     }
 }
 

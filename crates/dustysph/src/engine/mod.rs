@@ -882,18 +882,23 @@ impl Simulation {
         let t1 = Instant::now();
         let h_limit = self.h_limit();
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
-        crate::with_kernel!(self.cfg.sph.kernel, K => {
-            let cap = domain.min_periodic_size().is_finite();
-            let team = self.team.clone();
-            let capped = per_phase(&team, self.phases_with_trees_mut(), |(p, tree)| {
-                loops::density_pass::<K>(p, tree, &domain, h_limit, hfact, tolh, cap, &team)
+        // with divided memory, the h the loop starts from, to start again with a wider halo
+        let before: Option<Vec<Vec<f64>>> = self.divided().then(|| self.phases().map(|p| p.h.clone()).collect());
+        loop {
+            crate::with_kernel!(self.cfg.sph.kernel, K => {
+                let cap = domain.min_periodic_size().is_finite();
+                let team = self.team.clone();
+                let capped = per_phase(&team, self.phases_with_trees_mut(), |(p, tree)| {
+                    loops::density_pass::<K>(p, tree, &domain, h_limit, hfact, tolh, cap, &team)
+                });
+                // the first failure in phase order, as if the phases ran in order
+                self.h_capped = capped.into_iter().sum::<Result<usize, EngineError>>()?;
             });
-            // the first failure in phase order, as if the phases ran in order
-            self.h_capped = capped.into_iter().sum::<Result<usize, EngineError>>()?;
-        });
-        if self.divided() {
-            self.check_halo_reach()?;
-            self.h_capped = self.sum_over_ranks(self.h_capped as f64) as usize;
+            match &before {
+                Some(h) if self.halo_short() => self.widen_halo(h.clone()),
+                Some(_) => break self.h_capped = self.sum_over_ranks(self.h_capped as f64) as usize,
+                None => break,
+            }
         }
         if self.cfg.dust.reconstruct && self.has_drag() {
             crate::with_kernel!(self.cfg.sph.kernel, K => {

@@ -16,6 +16,7 @@ use super::{Accreted, Simulation};
 use crate::sinks::{accrete, capture, point_mass_pair, Capture};
 use crate::vec3::{dot, Vec3};
 use rayon::prelude::*;
+use std::ops::Range;
 
 /// Particles per chunk of the parallel sink-reaction sums (fixed, so that the sequential sum of
 /// chunk totals does not depend on the thread count).
@@ -95,7 +96,115 @@ fn merge_partials(partial: Vec<(Vec<Vec3>, f64)>, reaction: &mut [Vec3], omega_m
     }
 }
 
+/// A run of particles of one phase that one task of a fast substep updates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Segment {
+    /// First particle (local index) and count.
+    start: usize,
+    len: usize,
+    /// `SUM`: a whole chunk of the single process, its reaction summed in order; `EACH`: part
+    /// of one, each particle's reaction kept (summed once the chunk's other parts arrive);
+    /// `HALO`: another rank's particles, whose reactions that rank sums.
+    kind: u8,
+    /// The single process's chunk (with divided memory).
+    chunk: usize,
+}
+
+impl Segment {
+    const SUM: u8 = 0;
+    const EACH: u8 = 1;
+    const HALO: u8 = 2;
+}
+
+/// What one task of a fast substep found.
+struct ChunkPiece {
+    seg: Segment,
+    back: Vec<Vec3>,
+    each: Vec<Vec3>,
+    w_max: f64,
+}
+
+/// The tasks of a fast substep over `n` particles: chunks of `CHUNK`, or with divided memory
+/// (`cut`: the own particles and the global index of the first) the halo below, the own
+/// particles cut at the single process's chunk boundaries, and the halo above.
+fn segments(n: usize, cut: Option<&(Range<usize>, usize)>) -> Vec<Segment> {
+    let Some((own, offset)) = cut else {
+        let whole =
+            |c: usize| Segment { start: c * CHUNK, len: CHUNK.min(n - c * CHUNK), kind: Segment::SUM, chunk: c };
+        return (0..n.div_ceil(CHUNK)).map(whole).collect();
+    };
+    let mut out = Vec::new();
+    let halo = |start: usize, end: usize| Segment { start, len: end - start, kind: Segment::HALO, chunk: 0 };
+    if own.start > 0 {
+        out.push(halo(0, own.start));
+    }
+    let mut i = own.start;
+    while i < own.end {
+        let g = offset + (i - own.start);
+        let chunk = g / CHUNK;
+        let end = (own.start + (chunk + 1) * CHUNK - offset).min(own.end);
+        let whole = g == chunk * CHUNK && end - i == CHUNK;
+        out.push(Segment { start: i, len: end - i, kind: if whole { Segment::SUM } else { Segment::EACH }, chunk });
+        i = end;
+    }
+    if own.end < n {
+        out.push(halo(own.end, n));
+    }
+    out
+}
+
 impl Simulation {
+    /// With divided memory, phase `k`'s own particles and the global index of the first (for
+    /// the fast substeps' chunks); None otherwise.
+    fn divided_chunks(&self, k: usize) -> Option<(Range<usize>, usize)> {
+        let plan = self.phase_tree(k).halo.as_ref()?;
+        Some((plan.own.clone(), plan.offset))
+    }
+
+    /// The single process's chunk partials of one phase from every rank's pieces (collective):
+    /// whole chunks as summed, split ones summed here over their particles in global order.
+    fn chunk_partials(&self, done: Vec<ChunkPiece>, n_sinks: usize) -> Vec<(Vec<Vec3>, f64)> {
+        let mut words = Vec::new();
+        for c in done.iter().filter(|c| c.seg.kind != Segment::HALO) {
+            let data = if c.seg.kind == Segment::SUM { &c.back } else { &c.each };
+            words.extend([c.seg.chunk as f64, f64::from(c.seg.kind), c.w_max, data.len() as f64]);
+            data.iter().for_each(|v| words.extend_from_slice(v));
+        }
+        let w_halo = done.iter().filter(|c| c.seg.kind == Segment::HALO).fold(0.0f64, |m, c| m.max(c.w_max));
+        let mut chunks: Vec<(usize, Vec<Vec3>, f64)> = Vec::new();
+        for w in self.team.all_gather(&words) {
+            let mut at = 0;
+            while at < w.len() {
+                let (chunk, kind, w_max, len) = (w[at] as usize, w[at + 1] as u8, w[at + 2], w[at + 3] as usize);
+                let data: Vec<Vec3> = w[at + 4..at + 4 + 3 * len].chunks_exact(3).map(|v| [v[0], v[1], v[2]]).collect();
+                at += 4 + 3 * len;
+                if chunks.last().is_none_or(|c| c.0 != chunk) {
+                    chunks.push((chunk, vec![[0.0; 3]; n_sinks], 0.0));
+                }
+                let last = chunks.last_mut().expect("a chunk");
+                last.2 = last.2.max(w_max);
+                if kind == Segment::SUM {
+                    last.1 = data;
+                } else if n_sinks > 0 {
+                    // each particle's reaction in the chunk's order, as the single process sums it
+                    for one in data.chunks_exact(n_sinks) {
+                        for (b, c) in last.1.iter_mut().zip(one) {
+                            for d in 0..3 {
+                                b[d] += c[d];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // the halo's orbital frequencies are their owners' (maxima: any order)
+        match chunks.first_mut() {
+            Some(first) => first.2 = first.2.max(w_halo),
+            None => chunks.push((0, vec![[0.0; 3]; n_sinks], w_halo)),
+        }
+        chunks.into_iter().map(|(_, back, w)| (back, w)).collect()
+    }
+
     /// True if there are fast forces to substep.
     pub fn has_point_masses(&self) -> bool {
         !self.sinks.is_empty() || self.cfg.gravity.external_mass > 0.0
@@ -140,39 +249,66 @@ impl Simulation {
         let domain = self.domain;
         let mut reaction = vec![[0.0; 3]; n_sinks];
         let mut omega_max: f64 = 0.0;
-        for p in std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles)) {
+        // with divided memory: each rank's own particles split at the single process's chunks
+        let cuts: Vec<Option<(Range<usize>, usize)>> =
+            (0..1 + self.dust.len()).map(|k| self.divided_chunks(k)).collect();
+        let mut pieces: Vec<Vec<ChunkPiece>> = Vec::new();
+        let phases = std::iter::once(&mut self.particles).chain(self.dust.iter_mut().map(|d| &mut d.particles));
+        for (p, cut) in phases.zip(&cuts) {
             let (m, fixed) = (&p.m, &p.fixed);
-            let partial: Vec<(Vec<Vec3>, f64)> =
-                p.x.par_chunks_mut(CHUNK)
-                    .zip(p.v.par_chunks_mut(CHUNK))
-                    .zip(p.a_ext.par_chunks_mut(CHUNK))
-                    .enumerate()
-                    .map(|(c, ((xs, vs), as_))| {
-                        let mut back = vec![[0.0; 3]; n_sinks];
-                        let mut w_max: f64 = 0.0;
-                        for k in 0..xs.len() {
-                            let i = c * CHUNK + k;
-                            let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
-                            if fixed[i] {
-                                for d in 0..3 {
-                                    x[d] += h * v[d];
-                                }
-                                *x = domain.wrap(*x);
-                                continue;
-                            }
+            let segments = segments(p.len(), cut.as_ref());
+            let mut parts = Vec::with_capacity(segments.len());
+            let (mut xs, mut vs, mut as_) = (&mut p.x[..], &mut p.v[..], &mut p.a_ext[..]);
+            for seg in &segments {
+                let (x0, x1) = std::mem::take(&mut xs).split_at_mut(seg.len);
+                let (v0, v1) = std::mem::take(&mut vs).split_at_mut(seg.len);
+                let (a0, a1) = std::mem::take(&mut as_).split_at_mut(seg.len);
+                parts.push((*seg, x0, v0, a0));
+                (xs, vs, as_) = (x1, v1, a1);
+            }
+            let done: Vec<ChunkPiece> = parts
+                .into_par_iter()
+                .map(|(seg, xs, vs, as_)| {
+                    let mut back = vec![[0.0; 3]; n_sinks];
+                    let mut each = Vec::new();
+                    let mut w_max: f64 = 0.0;
+                    for k in 0..xs.len() {
+                        let i = seg.start + k;
+                        let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
+                        if fixed[i] {
                             for d in 0..3 {
-                                v[d] += hh * a[d];
                                 x[d] += h * v[d];
                             }
                             *x = domain.wrap(*x);
-                            *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut back, &mut w_max);
-                            for d in 0..3 {
-                                v[d] += hh * a[d];
-                            }
+                            continue;
                         }
-                        (back, w_max)
-                    })
-                    .collect();
+                        for d in 0..3 {
+                            v[d] += hh * a[d];
+                            x[d] += h * v[d];
+                        }
+                        *x = domain.wrap(*x);
+                        if seg.kind == Segment::EACH {
+                            // one particle's reaction alone, to be summed in the chunk's order
+                            let mut mine = vec![[0.0; 3]; n_sinks];
+                            *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut mine, &mut w_max);
+                            each.extend(mine);
+                        } else {
+                            *a = particle_field(&pm, column, table, *x, m[i], n_sinks, &mut back, &mut w_max);
+                        }
+                        for d in 0..3 {
+                            v[d] += hh * a[d];
+                        }
+                    }
+                    ChunkPiece { seg, back, each, w_max }
+                })
+                .collect();
+            pieces.push(done);
+        }
+        for (done, cut) in pieces.into_iter().zip(&cuts) {
+            let partial = match cut {
+                None => done.into_iter().map(|c| (c.back, c.w_max)).collect(),
+                Some(_) => self.chunk_partials(done, n_sinks),
+            };
             merge_partials(partial, &mut reaction, &mut omega_max);
         }
         self.finish_sink_forces(&pm, reaction, omega_max);
@@ -324,10 +460,18 @@ impl Simulation {
             let mut keep = vec![true; p.len()];
             let mut taken: Vec<(f64, Vec3, Vec3, Option<usize>)> = Vec::new();
             let mut gone = Vec::new();
-            for (i, sink) in hits {
+            for &(i, sink) in &hits {
                 keep[i] = false;
                 taken.push((p.m[i], p.x[i], p.v[i], sink));
                 gone.push(Accreted { id: p.id[i], phase: k, x: p.x[i], v: p.v[i], m: p.m[i], h: p.h[i] });
+            }
+            if self.divided() {
+                // every rank's own captures in rank order: the single process's order (a halo
+                // copy is captured with its owner, which counts it)
+                let own = self.own_particles(k);
+                let mine: Vec<(Accreted, Option<usize>)> =
+                    hits.iter().zip(gone).filter(|((i, _), _)| own.contains(i)).map(|(&(_, s), g)| (g, s)).collect();
+                (gone, taken) = self.team.concat(&mine).into_iter().map(|(g, s)| (g, (g.m, g.x, g.v, s))).unzip();
             }
             if taken.is_empty() {
                 continue;
@@ -341,6 +485,7 @@ impl Simulation {
                 }
             }
             self.phase_mut(k).retain(&keep);
+            self.shrink_plan(k, &keep);
             if k > 0 {
                 let d = &mut self.dust[k - 1];
                 d.t_s = d.t_s.iter().zip(&keep).filter(|(_, &k)| k).map(|(t, _)| *t).collect();
