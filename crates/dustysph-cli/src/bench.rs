@@ -182,7 +182,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let dir = std::env::temp_dir().join(format!("dustysph-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| Failure { message: format!("{}: {e}", dir.display()), status: 1 })?;
     let t_io = Instant::now();
-    let written = driver::write_snapshot(&sim, &dir, 1);
+    let written = sim.with_whole(|s| driver::write_snapshot(s, &dir, 1));
     let io = t_io.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&dir);
     written.map_err(|e| Failure { message: e.to_string(), status: 1 })?;

@@ -132,12 +132,57 @@ fn sinks_and_accretion_on_divided_ranks_are_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Disc, &disc, t_end);
 }
 
+/// Self-gravity from each rank's own trees and the others' locally essential trees: one rank
+/// is the single process bit for bit; on more, the potentials are as close to direct
+/// summation as the single tree's (the nodes near the cuts differ).
+#[test]
+fn self_gravity_on_divided_ranks_is_as_accurate_as_the_single_tree() {
+    let sets = ["setup.nx=20"];
+    let cfg = config(SetupName::Evrard, &sets);
+    let prm = cfg.gravity_params().expect("self-gravity");
+    // one step: the setup's forces are found with every rank holding every particle
+    let t = 1e-4;
+    let (one, ..) = run(SetupName::Evrard, &sets, t, None);
+    let p = &one[0];
+    let idx: Vec<usize> = (0..p.len()).collect();
+    let direct: Vec<f64> =
+        dustysph::gravity::direct_gravity(&idx, &p.x, &p.m, &p.h, &prm).iter().map(|g| g.phi).collect();
+    // the median and 99th percentile of the potential's relative error against direct summation
+    let errors = |p: &Particles| {
+        let mut e: Vec<f64> = p.phi.iter().zip(&direct).map(|(a, b)| ((a - b) / b).abs()).collect();
+        e.sort_by(f64::total_cmp);
+        (e[e.len() / 2], e[e.len() * 99 / 100])
+    };
+    let single = errors(p);
+    assert!(single.0 > 0.0 && single.1 < 1e-2, "single tree: {single:?}");
+    let (got, ..) = run(SetupName::Evrard, &sets, t, Some(1));
+    assert_same(&one, &got, "Evrard on 1 divided rank");
+    for ranks in [2, 3, 4] {
+        let (got, ..) = run(SetupName::Evrard, &sets, t, Some(ranks));
+        assert_eq!(got[0].id, p.id, "{ranks} ranks: the ids");
+        let e = errors(&got[0]);
+        assert!(
+            e.0 <= 2.0 * single.0 && e.1 <= 2.0 * single.1,
+            "{ranks} ranks: {e:?} against the single tree's {single:?}"
+        );
+        // and the forces: the same to a small fraction of the tree's error
+        let da: f64 = got[0].a.iter().zip(&p.a).map(|(a, b)| dustysph::vec3::norm(dustysph::vec3::sub(*a, *b))).sum();
+        let scale: f64 = p.a.iter().map(|a| dustysph::vec3::norm(*a)).sum();
+        assert!(da > 0.0 && da < 1e-3 * scale, "{ranks} ranks: mean force difference {:e}", da / scale);
+        eprintln!(
+            "{ranks} ranks: potential error {e:?} (single tree {single:?}), mean force difference {:e}",
+            da / scale
+        );
+    }
+}
+
 #[test]
 fn divided_memory_refuses_what_it_does_not_support_naming_the_key() {
-    let cfg = config(SetupName::Evrard, &["setup.nx=8", "run.mpi_memory=\"divided\""]);
+    let sets = ["dust.integration=\"implicit\"", "run.mpi_memory=\"divided\""];
+    let cfg = config(SetupName::Dustybox, &sets);
     let err = InProcess::run(2, |team| Simulation::new_on(cfg.clone(), setups::build(&cfg).unwrap(), team).err())
         .remove(0)
         .expect("refused")
         .to_string();
-    assert!(err.contains("run.mpi_memory") && err.contains("gravity.self_gravity"), "{err}");
+    assert!(err.contains("run.mpi_memory") && err.contains("dust.integration"), "{err}");
 }

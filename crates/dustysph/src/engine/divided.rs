@@ -62,28 +62,25 @@ fn even_slice(n: usize, rank: usize, size: usize) -> Range<usize> {
 }
 
 impl Simulation {
-    /// Whether the ranks divide the particles between them (`run.mpi_memory`).
+    /// Whether the ranks divide the particles between them now (`run.mpi_memory`, from the
+    /// first step on).
     pub(super) fn divided(&self) -> bool {
-        self.cfg.run.mpi_memory == MpiMemory::Divided
+        self.dividing
     }
 
     /// Refuse what divided memory does not support yet, naming the keys.
-    pub(super) fn check_divided(&self, relaxes: bool) -> Result<(), EngineError> {
-        if !self.divided() {
+    pub(super) fn check_divided(&self) -> Result<(), EngineError> {
+        if self.cfg.run.mpi_memory != MpiMemory::Divided {
             return Ok(());
         }
-        let unsupported = [
-            (self.gravity.is_some(), "gravity.self_gravity = true"),
-            (
-                self.has_drag() && self.cfg.dust.integration != DragIntegration::Explicit,
-                "dust.integration other than \"explicit\"",
-            ),
-            (relaxes, "a setup that relaxes its initial gas (setup.relax_iterations > 0)"),
-        ];
+        let unsupported = [(
+            self.has_drag() && self.cfg.dust.integration != DragIntegration::Explicit,
+            "dust.integration other than \"explicit\"",
+        )];
         match unsupported.iter().find(|(on, _)| *on) {
             None => Ok(()),
             Some((_, what)) => Err(EngineError::Setup(format!(
-                "run.mpi_memory = \"divided\" supports explicit drag and no self-gravity so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
+                "run.mpi_memory = \"divided\" supports explicit drag only so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
             ))),
         }
     }
@@ -113,7 +110,8 @@ impl Simulation {
     fn divide(&mut self, resort: bool, reach_h: Option<Vec<Vec<f64>>>) {
         let reach = self.cfg.run.mpi_halo_margin * self.cfg.sph.kernel.support();
         let n_phases = 1 + self.dust.len();
-        let resort = resort || self.phase_tree(0).halo.is_none();
+        // from the whole set, the order of its last sort can be kept only if its keys were
+        let resort = resort || (self.phase_tree(0).halo.is_none() && self.sort_keys.len() != n_phases);
         let owned: Vec<Owned> = (0..n_phases)
             .map(|k| match resort {
                 true => self.migrate_phase(k),
@@ -173,7 +171,6 @@ impl Simulation {
     /// reach from `reach_h` where given).
     fn keep_phase(&self, k: usize, reach_h: Option<&[f64]>) -> Owned {
         let (p, own) = (self.phase(k), self.own_particles(k));
-        let plan = self.phase_tree(k).halo.as_ref().expect("a divided tree");
         let shape = self.agreed_shape(k);
         let counts = self.team.all_gather(&[own.len() as f64]);
         let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as u64;
@@ -184,7 +181,10 @@ impl Simulation {
             p.put_record(i, shape, &mut rec);
             mine.push_record(&rec, shape);
         }
-        let keys = plan.keys[own.clone()].to_vec();
+        let keys = match &self.phase_tree(k).halo {
+            Some(plan) => plan.keys[own.clone()].to_vec(),
+            None => self.sort_keys[k][own.clone()].to_vec(),
+        };
         let order = (0..own.len() as u64).map(|j| offset + j).collect();
         let reach_h = reach_h.map_or_else(|| mine.h.clone(), <[f64]>::to_vec);
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);

@@ -3,7 +3,9 @@
 
 use super::loops;
 use super::{per_phase, Simulation, PARTICLES_PER_TASK};
-use crate::gravity::{gravity_on_groups, GravitySums, Softening, Source};
+use crate::essential::{self, TargetBox};
+use crate::gravity::{gravity_on_groups, GravityParams, GravitySums, Softening, Source};
+use crate::tree::Tree;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
@@ -39,6 +41,10 @@ impl Simulation {
     pub(super) fn self_gravity_pass(&mut self) -> Vec<Vec<Vec3>> {
         let Some(prm) = self.gravity.clone() else { return Vec::new() };
         let eps = self.softening_lengths();
+        if self.phase_tree(0).halo.is_some() {
+            let sums = self.divided_gravity(&prm, &eps);
+            return self.store_gravity(sums);
+        }
         let trees: Vec<_> = std::iter::once(&self.tree).chain(self.dust.iter().map(|d| &d.tree)).collect();
         let sums: Vec<Vec<GravitySums>> = {
             let phases: Vec<_> = self.phases().collect();
@@ -58,6 +64,11 @@ impl Simulation {
                 out
             })
         };
+        self.store_gravity(sums)
+    }
+
+    /// Store each active particle's potential and return every particle's acceleration.
+    fn store_gravity(&mut self, sums: Vec<Vec<GravitySums>>) -> Vec<Vec<Vec3>> {
         let mut out = Vec::with_capacity(sums.len());
         for (p, s) in self.phases_mut().zip(sums) {
             (&mut p.phi, &s, &p.active).into_par_iter().with_min_len(PARTICLES_PER_TASK).for_each(
@@ -70,5 +81,50 @@ impl Simulation {
             out.push(s.par_iter().with_min_len(PARTICLES_PER_TASK).map(|g| g.a).collect());
         }
         out
+    }
+
+    /// Self-gravity with divided memory (`engine/divided.rs`): the sources are every phase's
+    /// own particles, in trees of their own, and the other ranks' locally essential trees for
+    /// the boxes of this rank's query groups (`crate::essential`), so the forces agree with
+    /// the single process's to the tree's accuracy (its nodes near the cuts differ); the
+    /// targets are the own active particles, their results sent to the halo copies.
+    fn divided_gravity(&self, prm: &GravityParams, eps: &[Vec<f64>]) -> Vec<Vec<GravitySums>> {
+        let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
+        let own: Vec<_> = (0..1 + self.dust.len()).map(|k| self.own_particles(k)).collect();
+        let mine: Vec<(Tree, Vec<Vec3>, Vec<f64>, Vec<f64>)> = own
+            .iter()
+            .enumerate()
+            .map(|(k, own)| {
+                let (p, plan) = (self.phase(k), self.phase_tree(k).halo.as_ref().expect("a divided tree"));
+                let (x, m, h) = (p.x[own.clone()].to_vec(), p.m[own.clone()].to_vec(), eps[k][own.clone()].to_vec());
+                (Tree::build_with_keys(&plan.keys[own.clone()], &x, &h, &m, bucket, group), x, m, h)
+            })
+            .collect();
+        let sources: Vec<Source> = mine.iter().map(|(tree, x, m, h)| Source { tree, x, m, h }).collect();
+        // the boxes of this rank's query groups: each walk's box is one of them
+        let computes: Vec<Vec<bool>> = self
+            .phases()
+            .zip(&own)
+            .map(|(p, own)| (0..p.len()).map(|i| own.contains(&i) && p.active[i]).collect())
+            .collect();
+        let boxes: Vec<TargetBox> = (0..1 + self.dust.len())
+            .flat_map(|k| {
+                let (p, tree, active) = (self.phase(k), self.phase_tree(k), &computes[k]);
+                tree.groups.iter().filter_map(move |&g| tree.active_extent(g as usize, &p.x, &eps[k], active))
+            })
+            .collect();
+        let (remote, _) = essential::exchange(&self.team, &sources, prm, &boxes);
+        let all: Vec<Source> = sources.iter().cloned().chain(remote.iter().map(|t| t.source())).collect();
+        (0..1 + self.dust.len())
+            .map(|k| {
+                let (p, tree) = (self.phase(k), self.phase_tree(k));
+                let mut out = vec![GravitySums::default(); p.len()];
+                let groups =
+                    self.team.share(tree.active_groups(&mut out, &p.x, &eps[k], &computes[k]), tree, &computes[k]);
+                gravity_on_groups(tree, groups, &p.x, &eps[k], &computes[k], &all, prm);
+                self.team.complete(tree, &p.active, &mut out);
+                out
+            })
+            .collect()
     }
 }

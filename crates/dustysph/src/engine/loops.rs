@@ -73,11 +73,11 @@ impl CandidateSoa {
     }
 }
 
-/// Morton-sort `p` and build its tree.
-pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> Tree {
+/// Morton-sort `p` and build its tree; also returns the keys, in the new order.
+pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> (Tree, Vec<u64>) {
     let (order, keys) = morton_sort(&p.x);
     p.permute(&order);
-    Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, bucket, group)
+    (Tree::build_with_keys(&keys, &p.x, &p.h, &p.m, bucket, group), keys)
 }
 
 /// The particles a loop computes: the `active` ones, and with divided memory only this rank's
@@ -660,7 +660,7 @@ mod tests {
             let h = 0.04 * (1.0 + 2.0 * rng.uniform());
             p.push(NewParticle { x, v: [0.0; 3], m: 1.0, h, u: 0.0, fixed: false });
         }
-        let tree = rebuild_tree(&mut p, 8, 32);
+        let (tree, _) = rebuild_tree(&mut p, 8, 32);
         for i in 0..n {
             let patch = ((4.0 * p.x[i][0]) as u8 + (4.0 * p.x[i][1]) as u8) % 6;
             p.bin[i] = if rng.uniform() < 0.05 { (8.0 * rng.uniform()) as u8 } else { patch };

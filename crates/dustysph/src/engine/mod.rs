@@ -257,6 +257,12 @@ pub struct Simulation {
     refits_since_build: u32,
     /// The ranks that share the loops (`crate::comm`): the installed one at construction.
     pub team: Team,
+    /// Whether the ranks hold divided memory now (`run.mpi_memory = "divided"` once the setup,
+    /// relaxation included, is done: `engine/divided.rs`).
+    dividing: bool,
+    /// Each phase's Morton keys at the last sort while every rank holds every particle (with
+    /// `run.mpi_memory = "divided"` only: the first divided step may keep that order).
+    sort_keys: Vec<Vec<u64>>,
 }
 
 /// `v += dt a` with the slow accelerations on every live particle.
@@ -448,7 +454,7 @@ impl Simulation {
     /// [`Simulation::new`] on the ranks of `team` (collective): e.g. `comm::InProcess` ranks.
     pub fn new_on(mut cfg: Config, ic: InitialConditions, team: Team) -> Result<Self, EngineError> {
         if let Some(sd) = ic.equilibrium.and_then(|e| e.spin_down) {
-            return Self::after_spin_down(cfg, ic, sd);
+            return Self::after_spin_down(cfg, ic, sd, team);
         }
         // the setup's star joins the configuration (and so the snapshots' /Parameters)
         cfg.sinks.extend(ic.sinks.iter().cloned());
@@ -520,6 +526,8 @@ impl Simulation {
             tree: Tree::default(),
             refits_since_build: 0,
             team,
+            dividing: false,
+            sort_keys: Vec::new(),
         };
         sim.gravity = sim.cfg.gravity_params();
         sim.softening_table = sim.cfg.softening_table();
@@ -528,7 +536,7 @@ impl Simulation {
             sim.sinks.push(next_id, sc.mass, sc.position, sc.velocity, sc.accretion_radius, sc.softening, sc.spin);
         }
         sim.check_gravity_domain()?;
-        sim.check_divided(ic.equilibrium.is_some())?;
+        sim.check_divided()?;
         let domain = sim.domain;
         for p in sim.phases_mut() {
             p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
@@ -539,6 +547,8 @@ impl Simulation {
             sim.relaxation = Some(sim.relax(eq)?);
         }
         sim.check_fixed_step()?;
+        // the setup ran with every rank holding every particle; from the first step they divide
+        sim.dividing = sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
         if sim.cfg.timestep.individual {
             sim.dt_next = sim.next_block_length();
         }
@@ -861,8 +871,14 @@ impl Simulation {
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let team = self.team.clone();
         let trees = per_phase(&team, self.phases_mut().collect(), |p| loops::rebuild_tree(p, bucket, group));
-        for (k, tree) in trees.into_iter().enumerate() {
+        // divided memory, once it starts, keeps this order until the next sort
+        let divides = self.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
+        self.sort_keys.clear();
+        for (k, (tree, keys)) in trees.into_iter().enumerate() {
             *self.phase_tree_mut(k) = tree;
+            if divides {
+                self.sort_keys.push(keys);
+            }
         }
         self.timings.tree += t0.elapsed();
         self.refits_since_build = 0;

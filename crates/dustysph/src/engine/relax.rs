@@ -47,12 +47,15 @@ impl Simulation {
         mut cfg: Config,
         mut ic: InitialConditions,
         sd: SpinDown,
+        team: crate::comm::Team,
     ) -> Result<Self, EngineError> {
         let eq = ic.equilibrium.take().expect("a spin-down comes with its disc");
         let mut pre_cfg = cfg.clone();
+        // the spin-down's particles are gathered below: every rank holds them all
+        pre_cfg.run.mpi_memory = crate::config::MpiMemory::Replicated;
         pre_cfg.viscosity.alpha = cfg.setup.spheroid_alpha;
         pre_cfg.viscosity.beta = cfg.setup.spheroid_beta;
-        let mut pre = Simulation::new(pre_cfg, ic.clone())?;
+        let mut pre = Simulation::new_on(pre_cfg, ic.clone(), team.clone())?;
         while pre.t < sd.duration {
             let dt = pre.dt_next.min(sd.duration - pre.t);
             pre.step(dt)?;
@@ -77,7 +80,7 @@ impl Simulation {
             })
             .collect();
         cfg.sinks.clear();
-        let mut sim = Simulation::new(cfg, ic)?;
+        let mut sim = Simulation::new_on(cfg, ic, team)?;
         sim.spun_down = Some((sd.duration, pre.updates));
         Ok(sim)
     }

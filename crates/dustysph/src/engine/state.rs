@@ -339,11 +339,14 @@ impl Simulation {
             tree: Tree::default(),
             refits_since_build: 0,
             team: crate::comm::world(),
+            dividing: false,
+            sort_keys: Vec::new(),
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
-        sim.check_divided(false).map_err(|e| e.to_string())?;
+        sim.check_divided().map_err(|e| e.to_string())?;
         // every rank holds the whole set; divided memory cuts it at the first step's build
         sim.rebuild_whole_trees();
+        sim.dividing = sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
         let ids_after: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         if ids_before != ids_after {
             return Err(
