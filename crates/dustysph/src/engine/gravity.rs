@@ -9,6 +9,10 @@ use crate::tree::Tree;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
 
+/// One phase's own particles as a gravity source with divided memory: their tree, positions,
+/// masses and softening lengths.
+type OwnSource = (Tree, Vec<Vec3>, Vec<f64>, Vec<f64>);
+
 impl Simulation {
     /// The softening length of every particle of every phase (gas first).
     fn softening_lengths(&self) -> Vec<Vec<f64>> {
@@ -91,7 +95,7 @@ impl Simulation {
     fn divided_gravity(&self, prm: &GravityParams, eps: &[Vec<f64>]) -> Vec<Vec<GravitySums>> {
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let own: Vec<_> = (0..1 + self.dust.len()).map(|k| self.own_particles(k)).collect();
-        let mine: Vec<(Tree, Vec<Vec3>, Vec<f64>, Vec<f64>)> = own
+        let mine: Vec<OwnSource> = own
             .iter()
             .enumerate()
             .map(|(k, own)| {
