@@ -46,6 +46,8 @@ pub struct Plan {
     /// The place of the first own particle in the global order (every rank's own particles,
     /// in rank order).
     pub offset: usize,
+    /// Every particle's position when the halo was found (how far it has moved since).
+    pub x_built: Vec<Vec3>,
 }
 
 impl Plan {

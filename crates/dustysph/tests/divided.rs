@@ -9,8 +9,8 @@ use dustysph::engine::Totals;
 use dustysph::{setups, Particles, Simulation};
 
 /// Every phase's particles and the totals at `t_end`, from one process (`ranks` = None) or
-/// gathered from `ranks` divided ranks; also the largest share of own particles any rank held
-/// over the mean, and the most halo particles any rank held.
+/// gathered from `ranks` divided ranks; also the largest work any rank held over the mean, and
+/// the most halo particles any rank held.
 fn run(setup: SetupName, sets: &[&str], t_end: f64, ranks: Option<usize>) -> (Vec<Particles>, Totals, f64, usize) {
     let mut sets = sets.to_vec();
     let Some(ranks) = ranks else {
@@ -24,16 +24,20 @@ fn run(setup: SetupName, sets: &[&str], t_end: f64, ranks: Option<usize>) -> (Ve
     let results = InProcess::run(ranks, |team| {
         let mut sim = Simulation::new_on(cfg.clone(), setups::build(&cfg).unwrap(), team).unwrap();
         run_to(&mut sim, t_end);
-        let (own, held): (Vec<usize>, Vec<usize>) = (0..1 + sim.dust.len())
+        // each rank's work (its own particles' steps per block, 2^bin, as the cuts weigh it)
+        // and its halo
+        let (own, held): (Vec<u64>, Vec<usize>) = (0..1 + sim.dust.len())
             .map(|k| {
-                let n = sim.own_particles(k).len();
-                (n, sim.phases().nth(k).unwrap().len() - n)
+                let p = sim.phases().nth(k).unwrap();
+                let own = sim.own_particles(k);
+                let work: u64 = own.clone().map(|i| if p.fixed[i] { 1 } else { 1u64 << p.bin[i] }).sum();
+                (work, p.len() - own.len())
             })
             .unzip();
         let whole = sim.with_whole(|s| s.team.is_root().then(|| (s.phases().cloned().collect::<Vec<_>>(), s.totals())));
-        (whole, own.iter().sum::<usize>(), held.iter().sum::<usize>())
+        (whole, own.iter().sum::<u64>(), held.iter().sum::<usize>())
     });
-    let mean = results.iter().map(|r| r.1).sum::<usize>() as f64 / ranks as f64;
+    let mean = results.iter().map(|r| r.1).sum::<u64>() as f64 / ranks as f64;
     let largest = results.iter().map(|r| r.1).max().unwrap() as f64 / mean;
     let halo = results.iter().map(|r| r.2).max().unwrap();
     let (phases, totals) = results.into_iter().next().unwrap().0.expect("rank 0 gathers");
@@ -70,8 +74,9 @@ fn same_on_divided_ranks(setup: SetupName, sets: &[&str], t_end: f64) {
         assert_same(&want, &got, &what);
         assert_eq!(bits3(&[totals.momentum]), bits3(&[got_totals.momentum]), "{what}: momentum");
         assert_eq!(totals.mass.to_bits(), got_totals.mass.to_bits(), "{what}: mass");
-        // every rank held its share of the particles, and a halo smaller than the whole set
-        assert!(largest < 1.0 + 0.02 * ranks as f64, "{what}: a rank held {largest}× the mean");
+        // every rank held its share of the work (the cuts are kept while within 5% of the
+        // mean; each phase is cut alone) and a halo smaller than the whole set
+        assert!(largest < 1.1, "{what}: a rank held {largest}× the mean work");
         let n: usize = want.iter().map(Particles::len).sum();
         assert!(ranks == 1 || (halo > 0 && halo < n), "{what}: {halo} halo particles of {n}");
     }

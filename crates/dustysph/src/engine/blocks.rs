@@ -273,6 +273,27 @@ impl Simulation {
         saved
     }
 
+    /// [`Self::predict`], then densities and forces; with divided memory a halo found too short
+    /// after the density loop is widened and the step end starts again from the kicked state.
+    fn predict_and_evaluate(&mut self, tick: u64, tau: f64) -> Result<KickState, EngineError> {
+        loop {
+            let saved = self.predict(tick, tau);
+            match self.evaluate(None) {
+                Err(EngineError::HaloShort) => {
+                    for (k, p) in self.phases_mut().enumerate() {
+                        p.v.copy_from_slice(&saved.v[k]);
+                        if k == 0 {
+                            p.u.copy_from_slice(&saved.u);
+                        }
+                    }
+                    let before = self.pending_widen.take().expect("the h of the short halo");
+                    self.widen_halo(before);
+                }
+                r => return r.map(|()| saved),
+            }
+        }
+    }
+
     /// Closing kick of the active particles from the saved state with their new derivatives,
     /// `v = v_kick + ½Δt_i a_new`; returns the largest relative change from the prediction
     /// (for tolv). Inactive particles are not touched.
@@ -387,9 +408,9 @@ impl Simulation {
     /// the state, so results stay independent of the thread count, and a checkpoint (written
     /// between blocks) always follows a build.
     ///
-    /// With divided memory the counts are every rank's own particles, and in place of a refit
-    /// each rank keeps its own particles in their order and exchanges its halo again (the
-    /// particles have moved): the same arrays, in the same order, as the refitted ones.
+    /// With divided memory the counts are every rank's own particles; between sorts each rank
+    /// keeps its own particles in their order and its halo copies, which have moved as their
+    /// owners did (`engine/divided.rs`).
     fn update_trees(&mut self, block_end: bool, n_active: usize) {
         let n: usize = self.phases().map(|p| p.len()).sum();
         let (n, n_active) = match self.divided() {
@@ -402,12 +423,15 @@ impl Simulation {
         let rebuild = block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS;
         if rebuild {
             self.rebuild_trees();
-        } else if self.divided() {
+        } else if self.divided() && self.phase_tree(0).halo.is_none() {
+            // the first divided step end keeps the whole set's order
             let t0 = std::time::Instant::now();
             self.rebuild_divided(false);
             self.timings.tree += t0.elapsed();
             self.refits_since_build += 1;
         } else {
+            // with divided memory the halo copies have moved as their owners: the density loop
+            // exchanges it again if the particles moved beyond its margin (`halo_short`)
             self.refit_trees();
         }
     }
@@ -442,8 +466,7 @@ impl Simulation {
             }
             self.update_trees(tick == ticks, n_active);
             self.check_finite()?;
-            let saved = self.predict(tick, tau);
-            self.evaluate(None)?;
+            let saved = self.predict_and_evaluate(tick, tau)?;
             let mut err = self.close_steps(&saved, tau);
             for _ in 0..self.cfg.timestep.max_iterations {
                 if err <= self.cfg.timestep.tolv {

@@ -31,12 +31,16 @@ use crate::comm::Words;
 use crate::config::{DragIntegration, MpiMemory};
 use crate::halo::{exports, group_queries, Plan, Query};
 use crate::particles::{Particles, RecordShape};
+use crate::partition::Cuts;
 use crate::tree::{Reach, Tree};
 use std::ops::Range;
 use std::sync::Arc;
 
 /// The density search's widening of h (`loops::density_pass`), which the halo must cover.
 const WIDENING: f64 = 1.1;
+
+/// How far above the mean a rank's work may rise before the curve is cut again.
+pub const CUT_TOLERANCE: f64 = 0.05;
 
 /// Words before a particle's record in the migration and halo messages: its key and its place
 /// on the global curve.
@@ -147,7 +151,7 @@ impl Simulation {
         let counts = team.all_gather(&[own.len() as f64]);
         let offset: f64 = counts[..team.rank()].iter().map(|w| w[0]).sum();
         let keys = crate::partition::common_keys(team, &p.x[own.clone()]);
-        let cuts = crate::partition::balanced_cuts(team, &keys, &vec![1.0; keys.len()]);
+        let cuts = self.cuts_for(k, &keys, own.clone());
         let mut to_each = vec![Vec::new(); team.size()];
         for (j, i) in own.enumerate() {
             let out = &mut to_each[cuts.owner(keys[j])];
@@ -165,6 +169,31 @@ impl Simulation {
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
         Owned { reach_h: mine.h.clone(), p: mine, keys, order, tree, shape }
+    }
+
+    /// The cuts of phase `k`'s curve for this sort (collective): the last ones while they
+    /// keep every rank's work within `CUT_TOLERANCE` of the mean, else cuts that balance it.
+    /// A particle's work is the number of its steps per block, `2^bin` (the measured cost of
+    /// individual time steps; 1 with a global step); boundary particles weigh one step.
+    fn cuts_for(&self, k: usize, keys: &[u64], own: Range<usize>) -> Cuts {
+        let p = self.phase(k);
+        let weights: Vec<f64> = own.map(|i| if p.fixed[i] { 1.0 } else { f64::from(1u32 << p.bin[i]) }).collect();
+        let last = self.cuts.lock().expect("the cuts").get(k).cloned();
+        if let Some(cuts) = last.filter(|c| c.at.len() == self.team.size()) {
+            let mut share = vec![0.0; self.team.size()];
+            keys.iter().zip(&weights).for_each(|(&key, w)| share[cuts.owner(key)] += w);
+            let all = self.team.all_gather(&share);
+            let per_rank: Vec<f64> = (0..share.len()).map(|r| all.iter().map(|w| w[r]).sum()).collect();
+            let mean = per_rank.iter().sum::<f64>() / per_rank.len() as f64;
+            if per_rank.iter().all(|&w| w <= (1.0 + CUT_TOLERANCE) * mean) {
+                return cuts;
+            }
+        }
+        let cuts = crate::partition::balanced_cuts(&self.team, keys, &weights);
+        let mut stored = self.cuts.lock().expect("the cuts");
+        stored.resize(k + 1, Cuts { at: Vec::new() });
+        stored[k] = cuts.clone();
+        cuts
     }
 
     /// Phase `k`'s own particles as they are, in their order since the last sort (the halo's
@@ -236,7 +265,8 @@ impl Simulation {
         let offset = counts[..me].iter().map(|w| w[0]).sum::<f64>() as usize;
         let mut h_built = local.h.clone();
         h_built[own.clone()].copy_from_slice(&o.reach_h);
-        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built, keys, offset }));
+        let x_built = local.x.clone();
+        tree.halo = Some(Arc::new(Plan { own, send, recv, h_built, keys, offset, x_built }));
         (local, tree)
     }
 
@@ -252,17 +282,30 @@ impl Simulation {
         let h_built = plan.h_built.iter().zip(keep).filter(|(_, &k)| k).map(|(h, _)| *h).collect();
         let counts = self.team.all_gather(&[own.len() as f64]);
         let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as usize;
-        let shrunk = Plan { own, send: Vec::new(), recv: Vec::new(), h_built, keys: filter(&plan.keys), offset };
+        let x_built = plan.x_built.iter().zip(keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect();
+        let shrunk =
+            Plan { own, send: Vec::new(), recv: Vec::new(), h_built, keys: filter(&plan.keys), offset, x_built };
         self.phase_tree_mut(k).halo = Some(Arc::new(shrunk));
     }
 
-    /// After a density loop: whether some own particle's h (on any rank) grew beyond what the
-    /// halo covers (collective). Its density may then have missed a neighbour beyond the halo.
+    /// After a density loop: whether the halo may miss a neighbour (collective). It holds
+    /// every particle b of another rank with `|x_a - x_b| < M R max(h_a, h_b)` at its build
+    /// (M `run.mpi_halo_margin`, R the kernel's support, h as then); since then every particle
+    /// has moved by at most D (the largest displacement on any rank). So it still holds every
+    /// neighbour within `1.1 R h` (the density search's widening) of every particle if each
+    /// has `1.1 R h + 2 D <= M R h_built`.
     pub(super) fn halo_short(&self) -> bool {
-        let limit = self.cfg.run.mpi_halo_margin / WIDENING;
-        let short = (0..1 + self.dust.len()).any(|k| {
-            let (p, tree) = (self.phase(k), self.phase_tree(k));
-            tree.halo.as_ref().is_some_and(|plan| plan.own.clone().any(|i| p.h[i] > limit * plan.h_built[i]))
+        let (margin, support) = (self.cfg.run.mpi_halo_margin, self.cfg.sph.kernel.support());
+        let phases =
+            || (0..1 + self.dust.len()).filter_map(|k| Some((self.phase(k), self.phase_tree(k).halo.as_ref()?)));
+        let moved = phases()
+            .flat_map(|(p, plan)| {
+                plan.own.clone().map(move |i| crate::vec3::norm(crate::vec3::sub(p.x[i], plan.x_built[i])))
+            })
+            .fold(0.0f64, f64::max);
+        let d = -self.min_over_ranks([-moved])[0];
+        let short = phases().any(|(p, plan)| {
+            plan.own.clone().any(|i| WIDENING * support * p.h[i] + 2.0 * d > margin * support * plan.h_built[i])
         });
         self.any_over_ranks(short)
     }

@@ -84,6 +84,9 @@ pub enum EngineError {
     },
     /// The initial conditions do not match the configuration.
     Setup(String),
+    /// With divided memory, a step end of individual steps found its halo too short after its
+    /// density loop; the block step widens it and repeats the step end (never leaves a step).
+    HaloShort,
 }
 
 impl fmt::Display for EngineError {
@@ -97,6 +100,7 @@ impl fmt::Display for EngineError {
                 "particle {id} needs h = {h:.4e} but at most {h_limit:.4e} is allowed (too few neighbours, or the periodic box is smaller than one kernel radius)"
             ),
             EngineError::Setup(m) => write!(f, "{m}"),
+            EngineError::HaloShort => write!(f, "the halo of divided memory was too short (internal)"),
         }
     }
 }
@@ -263,6 +267,11 @@ pub struct Simulation {
     /// Each phase's Morton keys at the last sort while every rank holds every particle (with
     /// `run.mpi_memory = "divided"` only: the first divided step may keep that order).
     sort_keys: Vec<Vec<u64>>,
+    /// With divided memory, each phase's last cuts of the curve (kept while they balance the
+    /// work; no state: any cuts give the same bits).
+    cuts: std::sync::Mutex<Vec<crate::partition::Cuts>>,
+    /// The h a density loop started from when it found the halo short ([`EngineError::HaloShort`]).
+    pending_widen: Option<Vec<Vec<f64>>>,
 }
 
 /// `v += dt a` with the slow accelerations on every live particle.
@@ -528,6 +537,8 @@ impl Simulation {
             team,
             dividing: false,
             sort_keys: Vec::new(),
+            cuts: Default::default(),
+            pending_widen: None,
         };
         sim.gravity = sim.cfg.gravity_params();
         sim.softening_table = sim.cfg.softening_table();
@@ -899,7 +910,7 @@ impl Simulation {
         let h_limit = self.h_limit();
         let (hfact, tolh, domain) = (self.cfg.sph.hfact, self.cfg.sph.tolh, self.domain);
         // with divided memory, the h the loop starts from, to start again with a wider halo
-        let before: Option<Vec<Vec<f64>>> = self.divided().then(|| self.phases().map(|p| p.h.clone()).collect());
+        let mut before: Option<Vec<Vec<f64>>> = self.divided().then(|| self.phases().map(|p| p.h.clone()).collect());
         loop {
             crate::with_kernel!(self.cfg.sph.kernel, K => {
                 let cap = domain.min_periodic_size().is_finite();
@@ -910,8 +921,17 @@ impl Simulation {
                 // the first failure in phase order, as if the phases ran in order
                 self.h_capped = capped.into_iter().sum::<Result<usize, EngineError>>()?;
             });
-            match &before {
-                Some(h) if self.halo_short() => self.widen_halo(h.clone()),
+            match before.take() {
+                // a block step's saved kicked state holds the halo as it is: the step end
+                // starts again (`block_step`)
+                Some(h) if self.halo_short() && self.cfg.timestep.individual => {
+                    self.pending_widen = Some(h);
+                    return Err(EngineError::HaloShort);
+                }
+                Some(h) if self.halo_short() => {
+                    self.widen_halo(h);
+                    before = Some(self.phases().map(|p| p.h.clone()).collect());
+                }
                 Some(_) => break self.h_capped = self.sum_over_ranks(self.h_capped as f64) as usize,
                 None => break,
             }

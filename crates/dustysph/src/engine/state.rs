@@ -341,6 +341,8 @@ impl Simulation {
             team: crate::comm::world(),
             dividing: false,
             sort_keys: Vec::new(),
+            cuts: Default::default(),
+            pending_widen: None,
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         sim.check_divided().map_err(|e| e.to_string())?;
