@@ -409,8 +409,8 @@ impl Simulation {
     /// between blocks) always follows a build.
     ///
     /// With divided memory the counts are every rank's own particles; between sorts each rank
-    /// keeps its own particles in their order and its halo copies, which have moved as their
-    /// owners did (`engine/divided.rs`).
+    /// keeps its own particles in their order and exchanges the halo of the step end's active
+    /// particles (`engine/divided.rs`).
     fn update_trees(&mut self, block_end: bool, n_active: usize) {
         let n: usize = self.phases().map(|p| p.len()).sum();
         let (n, n_active) = match self.divided() {
@@ -423,15 +423,14 @@ impl Simulation {
         let rebuild = block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS;
         if rebuild {
             self.rebuild_trees();
-        } else if self.divided() && self.phase_tree(0).halo.is_none() {
-            // the first divided step end keeps the whole set's order
+        } else if self.divided() {
+            // the halo of this step end's active particles (a disc's inner orbits cross several
+            // h per step: a halo kept from the last sort would rarely still cover them)
             let t0 = std::time::Instant::now();
             self.rebuild_divided(false);
             self.timings.tree += t0.elapsed();
             self.refits_since_build += 1;
         } else {
-            // with divided memory the halo copies have moved as their owners: the density loop
-            // exchanges it again if the particles moved beyond its margin (`halo_short`)
             self.refit_trees();
         }
     }

@@ -29,7 +29,7 @@
 use super::{Accreted, EngineError, Simulation};
 use crate::comm::Words;
 use crate::config::{DragIntegration, MpiMemory};
-use crate::halo::{exports, group_queries, Plan, Query};
+use crate::halo::{exports, Plan, Query};
 use crate::particles::{Particles, RecordShape};
 use crate::partition::Cuts;
 use crate::tree::{Reach, Tree};
@@ -122,8 +122,17 @@ impl Simulation {
                 false => self.keep_phase(k, reach_h.as_ref().map(|r| &r[k][..])),
             })
             .collect();
-        let queries: Vec<Query> =
-            owned.iter().flat_map(|o| group_queries(&o.tree, &o.p.x, &o.reach_h, reach)).collect();
+        // the neighbours of the active particles only (all of them where the velocity gradients
+        // of every particle are found: the drag reconstruction)
+        let all = self.cfg.dust.reconstruct && self.has_drag();
+        let queries: Vec<Query> = owned
+            .iter()
+            .flat_map(|o| {
+                let active = if all { &[][..] } else { &o.p.active[..] };
+                let extent = move |&g: &u32| o.tree.active_extent(g as usize, &o.p.x, &o.reach_h, active);
+                o.tree.groups.iter().filter_map(extent).map(move |(lo, hi, h_max)| (lo, hi, reach * h_max))
+            })
+            .collect();
         let theirs = self.team.gather_lists(&queries);
         for (k, o) in owned.into_iter().enumerate() {
             let (p, tree) = self.with_halo(o, &theirs, reach);
