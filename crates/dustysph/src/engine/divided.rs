@@ -58,6 +58,9 @@ struct Owned {
     /// The tree over the own particles alone, with `reach_h` (for the queries and the exports).
     tree: Tree,
     shape: RecordShape,
+    /// The per-particle arrays the engine keeps beside the particles ([`Simulation::side_columns`]),
+    /// in the same order.
+    side: Vec<Vec<f64>>,
 }
 
 /// Rank `rank`'s slice of `n` particles held whole by every rank.
@@ -135,9 +138,10 @@ impl Simulation {
             .collect();
         let theirs = self.team.gather_lists(&queries);
         for (k, o) in owned.into_iter().enumerate() {
-            let (p, tree) = self.with_halo(o, &theirs, reach);
+            let (p, tree, side) = self.with_halo(o, &theirs, reach);
             *self.phase_mut(k) = p;
             *self.phase_tree_mut(k) = tree;
+            self.set_side_columns(k, side);
         }
     }
 
@@ -162,22 +166,26 @@ impl Simulation {
         let keys = crate::partition::common_keys(team, &p.x[own.clone()]);
         let cuts = self.cuts_for(k, &keys, own.clone());
         let mut to_each = vec![Vec::new(); team.size()];
+        let columns = self.side_columns(k);
         for (j, i) in own.enumerate() {
             let out = &mut to_each[cuts.owner(keys[j])];
             out.extend([f64::from_bits(keys[j]), f64::from_bits(offset as u64 + j as u64)]);
             p.put_record(i, shape, out);
+            out.extend(columns.iter().map(|c| c[i]));
         }
         let got = team.all_to_all(&to_each);
-        let width = HEAD + shape.words();
+        let width = HEAD + shape.words() + columns.len();
         let mut records: Vec<&[f64]> = got.iter().flat_map(|w| w.chunks_exact(width)).collect();
         records.sort_unstable_by_key(|r| (r[0].to_bits(), r[1].to_bits()));
         let mut mine = Particles::default();
         records.iter().for_each(|r| mine.push_record(&r[HEAD..], shape));
+        let side_at = HEAD + shape.words();
+        let side = (0..columns.len()).map(|c| records.iter().map(|r| r[side_at + c]).collect()).collect();
         let keys: Vec<u64> = records.iter().map(|r| r[0].to_bits()).collect();
         let order = records.iter().map(|r| r[1].to_bits()).collect();
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let tree = Tree::build_with_keys(&keys, &mine.x, &mine.h, &mine.m, bucket, group);
-        Owned { reach_h: mine.h.clone(), p: mine, keys, order, tree, shape }
+        Owned { reach_h: mine.h.clone(), p: mine, keys, order, tree, shape, side }
     }
 
     /// The cuts of phase `k`'s curve for this sort (collective): the last ones while they
@@ -227,15 +235,18 @@ impl Simulation {
         let reach_h = reach_h.map_or_else(|| mine.h.clone(), <[f64]>::to_vec);
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let tree = Tree::build_with_keys(&keys, &mine.x, &reach_h, &mine.m, bucket, group);
-        Owned { p: mine, keys, order, reach_h, tree, shape }
+        let side = self.side_columns(k).into_iter().map(|c| c[own.clone()].to_vec()).collect();
+        Owned { p: mine, keys, order, reach_h, tree, shape, side }
     }
 
     /// Phase `o` with its halo: the particles of `o` that every other rank's queries
     /// (`theirs`, in rank order) find go to that rank, and the halo from each rank arrives in
     /// its curve order; returns the local particles and their tree with its plan.
-    fn with_halo(&self, o: Owned, theirs: &[Vec<Query>], reach: f64) -> (Particles, Tree) {
+    fn with_halo(&self, o: Owned, theirs: &[Vec<Query>], reach: f64) -> (Particles, Tree, Vec<Vec<f64>>) {
         let (team, me) = (&self.team, self.team.rank());
-        let width = HEAD + o.shape.words();
+        let width = HEAD + o.shape.words() + o.side.len();
+        let side_at = HEAD + o.shape.words();
+        let mut side: Vec<Vec<f64>> = vec![Vec::new(); o.side.len()];
         let gather = Reach::Symmetric { support: reach };
         let mut send: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
         let mut to_each = vec![Vec::new(); team.size()];
@@ -244,19 +255,21 @@ impl Simulation {
             for &b in &send[r] {
                 to_each[r].extend([f64::from_bits(o.keys[b as usize]), f64::from_bits(o.order[b as usize])]);
                 o.p.put_record(b as usize, o.shape, &mut to_each[r]);
+                to_each[r].extend(o.side.iter().map(|c| c[b as usize]));
             }
         }
         let got = team.all_to_all(&to_each);
         let (mut local, mut keys) = (Particles::default(), Vec::new());
         let mut recv: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
-        let mut add_halo = |r: usize, local: &mut Particles, keys: &mut Vec<u64>| {
+        let mut add_halo = |r: usize, local: &mut Particles, keys: &mut Vec<u64>, side: &mut Vec<Vec<f64>>| {
             for rec in got[r].chunks_exact(width) {
                 recv[r].push(local.len() as u32);
                 keys.push(rec[0].to_bits());
-                local.push_record(&rec[HEAD..], o.shape);
+                local.push_record(&rec[HEAD..side_at], o.shape);
+                side.iter_mut().enumerate().for_each(|(c, col)| col.push(rec[side_at + c]));
             }
         };
-        (0..me).for_each(|r| add_halo(r, &mut local, &mut keys));
+        (0..me).for_each(|r| add_halo(r, &mut local, &mut keys, &mut side));
         let lower = local.len();
         let mut rec = Vec::with_capacity(o.shape.words());
         for i in 0..o.p.len() {
@@ -265,8 +278,9 @@ impl Simulation {
             local.push_record(&rec, o.shape);
         }
         keys.extend_from_slice(&o.keys);
+        side.iter_mut().zip(&o.side).for_each(|(col, mine)| col.extend_from_slice(mine));
         let own = lower..local.len();
-        (me + 1..team.size()).for_each(|r| add_halo(r, &mut local, &mut keys));
+        (me + 1..team.size()).for_each(|r| add_halo(r, &mut local, &mut keys, &mut side));
         send.iter_mut().for_each(|list| list.iter_mut().for_each(|b| *b += lower as u32));
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let mut tree = Tree::build_with_keys(&keys, &local.x, &local.h, &local.m, bucket, group);
@@ -276,7 +290,33 @@ impl Simulation {
         h_built[own.clone()].copy_from_slice(&o.reach_h);
         let x_built = local.x.clone();
         tree.halo = Some(Arc::new(Plan { own, send, recv, h_built, keys, offset, x_built }));
-        (local, tree)
+        (local, tree, side)
+    }
+
+    /// The per-particle arrays of phase `k` that the engine keeps beside the particles (the
+    /// gas's pressure, sound speed and stopping time per species, a dust species' stopping
+    /// times): they travel with the particles (∞ or 0 where one is not held yet).
+    fn side_columns(&self, k: usize) -> Vec<Vec<f64>> {
+        let n = self.phase(k).len();
+        let fit = |v: &[f64], fill: f64| if v.len() == n { v.to_vec() } else { vec![fill; n] };
+        match k {
+            0 => [fit(&self.pressure, 0.0), fit(&self.sound_speed, 0.0)]
+                .into_iter()
+                .chain(self.gas_t_s.iter().map(|t| fit(t, f64::INFINITY)))
+                .collect(),
+            _ => vec![fit(&self.dust[k - 1].t_s, f64::INFINITY)],
+        }
+    }
+
+    /// Put back the arrays of [`Self::side_columns`] for phase `k`'s new local particles.
+    fn set_side_columns(&mut self, k: usize, mut side: Vec<Vec<f64>>) {
+        if k == 0 {
+            self.gas_t_s = side.split_off(2);
+            self.sound_speed = side.pop().expect("the sound speed");
+            self.pressure = side.pop().expect("the pressure");
+        } else {
+            self.dust[k - 1].t_s = side.pop().expect("the stopping times");
+        }
     }
 
     /// After phase `k` kept only the particles with `keep` (accretion, on every rank alike: a
