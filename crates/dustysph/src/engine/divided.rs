@@ -194,7 +194,7 @@ impl Simulation {
     /// individual time steps; 1 with a global step); boundary particles weigh one step.
     fn cuts_for(&self, k: usize, keys: &[u64], own: Range<usize>) -> Cuts {
         let p = self.phase(k);
-        let weights: Vec<f64> = own.map(|i| if p.fixed[i] { 1.0 } else { f64::from(1u32 << p.bin[i]) }).collect();
+        let weights: Vec<f64> = own.map(|i| if p.fixed[i] { 1.0 } else { 2f64.powi(i32::from(p.bin[i])) }).collect();
         let last = self.cuts.lock().expect("the cuts").get(k).cloned();
         if let Some(cuts) = last.filter(|c| c.at.len() == self.team.size()) {
             let mut share = vec![0.0; self.team.size()];
