@@ -96,7 +96,14 @@ fn run_on(ranks: usize, threads: usize, setup: &str, sets: &[&str], tag: &str) -
 /// The setup on 1, 2 and 4 ranks (and 2 ranks of 2 threads) against the plain single process;
 /// returns the single process's `.ev` file.
 fn same_on_all_rank_counts(setup: &str, sets: &[&str]) -> String {
-    let plain = scratch(&format!("{setup}-plain"));
+    // tests run at once: each case has directories of its own
+    let tag = {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        sets.hash(&mut h);
+        format!("{setup}-{:016x}", h.finish())
+    };
+    let plain = scratch(&format!("{tag}-plain"));
     let mut args = vec!["run", setup, "--out", plain.to_str().unwrap(), "--quiet", "--threads", "1"];
     for s in sets {
         args.extend(["--set", s]);
@@ -105,7 +112,7 @@ fn same_on_all_rank_counts(setup: &str, sets: &[&str]) -> String {
     assert!(o.status.success(), "{}", text(&o));
     let want = outcome(&plain, setup);
     for (ranks, threads) in [(1, 1), (2, 1), (4, 1), (2, 2)] {
-        let dir = run_on(ranks, threads, setup, sets, setup);
+        let dir = run_on(ranks, threads, setup, sets, &tag);
         let got = outcome(&dir, setup);
         for ((name, a), (_, b)) in want.0.iter().zip(&got.0) {
             let differ = a.iter().zip(b).filter(|(x, y)| x != y).count();

@@ -2,29 +2,32 @@
 //! holds its own segment of the space-filling curve and a halo, as in GADGET-2 (Springel 2005,
 //! MNRAS 364, 1105, §5) and Phantom's MPI build, instead of every particle.
 //!
-//! At every tree build each phase is cut along the Morton curve of its global box
-//! (`partition::common_keys`, `balanced_cuts`: equal particle counts), and each particle
-//! moves to the rank that owns its key. Ties of equal keys are broken by the particle's place
-//! in the global order before the build, as the single-process sort breaks them by index, so
-//! the ranks' own segments, concatenated in rank order, are the single-process arrays. Each
-//! rank then publishes one query per query group of its own particles of every phase (box and
-//! `run.mpi_halo_margin` × support × h_max) and receives, from every other rank, the whole
-//! state of that rank's particles that a query finds (gather–scatter reach, with the same
-//! margin on their own h): its halo. The halo from lower ranks precedes the own particles and
-//! the halo from higher ranks follows them, which is the global curve order, so every
-//! neighbour list is the single-process list in the single-process order (`halo`).
+//! At every sort (where the single process re-sorts) each phase is cut along the Morton curve
+//! of its global box (`partition::common_keys`; the last cuts are kept while every rank's work,
+//! 2^bin per particle, stays within `CUT_TOLERANCE` of the mean, else `balanced_cuts`), and
+//! each particle moves with its whole state to the rank that owns its key. Ties of equal keys
+//! are broken by the particle's place in the global order before the sort, as the
+//! single-process sort breaks them by index, so the ranks' own segments, concatenated in rank
+//! order, are the single-process arrays. Between sorts each rank keeps its own particles in
+//! their order. At every step end each rank publishes one query per query group of its own
+//! active particles of every phase (box and `run.mpi_halo_margin` × support × h_max) and
+//! receives, from every other rank, the whole state of that rank's particles that a query
+//! finds (gather–scatter reach, with the same margin on their own h): its halo. The halo from
+//! lower ranks precedes the own particles and the halo from higher ranks follows them, which
+//! is the global curve order, so every neighbour list is the single-process list in the
+//! single-process order (`halo`).
 //!
 //! The loops compute the groups that hold own particles (`comm::Team::share` with the tree's
 //! `halo::Plan`), and `Team::complete` sends the own particles' results to the ranks that hold
-//! them as halo. Every other pass (kicks, drifts, the EOS, corrections) runs on own and halo
-//! particles alike and gives the copies the owners' bits. The time step, the tolv test and the
-//! particle counts are reduced over the ranks (min and max are exact); the snapshots,
-//! checkpoints and `.ev` rows are written by rank 0 from the gathered state (`with_whole`), so
-//! they are the single-process files.
+//! them as halo. Every other pass (kicks, drifts, the EOS, corrections, bins, the limiter's
+//! wake-ups by id) runs on own and halo particles alike and gives the copies the owners' bits.
+//! The time step, the tolv test and the particle counts are reduced over the ranks (min and
+//! max are exact); the snapshots, checkpoints and `.ev` rows are written by rank 0 from the
+//! gathered state (`with_whole`), so they are the single-process files.
 //!
-//! The halo stays valid until the next build as long as no particle's h grows by more than
-//! `run.mpi_halo_margin / 1.1` (the density search's widening) since the build: checked after
-//! every density loop, which stops with an error naming the key otherwise.
+//! After every density loop `halo_short` checks that the halo still holds every neighbour
+//! (h grown or particles moved since it was found); if not, it is exchanged again from the
+//! larger h and the density loop (with block steps, the step end) starts again.
 
 use super::{Accreted, EngineError, Simulation};
 use crate::comm::Words;
