@@ -368,6 +368,7 @@ fn divided_memory_gives_the_single_process_bits_on_1_2_and_4_ranks() {
     let divided = "run.mpi_memory=\"divided\"";
     same_on_all_rank_counts("sod", &["setup.nx=32", "run.t_end=0.05", "run.dt_output=0.025", divided]);
     same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10", divided]);
+    same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10", "dust.integration=\"analytic\"", divided]);
     let explicit = "dust.integration=\"explicit\"";
     same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true", explicit, divided]);
 }

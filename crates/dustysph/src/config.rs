@@ -723,8 +723,8 @@ config_section! {
         wallclock_limit: WallClock = WallClock(None), "wall-clock time", Dim::NONE, Range::ANY;
         /// How MPI ranks hold the particles: "replicated" (every rank holds all, each computes
         /// its share of every loop) or "divided" (each rank holds its segment of the
-        /// space-filling curve and a halo; so far without self-gravity and with explicit drag;
-        /// docs/mpi.md). The same bits either way.
+        /// space-filling curve and a halo; so far with explicit or pairwise analytic drag only;
+        /// docs/mpi.md). The same bits either way, but for self-gravity (to the tree's accuracy).
         mpi_memory: MpiMemory = MpiMemory::Replicated, "", Dim::NONE, Range::ANY;
         /// With `run.mpi_memory = "divided"`: the halo's reach over the kernel support of the
         /// smoothing lengths at the tree build (h may grow by up to this over 1.1 before the

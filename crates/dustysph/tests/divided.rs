@@ -92,6 +92,15 @@ fn dustybox_on_divided_ranks_is_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10"], 0.05);
 }
 
+/// The pairwise analytic drag (Lorén-Aguilar & Bate 2014): one impulse per pair and step, at
+/// the start of the step, from the halo of the last force evaluation.
+#[test]
+fn analytic_drag_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10", "dust.integration=\"analytic\""], 0.05);
+    let adiabatic = ["dust.integration=\"analytic\"", "eos.type=\"adiabatic\""];
+    same_on_divided_ranks(SetupName::Dustywave, &adiabatic, 0.05);
+}
+
 #[test]
 fn dustywave_on_divided_ranks_is_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Dustywave, &["dust.reconstruct=true", "dust.integration=\"explicit\""], 0.05);

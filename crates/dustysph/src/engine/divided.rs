@@ -83,14 +83,19 @@ impl Simulation {
         if self.cfg.run.mpi_memory != MpiMemory::Divided {
             return Ok(());
         }
-        let unsupported = [(
-            self.has_drag() && self.cfg.dust.integration != DragIntegration::Explicit,
-            "dust.integration other than \"explicit\"",
-        )];
+        // the implicit solve and the analytic operator couple every pair in one system
+        let integration = self.cfg.dust.integration;
+        let unsupported = [
+            (self.has_drag() && integration == DragIntegration::Implicit, "dust.integration = \"implicit\""),
+            (
+                self.has_drag() && integration == DragIntegration::Analytic && self.exponential_form(),
+                "dust.integration = \"analytic\" with the operator form (several species, or dust.analytic_form = \"operator\")",
+            ),
+        ];
         match unsupported.iter().find(|(on, _)| *on) {
             None => Ok(()),
             Some((_, what)) => Err(EngineError::Setup(format!(
-                "run.mpi_memory = \"divided\" supports explicit drag only so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
+                "run.mpi_memory = \"divided\" supports explicit drag and the pairwise analytic drag only so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
             ))),
         }
     }
