@@ -52,7 +52,7 @@ enum Command {
         quiet: bool,
         /// Continue the run in DIR from its newest checkpoint (bit for bit as if it had never
         /// stopped); `--set` may change run.t_end, run.dt_output, run.max_steps,
-        /// run.wallclock_limit and output.* only.
+        /// run.wallclock_limit, run.mpi_memory, run.mpi_halo_margin and output.* only.
         #[arg(long, value_name = "DIR", conflicts_with_all = ["target", "from"])]
         restart: Option<PathBuf>,
         /// Start from a Phantom full dump (Phantom's own or dustysph's): particles, sinks,
@@ -283,7 +283,15 @@ fn run_from_dump(target: Option<&str>, dump: &Path, out: &Path, sets: &[String],
 }
 
 /// The keys `--set` may change on a restart (they steer the loop, not the physics).
-const RESTART_KEYS: [&str; 5] = ["run.t_end", "run.dt_output", "run.max_steps", "run.wallclock_limit", "output."];
+const RESTART_KEYS: [&str; 7] = [
+    "run.t_end",
+    "run.dt_output",
+    "run.max_steps",
+    "run.wallclock_limit",
+    "run.mpi_memory",
+    "run.mpi_halo_margin",
+    "output.",
+];
 
 /// `dustysph run --restart DIR`: continue from the newest checkpoint in DIR.
 fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> {
@@ -307,9 +315,15 @@ fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> 
             apply_override(&mut table, s)?;
         }
         sim.cfg.apply_table(&table)?;
+        // the ranks may hold the particles otherwise from here on (the same bits)
+        sim.follow_mpi_memory().map_err(engine_failure)?;
     }
+    let ranks = match sim.team.size() {
+        1 => String::new(),
+        n => format!(", {n} ranks ({} memory)", if sim.divides_memory() { "divided" } else { "replicated" }),
+    };
     say!(
-        "dustysph {}: restart of `{}` from {} at t = {}, step {}, t_end = {}, {} threads",
+        "dustysph {}: restart of `{}` from {} at t = {}, step {}, t_end = {}, {} threads{ranks}",
         env!("CARGO_PKG_VERSION"),
         sim.cfg.run.name,
         resume.path.display(),

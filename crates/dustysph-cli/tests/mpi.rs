@@ -453,6 +453,38 @@ fn a_divided_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// A checkpoint of one process continues on 2 ranks of divided memory (`--set` on the restart)
+/// as if never stopped.
+#[test]
+fn a_restart_may_switch_to_divided_memory_bit_for_bit() {
+    if !mpirun_available() {
+        return;
+    }
+    let sets = ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\""];
+    let straight = run_on(1, 1, "sod", &sets, "switch-straight");
+    let want = outcome(&straight, "long").0;
+    let dir = scratch("switch-restart");
+    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
+    for s in sets.iter().chain(&["run.max_steps=12"]) {
+        args.extend(["--set", s]);
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).output().unwrap();
+    assert!(o.status.success() && text(&o).contains("run.max_steps reached"), "{}", text(&o));
+    let restart = ["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
+    let switch = ["--set", "run.max_steps=0", "--set", "run.mpi_memory=\"divided\""];
+    let o = mpirun(2, &[&restart[..], &switch[..]].concat());
+    assert!(o.status.success() && text(&o).contains("2 ranks (divided memory)"), "{}", text(&o));
+    let last = last_snapshot(&dir, "long");
+    assert!(want == snapshot_bits(&last), "the continued run differs from the straight one");
+    // and it did run divided: the snapshot's parameters say so
+    let f = hdf5::File::open(&last).unwrap();
+    let memory: hdf5::types::VarLenUnicode =
+        f.group("Parameters").unwrap().attr("run:mpi_memory").unwrap().read_scalar().unwrap();
+    assert_eq!(memory.as_str(), "\"divided\"");
+    let _ = std::fs::remove_dir_all(straight);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// The number after `"key": ` in a line of JSON.
 fn json_number(line: &str, key: &str) -> f64 {
     let at = line.find(&format!("\"{key}\": ")).unwrap_or_else(|| panic!("{key} missing from {line}")) + key.len() + 4;

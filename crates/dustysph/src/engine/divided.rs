@@ -100,6 +100,24 @@ impl Simulation {
         }
     }
 
+    /// Whether the ranks hold divided memory now (from the first step of a divided run on).
+    pub fn divides_memory(&self) -> bool {
+        self.dividing
+    }
+
+    /// Hold the particles as `run.mpi_memory` now says (after a restart changed it): refused
+    /// as at the start where divided memory does not support the run. Collective.
+    pub fn follow_mpi_memory(&mut self) -> Result<(), EngineError> {
+        self.check_divided()?;
+        let divides = self.cfg.run.mpi_memory == MpiMemory::Divided;
+        if divides && !self.dividing && self.sort_keys.len() != 1 + self.dust.len() {
+            // the keys of the order the particles are in (a checkpoint's: a Morton order)
+            self.rebuild_whole_trees();
+        }
+        self.dividing = divides;
+        Ok(())
+    }
+
     /// This rank's own particles of phase `k`: all of them without divided memory; with it, the
     /// tree's plan, or this rank's even slice while every rank holds the whole set (before the
     /// first divided build).
