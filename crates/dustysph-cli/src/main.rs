@@ -320,7 +320,7 @@ fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> 
     }
     let ranks = match sim.team.size() {
         1 => String::new(),
-        n => format!(", {n} ranks ({} memory)", if sim.divides_memory() { "divided" } else { "replicated" }),
+        n => format!(", {n} ranks ({} memory)", if sim.divided() { "divided" } else { "replicated" }),
     };
     say!(
         "dustysph {}: restart of `{}` from {} at t = {}, step {}, t_end = {}, {} threads{ranks}",

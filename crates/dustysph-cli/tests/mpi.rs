@@ -330,31 +330,43 @@ fn sigterm_to_mpirun_stops_every_rank_at_one_step_and_the_run_continues() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Sod (32 cells, to t = 0.08) straight on one process, and again stopped after 12 steps on
+/// `first.0` ranks (1: a plain process) with the extra settings `first.1`, then continued from
+/// its checkpoint on `then.0` ranks with `then.1`. Asserts that the continued run ends on the
+/// straight run's snapshot bit for bit; returns its directory and the restart's output.
+fn stopped_and_continued(tag: &str, first: (usize, &[&str]), then: (usize, &[&str])) -> (PathBuf, Output) {
+    let sets = ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\""];
+    let straight = run_on(1, 1, "sod", &sets, &format!("{tag}-straight"));
+    let want = outcome(&straight, "long").0;
+    let dir = scratch(&format!("{tag}-restart"));
+    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
+    for s in sets.iter().chain(first.1).chain(&["run.max_steps=12"]) {
+        args.extend(["--set", s]);
+    }
+    let o = match first.0 {
+        1 => Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).output().unwrap(),
+        ranks => mpirun(ranks, &args),
+    };
+    assert!(o.status.success() && text(&o).contains("run.max_steps reached"), "{}", text(&o));
+    let mut args =
+        vec!["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1", "--set", "run.max_steps=0"];
+    for s in then.1 {
+        args.extend(["--set", s]);
+    }
+    let o = mpirun(then.0, &args);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(want == snapshot_bits(&last_snapshot(&dir, "long")), "the continued run differs from the straight one");
+    let _ = std::fs::remove_dir_all(straight);
+    (dir, o)
+}
+
 #[test]
 fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     if !mpirun_available() {
         return;
     }
-    let sets = ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\""];
-    let straight = run_on(1, 1, "sod", &sets, "straight");
-    let want = outcome(&straight, "long").0;
-
-    let dir = scratch("restart");
-    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
-    for s in sets.iter().chain(&["run.max_steps=12"]) {
-        args.extend(["--set", s]);
-    }
-    let o = mpirun(4, &args);
-    assert!(o.status.success(), "{}", text(&o));
-    assert!(text(&o).contains("run.max_steps reached"), "{}", text(&o));
-    let o = mpirun(
-        2,
-        &["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1", "--set", "run.max_steps=0"],
-    );
-    assert!(o.status.success(), "{}", text(&o));
+    let (dir, _) = stopped_and_continued("replicated", (4, &[]), (2, &[]));
     assert!(dir.join("long02.ev").exists(), "the restart starts long02.ev");
-    assert!(want == snapshot_bits(&last_snapshot(&dir, "long")), "the restarted run differs from the straight one");
-    let _ = std::fs::remove_dir_all(straight);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -432,24 +444,7 @@ fn a_divided_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     if !mpirun_available() {
         return;
     }
-    let sets =
-        ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\"", "run.mpi_memory=\"divided\""];
-    let straight = run_on(1, 1, "sod", &sets[..4], "divided-straight");
-    let want = outcome(&straight, "long");
-    let dir = scratch("divided-restart");
-    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
-    for s in sets.iter().chain(&["run.max_steps=12"]) {
-        args.extend(["--set", s]);
-    }
-    let o = mpirun(4, &args);
-    assert!(o.status.success() && text(&o).contains("run.max_steps reached"), "{}", text(&o));
-    let o = mpirun(
-        2,
-        &["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1", "--set", "run.max_steps=0"],
-    );
-    assert!(o.status.success(), "{}", text(&o));
-    assert!(want.0 == snapshot_bits(&last_snapshot(&dir, "long")), "the restarted run differs from the straight one");
-    let _ = std::fs::remove_dir_all(straight);
+    let (dir, _) = stopped_and_continued("divided", (4, &["run.mpi_memory=\"divided\""]), (2, &[]));
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -460,28 +455,13 @@ fn a_restart_may_switch_to_divided_memory_bit_for_bit() {
     if !mpirun_available() {
         return;
     }
-    let sets = ["setup.nx=32", "run.t_end=0.08", "run.dt_output=0.02", "run.name=\"long\""];
-    let straight = run_on(1, 1, "sod", &sets, "switch-straight");
-    let want = outcome(&straight, "long").0;
-    let dir = scratch("switch-restart");
-    let mut args = vec!["run", "sod", "--out", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
-    for s in sets.iter().chain(&["run.max_steps=12"]) {
-        args.extend(["--set", s]);
-    }
-    let o = Command::new(env!("CARGO_BIN_EXE_dustysph")).args(&args).output().unwrap();
-    assert!(o.status.success() && text(&o).contains("run.max_steps reached"), "{}", text(&o));
-    let restart = ["run", "--restart", dir.to_str().unwrap(), "--quiet", "--threads", "1"];
-    let switch = ["--set", "run.max_steps=0", "--set", "run.mpi_memory=\"divided\""];
-    let o = mpirun(2, &[&restart[..], &switch[..]].concat());
-    assert!(o.status.success() && text(&o).contains("2 ranks (divided memory)"), "{}", text(&o));
-    let last = last_snapshot(&dir, "long");
-    assert!(want == snapshot_bits(&last), "the continued run differs from the straight one");
+    let (dir, o) = stopped_and_continued("switch", (1, &[]), (2, &["run.mpi_memory=\"divided\""]));
+    assert!(text(&o).contains("2 ranks (divided memory)"), "{}", text(&o));
     // and it did run divided: the snapshot's parameters say so
-    let f = hdf5::File::open(&last).unwrap();
+    let f = hdf5::File::open(last_snapshot(&dir, "long")).unwrap();
     let memory: hdf5::types::VarLenUnicode =
         f.group("Parameters").unwrap().attr("run:mpi_memory").unwrap().read_scalar().unwrap();
     assert_eq!(memory.as_str(), "\"divided\"");
-    let _ = std::fs::remove_dir_all(straight);
     let _ = std::fs::remove_dir_all(dir);
 }
 

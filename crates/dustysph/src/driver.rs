@@ -384,7 +384,7 @@ fn agreed_stop(sim: &Simulation, signal: usize, wall: bool) -> Result<(usize, bo
 /// with one rank).
 fn check_ranks_agree(sim: &Simulation) -> Result<(), RunError> {
     // with divided memory each rank holds a different part
-    if sim.team.size() == 1 || sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided {
+    if sim.team.size() == 1 || sim.divided() {
         return Ok(());
     }
     let digests: Vec<u64> = sim.team.concat(&[sim.digest()]);

@@ -241,6 +241,13 @@ impl Particles {
         }
     }
 
+    /// Append particle `i` of `other` (holding the optional arrays of `shape`).
+    pub fn push_from(&mut self, other: &Particles, i: usize, shape: RecordShape) {
+        let mut rec = Vec::with_capacity(shape.words());
+        other.put_record(i, shape, &mut rec);
+        self.push_record(&rec, shape);
+    }
+
     /// Indices sorted by particle id (for output in a stable order).
     pub fn order_by_id(&self) -> Vec<usize> {
         let mut idx: Vec<usize> = (0..self.len()).collect();

@@ -73,8 +73,7 @@ impl Simulation {
             }
         }
         // with divided memory, over every rank's particles
-        let [lo, minus_hi] = self.min_over_ranks([lo, -hi]);
-        let hi = -minus_hi;
+        let ([lo], [hi]) = (self.min_over_ranks([lo]), self.max_over_ranks([hi]));
         let span = 2f64.powi(self.cfg.timestep.max_bins as i32);
         let block = if hi > 0.0 { hi.min(lo * span) } else { lo };
         block.min(self.cfg.timestep.dt_max.unwrap_or(f64::INFINITY))
@@ -341,8 +340,7 @@ impl Simulation {
         }
         v_max = self.sound_speed.iter().fold(v_max, |m, &c| m.max(c));
         // with divided memory, over every rank's particles (maxima: exact)
-        let [dv, v, du, u] = self.min_over_ranks([-dv_max, -v_max, -du_max, -u_max]);
-        let (dv_max, v_max, du_max, u_max) = (-dv, -v, -du, -u);
+        let [dv_max, v_max, du_max, u_max] = self.max_over_ranks([dv_max, v_max, du_max, u_max]);
         let rel = |d: f64, s: f64| if s > 0.0 { d / s } else { 0.0 };
         rel(dv_max, v_max).max(rel(du_max, u_max))
     }
@@ -412,14 +410,8 @@ impl Simulation {
     /// keeps its own particles in their order and exchanges the halo of the step end's active
     /// particles (`engine/divided.rs`).
     fn update_trees(&mut self, block_end: bool, n_active: usize) {
-        let n: usize = self.phases().map(|p| p.len()).sum();
-        let (n, n_active) = match self.divided() {
-            true => {
-                let own = (0..1 + self.dust.len()).map(|k| self.own_particles(k).len()).sum::<usize>();
-                (self.sum_over_ranks(own as f64) as usize, self.sum_over_ranks(n_active as f64) as usize)
-            }
-            false => (n, n_active),
-        };
+        let own: usize = (0..1 + self.dust.len()).map(|k| self.own_particles(k).len()).sum();
+        let (n, n_active) = (self.sum_over_ranks(own as f64) as usize, self.sum_over_ranks(n_active as f64) as usize);
         let rebuild = block_end || n_active * REBUILD_ACTIVE_FRACTION >= n || self.refits_since_build >= MAX_REFITS;
         if rebuild {
             self.rebuild_trees();

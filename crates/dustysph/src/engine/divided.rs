@@ -73,8 +73,8 @@ fn even_slice(n: usize, rank: usize, size: usize) -> Range<usize> {
 
 impl Simulation {
     /// Whether the ranks divide the particles between them now (`run.mpi_memory`, from the
-    /// first step on).
-    pub(super) fn divided(&self) -> bool {
+    /// first step of a divided run on).
+    pub fn divided(&self) -> bool {
         self.dividing
     }
 
@@ -100,13 +100,9 @@ impl Simulation {
         }
     }
 
-    /// Whether the ranks hold divided memory now (from the first step of a divided run on).
-    pub fn divides_memory(&self) -> bool {
-        self.dividing
-    }
-
-    /// Hold the particles as `run.mpi_memory` now says (after a restart changed it): refused
-    /// as at the start where divided memory does not support the run. Collective.
+    /// Hold the particles as `run.mpi_memory` says, from the next step on (at the end of the
+    /// setup, and after a restart, which may change it): refused as at the start where divided
+    /// memory does not support the run. Collective.
     pub fn follow_mpi_memory(&mut self) -> Result<(), EngineError> {
         self.check_divided()?;
         let divides = self.cfg.run.mpi_memory == MpiMemory::Divided;
@@ -187,15 +183,14 @@ impl Simulation {
         let team = &self.team;
         let (p, own) = (self.phase(k), self.own_particles(k));
         let shape = self.agreed_shape(k);
-        let counts = team.all_gather(&[own.len() as f64]);
-        let offset: f64 = counts[..team.rank()].iter().map(|w| w[0]).sum();
+        let offset = self.global_offset(own.len());
         let keys = crate::partition::common_keys(team, &p.x[own.clone()]);
         let cuts = self.cuts_for(k, &keys, own.clone());
         let mut to_each = vec![Vec::new(); team.size()];
         let columns = self.side_columns(k);
         for (j, i) in own.enumerate() {
             let out = &mut to_each[cuts.owner(keys[j])];
-            out.extend([f64::from_bits(keys[j]), f64::from_bits(offset as u64 + j as u64)]);
+            out.extend([f64::from_bits(keys[j]), f64::from_bits((offset + j) as u64)]);
             p.put_record(i, shape, out);
             out.extend(columns.iter().map(|c| c[i]));
         }
@@ -244,15 +239,9 @@ impl Simulation {
     fn keep_phase(&self, k: usize, reach_h: Option<&[f64]>) -> Owned {
         let (p, own) = (self.phase(k), self.own_particles(k));
         let shape = self.agreed_shape(k);
-        let counts = self.team.all_gather(&[own.len() as f64]);
-        let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as u64;
+        let offset = self.global_offset(own.len()) as u64;
         let mut mine = Particles::default();
-        let mut rec = Vec::with_capacity(shape.words());
-        for i in own.clone() {
-            rec.clear();
-            p.put_record(i, shape, &mut rec);
-            mine.push_record(&rec, shape);
-        }
+        own.clone().for_each(|i| mine.push_from(p, i, shape));
         let keys = match &self.phase_tree(k).halo {
             Some(plan) => plan.keys[own.clone()].to_vec(),
             None => self.sort_keys[k][own.clone()].to_vec(),
@@ -297,12 +286,7 @@ impl Simulation {
         };
         (0..me).for_each(|r| add_halo(r, &mut local, &mut keys, &mut side));
         let lower = local.len();
-        let mut rec = Vec::with_capacity(o.shape.words());
-        for i in 0..o.p.len() {
-            rec.clear();
-            o.p.put_record(i, o.shape, &mut rec);
-            local.push_record(&rec, o.shape);
-        }
+        (0..o.p.len()).for_each(|i| local.push_from(&o.p, i, o.shape));
         keys.extend_from_slice(&o.keys);
         side.iter_mut().zip(&o.side).for_each(|(col, mine)| col.extend_from_slice(mine));
         let own = lower..local.len();
@@ -310,8 +294,7 @@ impl Simulation {
         send.iter_mut().for_each(|list| list.iter_mut().for_each(|b| *b += lower as u32));
         let (bucket, group) = (self.cfg.sph.bucket_size, self.cfg.sph.group_size);
         let mut tree = Tree::build_with_keys(&keys, &local.x, &local.h, &local.m, bucket, group);
-        let counts = team.all_gather(&[own.len() as f64]);
-        let offset = counts[..me].iter().map(|w| w[0]).sum::<f64>() as usize;
+        let offset = self.global_offset(own.len());
         let mut h_built = local.h.clone();
         h_built[own.clone()].copy_from_slice(&o.reach_h);
         let x_built = local.x.clone();
@@ -334,8 +317,20 @@ impl Simulation {
         }
     }
 
+    /// Take phase `k`'s arrays of [`Self::side_columns`] out as they are (for
+    /// [`Self::set_side_columns`] to put back).
+    pub(super) fn take_side_columns(&mut self, k: usize) -> Vec<Vec<f64>> {
+        match k {
+            0 => [std::mem::take(&mut self.pressure), std::mem::take(&mut self.sound_speed)]
+                .into_iter()
+                .chain(std::mem::take(&mut self.gas_t_s))
+                .collect(),
+            _ => vec![std::mem::take(&mut self.dust[k - 1].t_s)],
+        }
+    }
+
     /// Put back the arrays of [`Self::side_columns`] for phase `k`'s new local particles.
-    fn set_side_columns(&mut self, k: usize, mut side: Vec<Vec<f64>>) {
+    pub(super) fn set_side_columns(&mut self, k: usize, mut side: Vec<Vec<f64>>) {
         if k == 0 {
             self.gas_t_s = side.split_off(2);
             self.sound_speed = side.pop().expect("the sound speed");
@@ -350,16 +345,12 @@ impl Simulation {
     /// exchange lists wait for the next tree build, which follows at once.
     pub(super) fn shrink_plan(&mut self, k: usize, keep: &[bool]) {
         let Some(plan) = self.phase_tree(k).halo.clone() else { return };
-        let kept = |r: Range<usize>| keep[r].iter().filter(|&&k| k).count();
-        let start = kept(0..plan.own.start);
-        let own = start..start + kept(plan.own.clone());
-        let filter = |v: &[u64]| v.iter().zip(keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect::<Vec<_>>();
-        let h_built = plan.h_built.iter().zip(keep).filter(|(_, &k)| k).map(|(h, _)| *h).collect();
-        let counts = self.team.all_gather(&[own.len() as f64]);
-        let offset = counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as usize;
-        let x_built = plan.x_built.iter().zip(keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect();
-        let shrunk =
-            Plan { own, send: Vec::new(), recv: Vec::new(), h_built, keys: filter(&plan.keys), offset, x_built };
+        let count = |r: Range<usize>| keep[r].iter().filter(|&&k| k).count();
+        let start = count(0..plan.own.start);
+        let own = start..start + count(plan.own.clone());
+        let offset = self.global_offset(own.len());
+        let (h_built, keys, x_built) = (kept(&plan.h_built, keep), kept(&plan.keys, keep), kept(&plan.x_built, keep));
+        let shrunk = Plan { own, send: Vec::new(), recv: Vec::new(), h_built, keys, offset, x_built };
         self.phase_tree_mut(k).halo = Some(Arc::new(shrunk));
     }
 
@@ -378,7 +369,7 @@ impl Simulation {
                 plan.own.clone().map(move |i| crate::vec3::norm(crate::vec3::sub(p.x[i], plan.x_built[i])))
             })
             .fold(0.0f64, f64::max);
-        let d = -self.min_over_ranks([-moved])[0];
+        let [d] = self.max_over_ranks([moved]);
         let short = phases().any(|(p, plan)| {
             plan.own.clone().any(|i| WIDENING * support * p.h[i] + 2.0 * d > margin * support * plan.h_built[i])
         });
@@ -411,6 +402,18 @@ impl Simulation {
     /// Whether `mine` holds on any rank (collective).
     pub(super) fn any_over_ranks(&self, mine: bool) -> bool {
         self.min_over_ranks([if mine { 0.0 } else { 1.0 }])[0] == 0.0
+    }
+
+    /// The elementwise maximum over the ranks of `mine` (collective; exact).
+    pub(super) fn max_over_ranks<const N: usize>(&self, mine: [f64; N]) -> [f64; N] {
+        self.min_over_ranks(mine.map(|x| -x)).map(|x| -x)
+    }
+
+    /// The place of this rank's first own particle in the global order, its `n_own` particles
+    /// following every lower rank's (collective).
+    fn global_offset(&self, n_own: usize) -> usize {
+        let counts = self.team.all_gather(&[n_own as f64]);
+        counts[..self.team.rank()].iter().map(|w| w[0]).sum::<f64>() as usize
     }
 
     /// The elementwise minimum over the ranks of `mine` (collective; exact).
@@ -448,40 +451,34 @@ impl Simulation {
         let mut whole = Whole::default();
         for k in 0..1 + self.dust.len() {
             let (p, own) = (self.phase(k), self.own_particles(k));
-            let shape = self.agreed_shape(k);
-            let mut mine = Vec::with_capacity(own.len() * shape.words());
-            own.clone().for_each(|i| p.put_record(i, shape, &mut mine));
+            let (shape, columns) = (self.agreed_shape(k), self.side_columns(k));
+            let width = shape.words() + columns.len();
+            let mut mine = Vec::with_capacity(own.len() * width);
+            for i in own {
+                p.put_record(i, shape, &mut mine);
+                mine.extend(columns.iter().map(|c| c[i]));
+            }
             let all = self.team.all_gather(&mine);
-            let mut set = Particles::default();
+            let (mut set, mut side) = (Particles::default(), vec![Vec::new(); columns.len()]);
             if root {
-                all.iter().flat_map(|w| w.chunks_exact(shape.words())).for_each(|r| set.push_record(r, shape));
+                for r in all.iter().flat_map(|w| w.chunks_exact(width)) {
+                    set.push_record(&r[..shape.words()], shape);
+                    side.iter_mut().zip(&r[shape.words()..]).for_each(|(col, &v)| col.push(v));
+                }
             }
             whole.phases.push(set);
-            let side = |v: &[f64]| -> Vec<f64> {
-                let mine = if v.len() == p.len() { v[own.clone()].to_vec() } else { Vec::new() };
-                self.team.concat(&mine)
-            };
-            if k == 0 {
-                whole.pressure = side(&self.pressure);
-                whole.sound_speed = side(&self.sound_speed);
-                whole.gas_t_s = self.gas_t_s.iter().map(|t| side(t)).collect();
-            } else {
-                whole.t_s.push(side(&self.dust[k - 1].t_s));
-            }
+            whole.side.push(side);
         }
         root.then_some(whole)
     }
 
     /// Exchange this rank's arrays with `w`'s.
     fn swap_whole(&mut self, w: &mut Whole) {
-        std::mem::swap(&mut self.particles, &mut w.phases[0]);
-        for (d, (p, t)) in self.dust.iter_mut().zip(w.phases[1..].iter_mut().zip(&mut w.t_s)) {
-            std::mem::swap(&mut d.particles, p);
-            std::mem::swap(&mut d.t_s, t);
+        for k in 0..1 + self.dust.len() {
+            std::mem::swap(self.phase_mut(k), &mut w.phases[k]);
+            let mine = self.take_side_columns(k);
+            self.set_side_columns(k, std::mem::replace(&mut w.side[k], mine));
         }
-        std::mem::swap(&mut self.pressure, &mut w.pressure);
-        std::mem::swap(&mut self.sound_speed, &mut w.sound_speed);
-        std::mem::swap(&mut self.gas_t_s, &mut w.gas_t_s);
     }
 }
 
@@ -509,10 +506,17 @@ impl Words for (Accreted, Option<usize>) {
 #[derive(Default)]
 struct Whole {
     phases: Vec<Particles>,
-    pressure: Vec<f64>,
-    sound_speed: Vec<f64>,
-    gas_t_s: Vec<Vec<f64>>,
-    t_s: Vec<Vec<f64>>,
+    /// Each phase's [`Simulation::side_columns`].
+    side: Vec<Vec<Vec<f64>>>,
+}
+
+/// The entries of `v` whose `keep` holds, in order (`v` as it is where its length is not
+/// `keep`'s: an array not held yet).
+pub(super) fn kept<T: Copy>(v: &[T], keep: &[bool]) -> Vec<T> {
+    if v.len() != keep.len() {
+        return v.to_vec();
+    }
+    v.iter().zip(keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect()
 }
 
 #[cfg(test)]

@@ -106,11 +106,8 @@ impl Simulation {
             .collect();
         let sources: Vec<Source> = mine.iter().map(|(tree, x, m, h)| Source { tree, x, m, h }).collect();
         // the boxes of this rank's query groups: each walk's box is one of them
-        let computes: Vec<Vec<bool>> = self
-            .phases()
-            .zip(&own)
-            .map(|(p, own)| (0..p.len()).map(|i| own.contains(&i) && p.active[i]).collect())
-            .collect();
+        let computes: Vec<_> =
+            (0..1 + self.dust.len()).map(|k| loops::computed(self.phase_tree(k), &self.phase(k).active)).collect();
         let boxes: Vec<TargetBox> = (0..1 + self.dust.len())
             .flat_map(|k| {
                 let (p, tree, active) = (self.phase(k), self.phase_tree(k), &computes[k]);

@@ -82,7 +82,7 @@ pub(super) fn rebuild_tree(p: &mut Particles, bucket: usize, group: usize) -> (T
 
 /// The particles a loop computes: the `active` ones, and with divided memory only this rank's
 /// own (a halo particle lacks neighbours here; its owner computes it).
-fn computed<'a>(tree: &Tree, active: &'a [bool]) -> std::borrow::Cow<'a, [bool]> {
+pub(super) fn computed<'a>(tree: &Tree, active: &'a [bool]) -> std::borrow::Cow<'a, [bool]> {
     match &tree.halo {
         Some(plan) => (0..active.len()).map(|i| plan.owns(i) && active[i]).collect::<Vec<_>>().into(),
         None => active.into(),

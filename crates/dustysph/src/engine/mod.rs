@@ -559,7 +559,7 @@ impl Simulation {
         }
         sim.check_fixed_step()?;
         // the setup ran with every rank holding every particle; from the first step they divide
-        sim.dividing = sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
+        sim.follow_mpi_memory()?;
         if sim.cfg.timestep.individual {
             sim.dt_next = sim.next_block_length();
         }
@@ -658,8 +658,7 @@ impl Simulation {
         } else {
             let (lo, hi) = bounding_box(&self.particles.x);
             // with divided memory, the box of every rank's particles
-            let [l0, l1, l2, h0, h1, h2] = self.min_over_ranks([lo[0], lo[1], lo[2], -hi[0], -hi[1], -hi[2]]);
-            let (lo, hi) = ([l0, l1, l2], [-h0, -h1, -h2]);
+            let (lo, hi) = (self.min_over_ranks(lo), self.max_over_ranks(hi));
             let diag = ((0..3).map(|d| (hi[d] - lo[d]).powi(2)).sum::<f64>()).sqrt();
             10.0 * diag.max(1e-300) / support
         }
@@ -1159,9 +1158,8 @@ impl Simulation {
         // fluid at rest (round-off velocities) does not look unconverged
         c.v_max = self.sound_speed.iter().fold(c.v_max, |m, &cs| m.max(cs));
         // with divided memory, over every rank's particles (min and max: exact)
-        let [dt_min, dt_drag, dv, v, du, u] =
-            self.min_over_ranks([dt_min, dt_drag, -c.dv_max, -c.v_max, -c.du_max, -c.u_max]);
-        (c.dv_max, c.v_max, c.du_max, c.u_max) = (-dv, -v, -du, -u);
+        let [dt_min, dt_drag] = self.min_over_ranks([dt_min, dt_drag]);
+        [c.dv_max, c.v_max, c.du_max, c.u_max] = self.max_over_ranks([c.dv_max, c.v_max, c.du_max, c.u_max]);
         self.dt_drag = dt_drag;
         self.dt_next = dt_min;
         self.correction_error = c.error();
@@ -1301,13 +1299,10 @@ impl Simulation {
     /// Number of live (non-boundary) particles of all phases.
     /// With divided memory, over every rank's own particles (collective).
     pub fn live_count(&self) -> u64 {
-        if self.divided() {
-            let own: u64 = (0..1 + self.dust.len())
-                .map(|k| self.phase(k).fixed[self.own_particles(k)].iter().filter(|&&f| !f).count() as u64)
-                .sum();
-            return self.sum_over_ranks(own as f64) as u64;
-        }
-        self.phases().map(|p| p.fixed.iter().filter(|&&f| !f).count() as u64).sum()
+        let own: u64 = (0..1 + self.dust.len())
+            .map(|k| self.phase(k).fixed[self.own_particles(k)].iter().filter(|&&f| !f).count() as u64)
+            .sum();
+        self.sum_over_ranks(own as f64) as u64
     }
 
     /// Recompute density and forces without moving anything (used by benchmarks).

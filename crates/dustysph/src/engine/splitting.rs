@@ -486,23 +486,10 @@ impl Simulation {
             }
             self.phase_mut(k).retain(&keep);
             self.shrink_plan(k, &keep);
-            if k == 0 {
-                // the arrays beside the gas particles follow them (read before the next forces:
-                // snapshots, the tolv scale, the over-damping report)
-                let kept = |v: &[f64]| -> Vec<f64> {
-                    if v.len() != keep.len() {
-                        return v.to_vec();
-                    }
-                    v.iter().zip(&keep).filter(|(_, &k)| k).map(|(x, _)| *x).collect()
-                };
-                self.pressure = kept(&self.pressure);
-                self.sound_speed = kept(&self.sound_speed);
-                self.gas_t_s = self.gas_t_s.iter().map(|t| kept(t)).collect();
-            }
-            if k > 0 {
-                let d = &mut self.dust[k - 1];
-                d.t_s = d.t_s.iter().zip(&keep).filter(|(_, &k)| k).map(|(t, _)| *t).collect();
-            }
+            // the arrays beside the particles follow them (read before the next forces:
+            // snapshots, the tolv scale, the over-damping report)
+            let side = self.take_side_columns(k).iter().map(|c| super::divided::kept(c, &keep)).collect();
+            self.set_side_columns(k, side);
         }
         any
     }

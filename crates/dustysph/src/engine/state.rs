@@ -345,10 +345,9 @@ impl Simulation {
             pending_widen: None,
         };
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
-        sim.check_divided().map_err(|e| e.to_string())?;
         // every rank holds the whole set; divided memory cuts it at the first step's build
         sim.rebuild_whole_trees();
-        sim.dividing = sim.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
+        sim.follow_mpi_memory().map_err(|e| e.to_string())?;
         let ids_after: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         if ids_before != ids_after {
             return Err(
