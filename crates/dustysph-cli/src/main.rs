@@ -316,7 +316,7 @@ fn restart_run(dir: &Path, sets: &[String], quiet: bool) -> Result<(), Failure> 
         }
         sim.cfg.apply_table(&table)?;
         // the ranks may hold the particles otherwise from here on (the same bits)
-        sim.follow_mpi_memory().map_err(engine_failure)?;
+        sim.follow_mpi_memory();
     }
     let ranks = match sim.team.size() {
         1 => String::new(),

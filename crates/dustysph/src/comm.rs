@@ -33,6 +33,9 @@ use crate::vec3::Vec3;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 
+/// Terms per chunk of [`Team::ordered_sum`].
+pub const SUM_CHUNK: usize = 1024;
+
 /// A group of ranks that can all-gather words.
 pub trait Comm: Send + Sync {
     /// This process's rank, 0-based.
@@ -454,6 +457,73 @@ impl Team {
         }
     }
 
+    /// The sum of a sequence of terms in one fixed order, whatever the ranks hold of it:
+    /// chunks of [`SUM_CHUNK`] consecutive terms, each summed from zero in order, then the
+    /// chunks' sums in chunk order. `pieces` are the runs of the sequence this rank holds, as
+    /// (place of the first term, number of terms), and `term(piece, j)` is the `j`-th term of
+    /// one. With `shared`, every rank holds different pieces and they are put together
+    /// (collective: one all-gather of the whole chunks' sums and the terms of the chunks a
+    /// rank boundary cuts); without, this rank holds the whole sequence. One process and any
+    /// number of ranks give the same bits, and the whole chunks are summed in parallel.
+    pub fn ordered_sum(
+        &self,
+        pieces: &[(usize, usize)],
+        shared: bool,
+        term: impl Fn(usize, usize) -> f64 + Sync,
+    ) -> f64 {
+        use rayon::prelude::*;
+        // (piece, first term of the piece's part, its length, chunk), split at chunk bounds
+        let mut parts = Vec::new();
+        for (p, &(start, len)) in pieces.iter().enumerate() {
+            let mut at = start;
+            while at < start + len {
+                let chunk = at / SUM_CHUNK;
+                let end = ((chunk + 1) * SUM_CHUNK).min(start + len);
+                parts.push((p, at - start, end - at, chunk));
+                at = end;
+            }
+        }
+        let summed: Vec<f64> =
+            parts.par_iter().map(|&(p, from, len, _)| (from..from + len).fold(0.0, |s, j| s + term(p, j))).collect();
+        // whole chunks by their sum; a chunk's other parts by their terms, placed in the chunk
+        let mut words = Vec::new();
+        for (&(p, from, len, chunk), &sum) in parts.iter().zip(&summed) {
+            let place = pieces[p].0 + from;
+            if len == SUM_CHUNK {
+                words.extend([chunk as f64, place as f64, 0.0, sum]);
+            } else {
+                words.extend([chunk as f64, place as f64, len as f64]);
+                words.extend((from..from + len).map(|j| term(p, j)));
+            }
+        }
+        let all = if shared { self.all_gather(&words) } else { vec![words] };
+        // (chunk, place, sum or terms)
+        let mut found: Vec<(usize, usize, &[f64])> = Vec::new();
+        for w in &all {
+            let mut at = 0;
+            while at < w.len() {
+                let (chunk, place, len) = (w[at] as usize, w[at + 1] as usize, w[at + 2] as usize);
+                let n = len.max(1);
+                found.push((chunk, place, &w[at + 3..at + 3 + n]));
+                at += 3 + n;
+            }
+        }
+        found.sort_unstable_by_key(|&(chunk, place, _)| (chunk, place));
+        let mut total = 0.0;
+        let mut i = 0;
+        while i < found.len() {
+            let chunk = found[i].0;
+            let mut sum = 0.0;
+            while i < found.len() && found[i].0 == chunk {
+                // a whole chunk's one value is its sum; a part's terms continue the chunk's sum
+                sum = found[i].2.iter().fold(sum, |s, t| s + t);
+                i += 1;
+            }
+            total += sum;
+        }
+        total
+    }
+
     /// Send this rank's entries of `out` (the indices `computed_by(rank)` lists, in order) to
     /// every rank, and fill in everyone else's (collective).
     fn exchange<T: Words, I: Iterator<Item = usize>>(&self, out: &mut [T], computed_by: impl Fn(usize) -> I) {
@@ -782,6 +852,34 @@ mod tests {
             }
         }
         assert_eq!(Team::serial().cut(&[]), vec![0..0]);
+    }
+
+    /// The ordered sum of a sequence cut into pieces at any places, held by 1 to 4 ranks, is
+    /// the single process's sum bit for bit, and differs from a plain running sum (so the
+    /// order is really fixed, not just close).
+    #[test]
+    fn ordered_sums_are_the_same_bits_on_any_ranks() {
+        let n = 5 * SUM_CHUNK + 77;
+        let terms: Vec<f64> = (0..n).map(|i| ((i as f64 * 0.7548).sin() * 1e3).powi(3) + 1e-7 * i as f64).collect();
+        let whole = Team::serial().ordered_sum(&[(0, n)], false, |_, j| terms[j]);
+        let plain = terms.iter().fold(0.0, |s, t| s + t);
+        let chunked: f64 = terms.chunks(SUM_CHUNK).map(|c| c.iter().fold(0.0, |s, t| s + t)).fold(0.0, |s, c| s + c);
+        assert_eq!(whole.to_bits(), chunked.to_bits());
+        assert_ne!(whole.to_bits(), plain.to_bits(), "the test's terms must tell the orders apart");
+        assert!((whole - plain).abs() < 1e-9 * terms.iter().map(|t| t.abs()).sum::<f64>());
+        for size in [1, 2, 3, 4] {
+            let got = InProcess::run(size, |team| {
+                // uneven cuts, two pieces per rank, none on chunk bounds
+                let cut = |r: usize| (n * r * r / (size * size)).min(n);
+                let (lo, hi) = (cut(team.rank()), cut(team.rank() + 1));
+                let mid = (lo + hi) / 2;
+                let pieces = [(lo, mid - lo), (mid, hi - mid)];
+                team.ordered_sum(&pieces, true, |p, j| terms[pieces[p].0 + j])
+            });
+            for (r, g) in got.iter().enumerate() {
+                assert_eq!(g.to_bits(), whole.to_bits(), "{size} ranks, rank {r}");
+            }
+        }
     }
 
     #[test]

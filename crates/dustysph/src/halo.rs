@@ -65,12 +65,28 @@ pub type Query = (Vec3, Vec3, f64);
 /// `queries` finds under `reach` in `domain`, each once, in ascending order.
 pub fn exports(tree: &Tree, x: &[Vec3], h: &[f64], domain: &Domain, queries: &[Query], reach: Reach) -> Vec<u32> {
     let mut wanted = vec![false; x.len()];
+    mark_exports(tree, x, h, domain, queries, reach, |_| true, &mut wanted);
+    (0..x.len() as u32).filter(|&b| wanted[b as usize]).collect()
+}
+
+/// Mark in `wanted` (one flag per particle of `tree`) the particles `b` with `keep(b)` that
+/// any of `queries` finds under `reach` in `domain` ([`exports`], filtered).
+#[allow(clippy::too_many_arguments)]
+pub fn mark_exports(
+    tree: &Tree,
+    x: &[Vec3],
+    h: &[f64],
+    domain: &Domain,
+    queries: &[Query],
+    reach: Reach,
+    keep: impl Fn(usize) -> bool,
+    wanted: &mut [bool],
+) {
     let mut cand = Candidates::default();
     for &(lo, hi, radius) in queries {
         tree.candidates_near_box(lo, hi, radius, reach, x, h, domain, &mut cand);
-        cand.idx.iter().for_each(|&b| wanted[b as usize] = true);
+        cand.idx.iter().filter(|&&b| keep(b as usize)).for_each(|&b| wanted[b as usize] = true);
     }
-    (0..x.len() as u32).filter(|&b| wanted[b as usize]).collect()
 }
 
 /// Send every other rank the records of the particles its `queries` find here, and receive

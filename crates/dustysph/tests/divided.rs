@@ -52,17 +52,35 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
+/// Fails unless `want` and `got` hold the same bits, naming how many entries differ, the first,
+/// and the largest difference.
+fn assert_bits(want: &[u64], got: &[u64], what: &str) {
+    assert_eq!(want.len(), got.len(), "{what}: lengths");
+    let differ: Vec<usize> = (0..want.len()).filter(|&i| want[i] != got[i]).collect();
+    if let Some(&first) = differ.first() {
+        let value = |b: u64| f64::from_bits(b);
+        let largest = differ.iter().map(|&i| (value(want[i]) - value(got[i])).abs()).fold(0.0, f64::max);
+        panic!(
+            "{what}: {} of {} values differ, first at {first} ({:e} vs {:e}), largest difference {largest:e}",
+            differ.len(),
+            want.len(),
+            value(want[first]),
+            value(got[first])
+        );
+    }
+}
+
 fn assert_same(want: &[Particles], got: &[Particles], what: &str) {
     assert_eq!(want.len(), got.len());
     for (k, (a, b)) in want.iter().zip(got).enumerate() {
         assert_eq!(a.id, b.id, "{what}: phase {k}: the ids differ (a particle lost, duplicated or out of order)");
-        assert_eq!(bits3(&a.x), bits3(&b.x), "{what}: phase {k}: positions differ");
-        assert_eq!(bits3(&a.v), bits3(&b.v), "{what}: phase {k}: velocities differ");
-        assert_eq!(bits3(&a.a), bits3(&b.a), "{what}: phase {k}: accelerations differ");
-        assert_eq!(bits(&a.u), bits(&b.u), "{what}: phase {k}: energies differ");
-        assert_eq!(bits(&a.h), bits(&b.h), "{what}: phase {k}: smoothing lengths differ");
-        assert_eq!(bits(&a.rho), bits(&b.rho), "{what}: phase {k}: densities differ");
-        assert_eq!(bits(&a.dt_want), bits(&b.dt_want), "{what}: phase {k}: time steps differ");
+        assert_bits(&bits3(&a.x), &bits3(&b.x), &format!("{what}: phase {k}: positions"));
+        assert_bits(&bits3(&a.v), &bits3(&b.v), &format!("{what}: phase {k}: velocities"));
+        assert_bits(&bits3(&a.a), &bits3(&b.a), &format!("{what}: phase {k}: accelerations"));
+        assert_bits(&bits(&a.u), &bits(&b.u), &format!("{what}: phase {k}: energies"));
+        assert_bits(&bits(&a.h), &bits(&b.h), &format!("{what}: phase {k}: smoothing lengths"));
+        assert_bits(&bits(&a.rho), &bits(&b.rho), &format!("{what}: phase {k}: densities"));
+        assert_bits(&bits(&a.dt_want), &bits(&b.dt_want), &format!("{what}: phase {k}: time steps"));
     }
 }
 
@@ -99,6 +117,17 @@ fn analytic_drag_on_divided_ranks_is_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Dustybox, &["dust.K=10", "dust.integration=\"analytic\""], 0.05);
     let adiabatic = ["dust.integration=\"analytic\"", "eos.type=\"adiabatic\""];
     same_on_divided_ranks(SetupName::Dustywave, &adiabatic, 0.05);
+}
+
+/// The analytic drag's operator form (the coupled system's exponential by Lanczos, its inner
+/// products in the single process's order): three species, and one with the reconstruction.
+#[test]
+fn analytic_operator_drag_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    let three = "dust.species=[{grain_size=1e-14}, {grain_size=1e-13}, {grain_size=1e-12}]";
+    let sets = ["dust.K=10", "dust.integration=\"analytic\"", "timestep.dt_fixed=1e-3", three];
+    same_on_divided_ranks(SetupName::Dustybox, &sets, 0.01);
+    let one = ["dust.integration=\"analytic\"", "dust.analytic_form=\"operator\"", "dust.reconstruct=true"];
+    same_on_divided_ranks(SetupName::Dustywave, &one, 0.05);
 }
 
 #[test]
@@ -146,6 +175,24 @@ fn sinks_and_accretion_on_divided_ranks_are_the_single_process_bit_for_bit() {
     same_on_divided_ranks(SetupName::Disc, &disc, t_end);
 }
 
+/// The implicit drag: one conjugate-gradient solve over every rank's pairs, its inner
+/// products summed in the single process's order (`Team::ordered_sum`), and with block steps
+/// the pairs of inactive particles with active partners on other ranks (the halo's partner
+/// queries). Global steps (stiff and with the reconstruction), block steps, and the disc's
+/// default: Epstein drag by Newton's method with block steps and a sink.
+#[test]
+fn implicit_drag_on_divided_ranks_is_the_single_process_bit_for_bit() {
+    let implicit = "dust.integration=\"implicit\"";
+    same_on_divided_ranks(SetupName::Dustybox, &["dust.K=1000", implicit], 0.05);
+    same_on_divided_ranks(SetupName::Dustybox, &["dust.K=1000", implicit, "timestep.individual=true"], 0.05);
+    same_on_divided_ranks(SetupName::Dustywave, &[implicit, "dust.reconstruct=true", "eos.type=\"adiabatic\""], 0.05);
+    let disc = ["setup.n_gas=1500", "setup.n_dust=1500", "setup.relax_iterations=0", "gravity.self_gravity=false"];
+    let t_end = 20.0 * 2.0 * std::f64::consts::PI; // 20 yr
+    let cfg = config(SetupName::Disc, &disc);
+    assert_eq!(cfg.dust.integration, dustysph::config::DragIntegration::Implicit, "the disc's default drag");
+    same_on_divided_ranks(SetupName::Disc, &disc, t_end);
+}
+
 /// Self-gravity from each rank's own trees and the others' locally essential trees: one rank
 /// is the single process bit for bit; on more, the potentials are as close to direct
 /// summation as the single tree's (the nodes near the cuts differ).
@@ -188,15 +235,4 @@ fn self_gravity_on_divided_ranks_is_as_accurate_as_the_single_tree() {
             da / scale
         );
     }
-}
-
-#[test]
-fn divided_memory_refuses_what_it_does_not_support_naming_the_key() {
-    let sets = ["dust.integration=\"implicit\"", "run.mpi_memory=\"divided\""];
-    let cfg = config(SetupName::Dustybox, &sets);
-    let err = InProcess::run(2, |team| Simulation::new_on(cfg.clone(), setups::build(&cfg).unwrap(), team).err())
-        .remove(0)
-        .expect("refused")
-        .to_string();
-    assert!(err.contains("run.mpi_memory") && err.contains("dust.integration"), "{err}");
 }

@@ -29,10 +29,10 @@
 //! (h grown or particles moved since it was found); if not, it is exchanged again from the
 //! larger h and the density loop (with block steps, the step end) starts again.
 
-use super::{Accreted, EngineError, Simulation};
+use super::{Accreted, Simulation};
 use crate::comm::Words;
 use crate::config::{DragIntegration, MpiMemory};
-use crate::halo::{exports, Plan, Query};
+use crate::halo::{mark_exports, Plan, Query};
 use crate::particles::{Particles, RecordShape};
 use crate::partition::Cuts;
 use crate::tree::{Reach, Tree};
@@ -66,6 +66,23 @@ struct Owned {
     side: Vec<Vec<f64>>,
 }
 
+/// This rank's part of a sum over every phase ([`Simulation::sum_layout`]).
+#[derive(Clone, Debug, Default)]
+pub(super) struct SumLayout {
+    /// Per phase, the place of this rank's first member in the summed sequence, and how many.
+    pieces: Vec<(usize, usize)>,
+    /// Whether the ranks hold different parts (divided memory).
+    shared: bool,
+}
+
+/// One query per query group of `o` with an inactive particle: the box of its inactive
+/// particles and `reach` times their largest reach h (answered with the active particles only).
+fn idle_group_queries(o: &Owned, reach: f64) -> Vec<Query> {
+    let inactive: Vec<bool> = o.p.active.iter().map(|a| !a).collect();
+    let extent = |&g: &u32| o.tree.active_extent(g as usize, &o.p.x, &o.reach_h, &inactive);
+    o.tree.groups.iter().filter_map(extent).map(|(lo, hi, h_max)| (lo, hi, reach * h_max)).collect()
+}
+
 /// Rank `rank`'s slice of `n` particles held whole by every rank.
 fn even_slice(n: usize, rank: usize, size: usize) -> Range<usize> {
     n * rank / size..n * (rank + 1) / size
@@ -78,40 +95,15 @@ impl Simulation {
         self.dividing
     }
 
-    /// Refuse what divided memory does not support yet, naming the keys.
-    pub(super) fn check_divided(&self) -> Result<(), EngineError> {
-        if self.cfg.run.mpi_memory != MpiMemory::Divided {
-            return Ok(());
-        }
-        // the implicit solve and the analytic operator couple every pair in one system
-        let integration = self.cfg.dust.integration;
-        let unsupported = [
-            (self.has_drag() && integration == DragIntegration::Implicit, "dust.integration = \"implicit\""),
-            (
-                self.has_drag() && integration == DragIntegration::Analytic && self.exponential_form(),
-                "dust.integration = \"analytic\" with the operator form (several species, or dust.analytic_form = \"operator\")",
-            ),
-        ];
-        match unsupported.iter().find(|(on, _)| *on) {
-            None => Ok(()),
-            Some((_, what)) => Err(EngineError::Setup(format!(
-                "run.mpi_memory = \"divided\" supports explicit drag and the pairwise analytic drag only so far, but this run has {what}; use run.mpi_memory = \"replicated\" (the default)"
-            ))),
-        }
-    }
-
     /// Hold the particles as `run.mpi_memory` says, from the next step on (at the end of the
-    /// setup, and after a restart, which may change it): refused as at the start where divided
-    /// memory does not support the run. Collective.
-    pub fn follow_mpi_memory(&mut self) -> Result<(), EngineError> {
-        self.check_divided()?;
+    /// setup, and after a restart, which may change it). Collective.
+    pub fn follow_mpi_memory(&mut self) {
         let divides = self.cfg.run.mpi_memory == MpiMemory::Divided;
         if divides && !self.dividing && self.sort_keys.len() != 1 + self.dust.len() {
             // the keys of the order the particles are in (a checkpoint's: a Morton order)
             self.rebuild_whole_trees();
         }
         self.dividing = divides;
-        Ok(())
     }
 
     /// This rank's own particles of phase `k`: all of them without divided memory; with it, the
@@ -159,8 +151,20 @@ impl Simulation {
             })
             .collect();
         let theirs = self.team.gather_lists(&queries);
+        // the implicit drag acts on every pair with an active member, so an inactive particle
+        // needs its active partners too: each group without an active particle asks the other
+        // ranks for their active particles within its reach
+        let partners = self.has_drag() && self.cfg.dust.integration == DragIntegration::Implicit && !all;
+        let partner_queries: Vec<Query> = match partners {
+            false => Vec::new(),
+            true => owned.iter().flat_map(|o| idle_group_queries(o, reach)).collect(),
+        };
+        let theirs_partners = match partners {
+            true => self.team.gather_lists(&partner_queries),
+            false => vec![Vec::new(); self.team.size()],
+        };
         for (k, o) in owned.into_iter().enumerate() {
-            let (p, tree, side) = self.with_halo(o, &theirs, reach);
+            let (p, tree, side) = self.with_halo(o, &theirs, &theirs_partners, reach);
             *self.phase_mut(k) = p;
             *self.phase_tree_mut(k) = tree;
             self.set_side_columns(k, side);
@@ -257,7 +261,13 @@ impl Simulation {
     /// Phase `o` with its halo: the particles of `o` that every other rank's queries
     /// (`theirs`, in rank order) find go to that rank, and the halo from each rank arrives in
     /// its curve order; returns the local particles and their tree with its plan.
-    fn with_halo(&self, o: Owned, theirs: &[Vec<Query>], reach: f64) -> (Particles, Tree, Vec<Vec<f64>>) {
+    fn with_halo(
+        &self,
+        o: Owned,
+        theirs: &[Vec<Query>],
+        theirs_partners: &[Vec<Query>],
+        reach: f64,
+    ) -> (Particles, Tree, Vec<Vec<f64>>) {
         let (team, me) = (&self.team, self.team.rank());
         let width = HEAD + o.shape.words() + o.side.len();
         let side_at = HEAD + o.shape.words();
@@ -266,7 +276,12 @@ impl Simulation {
         let mut send: Vec<Vec<u32>> = vec![Vec::new(); team.size()];
         let mut to_each = vec![Vec::new(); team.size()];
         for (r, queries) in theirs.iter().enumerate().filter(|&(r, _)| r != me) {
-            send[r] = exports(&o.tree, &o.p.x, &o.reach_h, &self.domain, queries, gather);
+            let mut wanted = vec![false; o.p.len()];
+            let (x, h, domain) = (&o.p.x, &o.reach_h, &self.domain);
+            mark_exports(&o.tree, x, h, domain, queries, gather, |_| true, &mut wanted);
+            let active = |b: usize| o.p.active[b];
+            mark_exports(&o.tree, x, h, domain, &theirs_partners[r], gather, active, &mut wanted);
+            send[r] = (0..o.p.len() as u32).filter(|&b| wanted[b as usize]).collect();
             for &b in &send[r] {
                 to_each[r].extend([f64::from_bits(o.keys[b as usize]), f64::from_bits(o.order[b as usize])]);
                 o.p.put_record(b as usize, o.shape, &mut to_each[r]);
@@ -407,6 +422,36 @@ impl Simulation {
     /// The elementwise maximum over the ranks of `mine` (collective; exact).
     pub(super) fn max_over_ranks<const N: usize>(&self, mine: [f64; N]) -> [f64; N] {
         self.min_over_ranks(mine.map(|x| -x)).map(|x| -x)
+    }
+
+    /// Where this rank's members of a sum over every phase lie in the sequence that
+    /// [`crate::comm::Team::ordered_sum`] sums: phase after phase, each from a chunk boundary,
+    /// and within a phase every rank's members in rank order (the single-process order). This
+    /// rank holds `held[k]` members of phase `k`: with divided memory its own, otherwise all
+    /// of them (collective with divided memory).
+    pub(super) fn sum_layout(&self, held: &[usize]) -> SumLayout {
+        let shared = self.divided() && self.team.size() > 1;
+        let mine: Vec<f64> = held.iter().map(|&n| n as f64).collect();
+        let all = if shared { self.team.all_gather(&mine) } else { vec![mine] };
+        let me = if shared { self.team.rank() } else { 0 };
+        let mut base = 0;
+        let pieces = (0..held.len())
+            .map(|k| {
+                let before: usize = all[..me].iter().map(|w| w[k] as usize).sum();
+                let total: usize = all.iter().map(|w| w[k] as usize).sum();
+                let piece = (base + before, held[k]);
+                base += total.div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
+                piece
+            })
+            .collect();
+        SumLayout { pieces, shared }
+    }
+
+    /// `Σ term(k, j)` over this rank's members `j` of every phase `k` of `layout`, in the
+    /// single-process order (collective with divided memory): the same bits on any number of
+    /// ranks or threads.
+    pub(super) fn ordered_sum(&self, layout: &SumLayout, term: impl Fn(usize, usize) -> f64 + Sync) -> f64 {
+        self.team.ordered_sum(&layout.pieces, layout.shared, term)
     }
 
     /// The place of this rank's first own particle in the global order, its `n_own` particles

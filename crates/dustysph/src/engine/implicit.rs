@@ -28,6 +28,7 @@
 //! right-hand side (momentum still exact; the heating keeps the raw relative velocity, so energy
 //! is then approximate, as in Phantom).
 
+use super::divided::SumLayout;
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
 use crate::drag::{
@@ -58,7 +59,7 @@ pub(super) struct Operator {
     dust: Vec<PairRows>,
     /// Per phase (gas first), who the operator acts on, made when first applied (the lists
     /// are complete by then).
-    shares: std::sync::OnceLock<Vec<PhaseShare>>,
+    shares: std::sync::OnceLock<Shares>,
     /// Storage for a [`Jacobian`] (from the last solve's).
     spare_jac: Vec<Vec<f64>>,
 }
@@ -168,18 +169,32 @@ impl PairRows {
     }
 }
 
+/// Who the operator acts on, phase by phase, and where the inner products over them lie.
+struct Shares {
+    phases: Vec<PhaseShare>,
+    /// The inner products' terms ([`PhaseShare::summed`]) in the ordered sum.
+    layout: SumLayout,
+}
+
 /// The particles of one phase that the operator acts on, and how the ranks share them.
 struct PhaseShare {
-    /// Pairs of each particle.
+    /// Pairs of each particle (with divided memory, a halo copy's as its owner counts them: its
+    /// row here lacks the partners only its owner holds).
     weights: Vec<u64>,
-    /// Each rank's contiguous range of the particles, by pair count (`comm::Team::cut`).
+    /// Whether each particle has pairs.
+    paired: Vec<bool>,
+    /// Each rank's contiguous range of the particles, by pair count (`comm::Team::cut`; with
+    /// divided memory each rank computes its own particles instead).
     cut: Vec<std::ops::Range<usize>>,
     /// The particles with pairs, in index order: outside them the operator is zero, and a
     /// solve leaves the velocities as they are, so the CG vectors are zero there and its sums
     /// run over these only (the same sums bit for bit: the terms left out are +0).
     support: Vec<u32>,
-    /// This rank's part of `support`.
+    /// This rank's part of `support`, which it computes the operator's products for.
     mine: Vec<u32>,
+    /// The members of `support` this rank sums the inner products over: all of them where
+    /// every rank holds every particle, its own (`mine`) with divided memory.
+    summed: Vec<u32>,
 }
 
 /// The pairs of one side's lists whose partner is inactive on the other side, grouped by that
@@ -369,15 +384,15 @@ impl Jacobian {
     }
 }
 
+/// `<x, y> = Σ m x·y` over every particle, in the order of [`Simulation::ordered_sum`] (with
+/// divided memory over each rank's own particles, put together: collective).
 pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
-    let mut s = 0.0;
-    for (k, (xs, ys)) in x.iter().zip(y).enumerate() {
-        let m = &sim.phase(k).m;
-        for i in 0..xs.len() {
-            s += m[i] * (xs[i][0] * ys[i][0] + xs[i][1] * ys[i][1] + xs[i][2] * ys[i][2]);
-        }
-    }
-    s
+    let own: Vec<std::ops::Range<usize>> = (0..x.len()).map(|k| sim.own_particles(k)).collect();
+    let layout = sim.sum_layout(&own.iter().map(|r| r.len()).collect::<Vec<_>>());
+    sim.ordered_sum(&layout, |k, j| {
+        let i = own[k].start + j;
+        sim.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
+    })
 }
 
 /// `x + s y`.
@@ -460,6 +475,7 @@ impl Simulation {
                     *a = [0.0; 3];
                 }
             }
+            self.complete_copies(k, field);
         }
         accel
     }
@@ -496,7 +512,7 @@ impl Simulation {
     /// their step lengths): `Σ c w' w̄`, `w'` from `v_new`, `w̄` from `v_mid`.
     fn pair_heating(&self, op: &Operator, v_new: &Field, v_mid: &Field) -> Vec<f64> {
         let proj = |x: Vec3, y: Vec3, r: Vec3| (x[0] - y[0]) * r[0] + (x[1] - y[1]) * r[1] + (x[2] - y[2]) * r[2];
-        (0..self.particles.len())
+        let mut du: Vec<f64> = (0..self.particles.len())
             .map(|a| {
                 let mut du = 0.0;
                 for (k, rows) in op.gas.iter().enumerate() {
@@ -509,7 +525,9 @@ impl Simulation {
                 }
                 du
             })
-            .collect()
+            .collect();
+        self.complete_copies(0, &mut du);
+        du
     }
 
     /// The individual-step implicit drag at `tick`: every pair with an active member acts over
@@ -533,25 +551,45 @@ impl Simulation {
         Ok(v_new)
     }
 
-    /// Per phase, who the operator acts on and how the ranks share them.
-    fn operator_shares<'a>(&self, op: &'a Operator) -> &'a [PhaseShare] {
+    /// Per phase, who the operator acts on and how the ranks share them (collective the
+    /// first time, with divided memory).
+    fn operator_shares<'a>(&self, op: &'a Operator) -> &'a Shares {
         op.shares.get_or_init(|| {
             let gas: Vec<u64> =
                 (0..self.particles.len()).map(|a| op.gas.iter().map(|r| r.row(a).len() as u64).sum()).collect();
             let dust = op.dust.iter().map(|r| (0..r.len()).map(|j| r.row(j).len() as u64).collect());
-            let phases = std::iter::once(gas).chain(dust);
-            phases
-                .map(|weights: Vec<u64>| {
+            let phases: Vec<PhaseShare> = std::iter::once(gas)
+                .chain(dust)
+                .enumerate()
+                .map(|(k, mut weights): (usize, Vec<u64>)| {
+                    let plan = self.phase_tree(k).halo.clone();
+                    if let Some(plan) = &plan {
+                        self.team.complete_halo(plan, &[], &mut weights);
+                    }
                     let cut = self.team.cut(&weights);
                     let with_pairs = |r: std::ops::Range<usize>| -> Vec<u32> {
                         r.filter(|&i| weights[i] > 0).map(|i| i as u32).collect()
                     };
                     let support = with_pairs(0..weights.len());
-                    let mine = with_pairs(cut[self.team.rank()].clone());
-                    PhaseShare { weights, cut, support, mine }
+                    let mine =
+                        with_pairs(plan.as_ref().map_or_else(|| cut[self.team.rank()].clone(), |p| p.own.clone()));
+                    let summed = if plan.is_some() { mine.clone() } else { support.clone() };
+                    let paired = weights.iter().map(|&w| w > 0).collect();
+                    PhaseShare { weights, paired, cut, support, mine, summed }
                 })
-                .collect()
+                .collect();
+            let layout = self.sum_layout(&phases.iter().map(|s| s.summed.len()).collect::<Vec<_>>());
+            Shares { phases, layout }
         })
+    }
+
+    /// With divided memory, give the halo copies of phase `k` their owners' entries of
+    /// `field`, for a pass over the operator's rows that is right for own particles only (a
+    /// copy's row lacks the partners only its owner holds); collective then.
+    fn complete_copies<T: crate::comm::Words>(&self, k: usize, field: &mut [T]) {
+        if let Some(plan) = &self.phase_tree(k).halo {
+            self.team.complete_halo(plan, &[], field);
+        }
     }
 
     /// The drag accelerations of the velocity field `y` under the cached operator (zero
@@ -567,7 +605,7 @@ impl Simulation {
     /// completes it (`crate::comm`).
     /// With `jac`, the pairs take its Newton coefficients.
     fn apply_operator_into(&self, op: &Operator, jac: Option<&Jacobian>, y: &Field, out: &mut Field) {
-        let shares = self.operator_shares(op);
+        let shares = &self.operator_shares(op).phases;
         let gas_fixed = &self.particles.fixed;
         let gas: Vec<Vec3> = shares[0]
             .mine
@@ -605,27 +643,27 @@ impl Simulation {
                 .collect();
             scatter(&shares[k + 1].mine, dust, &mut out[k + 1]);
         }
-        for (s, field) in shares.iter().zip(out.iter_mut()) {
-            self.team.complete_ranges(&s.cut, &s.weights, field);
+        for (k, (s, field)) in shares.iter().zip(out.iter_mut()).enumerate() {
+            match &self.phase_tree(k).halo {
+                Some(plan) => self.team.complete_halo(plan, &s.paired, field),
+                None => self.team.complete_ranges(&s.cut, &s.weights, field),
+            }
         }
     }
 
-    /// `<x, y>` over the operator's support (equal to [`dot`] when x or y vanishes outside it).
+    /// `<x, y>` over the operator's support (equal to [`dot`] when x or y vanishes outside it),
+    /// in the order of [`Simulation::ordered_sum`] (collective with divided memory).
     fn dot_on_support(&self, op: &Operator, x: &Field, y: &Field) -> f64 {
-        let mut s = 0.0;
-        for (k, share) in self.operator_shares(op).iter().enumerate() {
-            let m = &self.phase(k).m;
-            for &i in &share.support {
-                let i = i as usize;
-                s += m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2]);
-            }
-        }
-        s
+        let shares = self.operator_shares(op);
+        self.ordered_sum(&shares.layout, |k, j| {
+            let i = shares.phases[k].summed[j] as usize;
+            self.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
+        })
     }
 
     /// `x ← x + s y` over the operator's support.
     fn axpy_on_support(&self, op: &Operator, x: &mut Field, s: f64, y: &Field) {
-        for (k, share) in self.operator_shares(op).iter().enumerate() {
+        for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
             for &i in &share.support {
                 let i = i as usize;
                 let (xi, yi) = (&mut x[k][i], y[k][i]);
@@ -636,7 +674,7 @@ impl Simulation {
 
     /// `y ← x + s y` over the operator's support.
     fn xpay_on_support(&self, op: &Operator, x: &Field, s: f64, y: &mut Field) {
-        for (k, share) in self.operator_shares(op).iter().enumerate() {
+        for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
             for &i in &share.support {
                 let i = i as usize;
                 let (xi, yi) = (x[k][i], &mut y[k][i]);
@@ -667,6 +705,9 @@ impl Simulation {
         for (k, rows) in op.dust.iter().enumerate() {
             let p = &self.dust[k].particles;
             out.push(sum_species(std::slice::from_ref(rows), p.len(), &p.fixed));
+        }
+        for (k, field) in out.iter_mut().enumerate() {
+            self.complete_copies(k, field);
         }
         out
     }

@@ -298,14 +298,15 @@ impl<'a> DragSide<'a> {
 /// For every particle of `targets`, call `f(view, partners)` with its drag partners in
 /// `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given as
 /// (index in `sources`, view with the periodic image applied). Results in particle order, of
-/// this rank's share of `targets` (the caller completes them, or passes a serial team).
+/// `team`'s share of `targets` (the caller completes them), or of every particle held here
+/// without a team.
 #[allow(clippy::too_many_arguments)]
 fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send>(
     targets: &DragSide,
     sources: &DragSide,
     all: bool,
     domain: &Domain,
-    team: &Team,
+    team: Option<&Team>,
     empty: T,
     source_view: impl Fn(usize, Vec3) -> V + Sync,
     f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
@@ -317,7 +318,11 @@ fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send>(
     }
     let tree = targets.tree;
     let active = if all { &[] } else { &tp.active[..] };
-    let work = team.share(tree.active_groups(&mut out, &tp.x, &tp.h, active), tree, active);
+    let work = tree.active_groups(&mut out, &tp.x, &tp.h, active);
+    let work = match team {
+        Some(team) => team.share(work, tree, active),
+        None => work,
+    };
     for_each_group(
         work,
         tree,
@@ -357,9 +362,10 @@ pub(super) fn drag_pass<K: Kernel>(
 ) -> Vec<DragSums> {
     let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
-    let mut out = over_drag_partners::<K, _, _>(targets, sources, false, domain, team, empty, view, |a, partners| {
-        drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
-    });
+    let mut out =
+        over_drag_partners::<K, _, _>(targets, sources, false, domain, Some(team), empty, view, |a, partners| {
+            drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
+        });
     team.complete(targets.tree, &targets.particles.active, &mut out);
     out
 }
@@ -376,7 +382,7 @@ pub(super) fn gas_density_at<K: Kernel>(
 ) -> Vec<f64> {
     // the partners' position (periodic image applied), h and mass only
     let view = |b: usize, x: Vec3| (x, gas.particles.h[b], gas.particles.m[b]);
-    let mut out = over_drag_partners::<K, _, _>(dust, gas, all, domain, team, 0.0, view, |a, partners| {
+    let mut out = over_drag_partners::<K, _, _>(dust, gas, all, domain, Some(team), 0.0, view, |a, partners| {
         // the terms `LANES` partners at a time (vectorised), summed in partner order
         let term = |x: Vec3, h: f64, m: f64| m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, x)), a.h.max(h));
         // -0.0, as `Iterator::sum` starts (a dust particle without partners keeps its sign)
@@ -408,10 +414,11 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
 ) -> PairLists {
-    let alone = Team::serial();
     let empty = (Vec::new(), Vec::new(), Vec::new());
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
-    let lists = over_drag_partners::<K, _, _>(targets, sources, false, domain, &alone, empty, view, |a, partners| {
+    // every active particle's, the halo's too: with divided memory an inactive own particle's
+    // row takes the reverses of its active partners' pairs, wherever they are owned
+    let lists = over_drag_partners::<K, _, _>(targets, sources, false, domain, None, empty, view, |a, partners| {
         // at most one pair per candidate partner: one allocation each, no regrowth
         let most = partners.size_hint().1.unwrap_or(0);
         let (mut pairs, mut state) = (Vec::with_capacity(most), Vec::with_capacity(most));

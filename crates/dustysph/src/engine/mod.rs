@@ -547,7 +547,6 @@ impl Simulation {
             sim.sinks.push(next_id, sc.mass, sc.position, sc.velocity, sc.accretion_radius, sc.softening, sc.spin);
         }
         sim.check_gravity_domain()?;
-        sim.check_divided()?;
         let domain = sim.domain;
         for p in sim.phases_mut() {
             p.x = p.x.iter().map(|&x| domain.wrap(x)).collect();
@@ -559,7 +558,7 @@ impl Simulation {
         }
         sim.check_fixed_step()?;
         // the setup ran with every rank holding every particle; from the first step they divide
-        sim.follow_mpi_memory()?;
+        sim.follow_mpi_memory();
         if sim.cfg.timestep.individual {
             sim.dt_next = sim.next_block_length();
         }

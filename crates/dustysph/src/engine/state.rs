@@ -347,7 +347,7 @@ impl Simulation {
         let ids_before: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         // every rank holds the whole set; divided memory cuts it at the first step's build
         sim.rebuild_whole_trees();
-        sim.follow_mpi_memory().map_err(|e| e.to_string())?;
+        sim.follow_mpi_memory();
         let ids_after: Vec<Vec<u64>> = sim.phases().map(|p| p.id.clone()).collect();
         if ids_before != ids_after {
             return Err(
