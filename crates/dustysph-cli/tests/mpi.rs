@@ -383,10 +383,21 @@ fn divided_memory_gives_the_single_process_bits_on_1_2_and_4_ranks() {
     same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10", "dust.integration=\"analytic\"", divided]);
     let explicit = "dust.integration=\"explicit\"";
     same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true", explicit, divided]);
+    // the implicit drag (one CG solve across the ranks) and the analytic operator form
+    let implicit = "dust.integration=\"implicit\"";
+    same_on_all_rank_counts(
+        "dustybox",
+        &["run.t_end=0.05", "dust.K=1000", implicit, "timestep.individual=true", divided],
+    );
+    let operator = ["dust.integration=\"analytic\"", "dust.analytic_form=\"operator\""];
+    same_on_all_rank_counts(
+        "dustywave",
+        &["run.t_end=0.05", "dust.reconstruct=true", operator[0], operator[1], divided],
+    );
 }
 
-/// The disc with divided memory: without self-gravity (sink, accretion, drag, block steps
-/// and their limiter) bit for bit; with it, each rank's own trees and the others' locally
+/// The disc with divided memory: without self-gravity (sink, accretion, explicit and implicit
+/// drag, block steps and their limiter) bit for bit; with it, each rank's own trees and the others' locally
 /// essential trees give forces to the tree's accuracy, so after 40 yr the particles sit within
 /// 1e-6 of their single-process places (measured: 1e-7 at most on 2 ranks) and the totals agree
 /// to 1e-6.
@@ -402,6 +413,10 @@ fn the_disc_with_divided_memory_matches_the_single_process() {
     let ev = same_on_all_rank_counts("disc", &no_gravity);
     let npart = ev_column(&ev, "npart");
     assert!(npart.last() < npart.first(), "nothing was accreted: {npart:?}");
+    // the disc's default drag: implicit Epstein by Newton's method, pairs across the cuts
+    let mut implicit = base.to_vec();
+    implicit.extend(["gravity.self_gravity=false", divided]);
+    same_on_all_rank_counts("disc", &implicit);
 
     let mut gravity = base.to_vec();
     gravity.push(explicit);
