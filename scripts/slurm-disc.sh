@@ -4,7 +4,9 @@
 # Build first, on the cluster, against its MPI (module load openmpi, or the site's MPICH):
 #     cargo build --release -p dustysph-cli --features mpi
 # then submit from the repository root:  sbatch scripts/slurm-disc.sh
-# Every rank holds all particles (docs/mpi.md): 2 x 125,000 need about 170 MB per rank.
+# The ranks divide the particles (run.mpi_memory = "auto", docs/mpi.md). The disc's default
+# implicit drag stores its pairs: 2 x 125,000 need about 3.4 GB on one process, 2.3 GB per rank
+# on 2 (each rank its share of the pairs, plus the setup's whole set until the first step).
 #SBATCH --job-name=dustysph-disc
 #SBATCH --nodes=4
 #SBATCH --ntasks-per-node=2

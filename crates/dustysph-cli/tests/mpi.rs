@@ -129,35 +129,39 @@ fn same_on_all_rank_counts(setup: &str, sets: &[&str]) -> String {
     want.1
 }
 
+/// With every rank holding every particle (`run.mpi_memory = "replicated"`, stage 1; the
+/// default divides them on more than one rank, tested below with "divided").
+const REPLICATED: &str = "run.mpi_memory=\"replicated\"";
+
 #[test]
 fn sod_is_bit_identical_on_1_2_and_4_ranks() {
     if mpirun_available() {
-        same_on_all_rank_counts("sod", &["setup.nx=32", "run.t_end=0.05", "run.dt_output=0.025"]);
+        same_on_all_rank_counts("sod", &["setup.nx=32", "run.t_end=0.05", "run.dt_output=0.025", REPLICATED]);
     }
 }
 
 #[test]
 fn dustybox_is_bit_identical_on_1_2_and_4_ranks() {
     if mpirun_available() {
-        same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10"]);
+        same_on_all_rank_counts("dustybox", &["run.t_end=0.05", "dust.K=10", REPLICATED]);
     }
 }
 
 #[test]
 fn dustywave_is_bit_identical_on_1_2_and_4_ranks() {
     if mpirun_available() {
-        same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true"]);
+        same_on_all_rank_counts("dustywave", &["run.t_end=0.05", "dust.reconstruct=true", REPLICATED]);
     }
 }
 
 /// The disc with everything: sink and its accretion, self-gravity, drag, individual steps and
-/// their limiter.
+/// their limiter (replicated memory: self-gravity from the whole tree, so bit for bit).
 #[test]
 fn disc_is_bit_identical_on_1_2_and_4_ranks() {
     if mpirun_available() {
         let ev = same_on_all_rank_counts(
             "disc",
-            &["setup.n_gas=1500", "setup.n_dust=1500", "run.t_end=\"40 yr\"", "run.dt_output=\"20 yr\""],
+            &["setup.n_gas=1500", "setup.n_dust=1500", "run.t_end=\"40 yr\"", "run.dt_output=\"20 yr\"", REPLICATED],
         );
         // the star accreted: every rank removed the same particles, once each
         let npart = ev_column(&ev, "npart");
@@ -182,6 +186,7 @@ fn implicit_and_analytic_drag_are_bit_identical_on_1_2_and_4_ranks() {
                 "run.t_end=\"20 yr\"",
                 "run.dt_output=\"10 yr\"",
                 "dust.integration=\"implicit\"",
+                REPLICATED,
             ],
         );
     }
@@ -189,7 +194,8 @@ fn implicit_and_analytic_drag_are_bit_identical_on_1_2_and_4_ranks() {
 
 /// Every other setup, briefly, on 3 ranks against the single process (an uneven cut; the
 /// steady shock's inflow and outflow, the collapses' global-step gravity, the Kepler test
-/// particles as massless sinks).
+/// particles as massless sinks): by default (divided memory) where there is no self-gravity,
+/// with replicated memory where there is.
 #[test]
 fn every_other_setup_is_bit_identical_on_3_ranks() {
     if !mpirun_available() {
@@ -200,10 +206,10 @@ fn every_other_setup_is_bit_identical_on_3_ranks() {
         ("uniform", &["setup.nx=12", "run.t_end=0.01"]),
         ("dustyshock", &["run.t_end=0.02"]),
         ("dustyshock_steady", &["dust.K=10", "setup.x_downstream=0.5", "setup.nx=40", "run.t_end=0.05"]),
-        ("cold_collapse", &["setup.nx=12", "run.t_end=0.05"]),
-        ("evrard", &["setup.nx=12", "run.t_end=0.05", "timestep.individual=true"]),
+        ("cold_collapse", &["setup.nx=12", "run.t_end=0.05", REPLICATED]),
+        ("evrard", &["setup.nx=12", "run.t_end=0.05", "timestep.individual=true", REPLICATED]),
         ("kepler", &["setup.n_gas=2000", "timestep.individual=true", "run.t_end=0.5"]),
-        ("plummer", &["setup.n_gas=2000", "run.t_end=0.05"]),
+        ("plummer", &["setup.n_gas=2000", "run.t_end=0.05", REPLICATED]),
         ("dustsettle", &["run.t_end=0.5"]),
     ];
     for (setup, sets) in cases {
@@ -365,7 +371,7 @@ fn a_restart_written_by_4_ranks_continues_on_2_bit_for_bit() {
     if !mpirun_available() {
         return;
     }
-    let (dir, _) = stopped_and_continued("replicated", (4, &[]), (2, &[]));
+    let (dir, _) = stopped_and_continued("replicated", (4, &[REPLICATED]), (2, &[]));
     assert!(dir.join("long02.ev").exists(), "the restart starts long02.ev");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -722,10 +722,10 @@ config_section! {
         /// SIGSTOP/SIGCONT pause), write a checkpoint and exit cleanly.
         wallclock_limit: WallClock = WallClock(None), "wall-clock time", Dim::NONE, Range::ANY;
         /// How MPI ranks hold the particles: "replicated" (every rank holds all, each computes
-        /// its share of every loop) or "divided" (each rank holds its segment of the
-        /// space-filling curve and a halo; so far with explicit or pairwise analytic drag only;
-        /// docs/mpi.md). The same bits either way, but for self-gravity (to the tree's accuracy).
-        mpi_memory: MpiMemory = MpiMemory::Replicated, "", Dim::NONE, Range::ANY;
+        /// its share of every loop), "divided" (each rank holds its segment of the
+        /// space-filling curve and a halo; docs/mpi.md) or "auto" (divided on more than one
+        /// rank). The same bits either way, but for self-gravity (to the tree's accuracy).
+        mpi_memory: MpiMemory = MpiMemory::Auto, "", Dim::NONE, Range::ANY;
         /// With `run.mpi_memory = "divided"`: the halo's reach over the kernel support of the
         /// smoothing lengths at the tree build (h may grow by up to this over 1.1 before the
         /// next build).
@@ -741,9 +741,22 @@ pub enum MpiMemory {
     Replicated,
     /// Each rank holds its own segment of the curve and a halo (stage 2).
     Divided,
+    /// Divided on more than one rank; one process holds everything.
+    Auto,
 }
 
-enum_config_value!(MpiMemory, [MpiMemory::Replicated, MpiMemory::Divided]);
+impl MpiMemory {
+    /// Whether a run on `ranks` ranks divides the particles between them.
+    pub fn divides(self, ranks: usize) -> bool {
+        match self {
+            MpiMemory::Replicated => false,
+            MpiMemory::Divided => true,
+            MpiMemory::Auto => ranks > 1,
+        }
+    }
+}
+
+enum_config_value!(MpiMemory, [MpiMemory::Replicated, MpiMemory::Divided, MpiMemory::Auto]);
 
 config_section! {
     /// Initial conditions of the built-in setups (keys marked with a setup apply to it only).

@@ -15,7 +15,9 @@
 //! finds (gather–scatter reach, with the same margin on their own h): its halo. The halo from
 //! lower ranks precedes the own particles and the halo from higher ranks follows them, which
 //! is the global curve order, so every neighbour list is the single-process list in the
-//! single-process order (`halo`).
+//! single-process order (`halo`). With the implicit drag, whose pairs act when either member
+//! is active, each query group with inactive particles also asks for the other ranks' active
+//! particles within its reach (the reverses of their pairs complete the inactive rows).
 //!
 //! The loops compute the groups that hold own particles (`comm::Team::share` with the tree's
 //! `halo::Plan`), and `Team::complete` sends the own particles' results to the ranks that hold
@@ -31,7 +33,7 @@
 
 use super::{Accreted, Simulation};
 use crate::comm::Words;
-use crate::config::{DragIntegration, MpiMemory};
+use crate::config::DragIntegration;
 use crate::halo::{mark_exports, Plan, Query};
 use crate::particles::{Particles, RecordShape};
 use crate::partition::Cuts;
@@ -98,7 +100,7 @@ impl Simulation {
     /// Hold the particles as `run.mpi_memory` says, from the next step on (at the end of the
     /// setup, and after a restart, which may change it). Collective.
     pub fn follow_mpi_memory(&mut self) {
-        let divides = self.cfg.run.mpi_memory == MpiMemory::Divided;
+        let divides = self.cfg.run.mpi_memory.divides(self.team.size());
         if divides && !self.dividing && self.sort_keys.len() != 1 + self.dust.len() {
             // the keys of the order the particles are in (a checkpoint's: a Morton order)
             self.rebuild_whole_trees();

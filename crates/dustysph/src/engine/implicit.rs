@@ -27,6 +27,13 @@
 //! evaluation: `-c (w - S) r̂` adds the constant, pairwise antisymmetric `c S r̂` to the system's
 //! right-hand side (momentum still exact; the heating keeps the raw relative velocity, so energy
 //! is then approximate, as in Phantom).
+//!
+//! Every inner product is a [`crate::comm::Team::ordered_sum`] (chunks of 1,024 terms in the
+//! single-process order), so the iterations do not depend on the ranks or threads. With divided
+//! memory (`engine/divided.rs`) each rank applies the operator to its own particles' rows, whose
+//! partners its halo holds, and sends the results to the ranks that hold copies; a copy takes
+//! its owner's support, so the CG vectors carry the owners' bits everywhere and the solve is the
+//! single process's bit for bit.
 
 use super::divided::SumLayout;
 use super::loops;

@@ -881,7 +881,7 @@ impl Simulation {
         let team = self.team.clone();
         let trees = per_phase(&team, self.phases_mut().collect(), |p| loops::rebuild_tree(p, bucket, group));
         // divided memory, once it starts, keeps this order until the next sort
-        let divides = self.cfg.run.mpi_memory == crate::config::MpiMemory::Divided;
+        let divides = self.cfg.run.mpi_memory.divides(self.team.size());
         self.sort_keys.clear();
         for (k, (tree, keys)) in trees.into_iter().enumerate() {
             *self.phase_tree_mut(k) = tree;
