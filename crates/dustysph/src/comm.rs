@@ -229,6 +229,44 @@ impl std::fmt::Debug for Team {
     }
 }
 
+/// Where the terms of a [`Team::ordered_sum`] lie in the summed sequence.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SumPieces {
+    /// This rank's runs of the sequence: (place of the first term, number of terms).
+    pub mine: Vec<(usize, usize)>,
+    /// Every rank's runs, in rank order, where the ranks hold different parts of the sequence
+    /// (None: this rank holds all of it).
+    pub all: Option<Vec<Vec<(usize, usize)>>>,
+}
+
+/// The sums of the chunks of `entries` (chunk, place, values: a whole chunk's `N` sums or a
+/// part's terms, `N` each), each from zero in the order of the places, in chunk order.
+fn chunk_sums<const N: usize>(mut entries: Vec<(usize, usize, Vec<f64>)>) -> Vec<(usize, [f64; N])> {
+    entries.sort_unstable_by_key(|e| (e.0, e.1));
+    let mut out: Vec<(usize, [f64; N])> = Vec::new();
+    for (chunk, _, v) in entries {
+        if out.last().is_none_or(|c| c.0 != chunk) {
+            out.push((chunk, [0.0; N]));
+        }
+        let sum = &mut out.last_mut().expect("a chunk").1;
+        for t in v.chunks_exact(N) {
+            sum.iter_mut().zip(t).for_each(|(a, b)| *a += b);
+        }
+    }
+    out
+}
+
+/// The rank that holds each place of a sequence that `all` (every rank's runs) cover.
+fn chunk_owners(all: &[Vec<(usize, usize)>]) -> impl Fn(usize) -> usize {
+    let mut runs: Vec<(usize, usize)> = all
+        .iter()
+        .enumerate()
+        .flat_map(|(r, ps)| ps.iter().filter(|p| p.1 > 0).map(move |&(start, _)| (start, r)))
+        .collect();
+    runs.sort_unstable();
+    move |place| runs[runs.partition_point(|&(start, _)| start <= place).saturating_sub(1)].1
+}
+
 impl Default for Team {
     fn default() -> Self {
         Team::serial()
@@ -459,22 +497,32 @@ impl Team {
 
     /// The sum of a sequence of terms in one fixed order, whatever the ranks hold of it:
     /// chunks of [`SUM_CHUNK`] consecutive terms, each summed from zero in order, then the
-    /// chunks' sums in chunk order. `pieces` are the runs of the sequence this rank holds, as
-    /// (place of the first term, number of terms), and `term(piece, j)` is the `j`-th term of
-    /// one. With `shared`, every rank holds different pieces and they are put together
-    /// (collective: one all-gather of the whole chunks' sums and the terms of the chunks a
-    /// rank boundary cuts); without, this rank holds the whole sequence. One process and any
-    /// number of ranks give the same bits, and the whole chunks are summed in parallel.
-    pub fn ordered_sum(
+    /// chunks' sums in chunk order. `pieces` says which runs of the sequence this rank holds
+    /// (and, shared between ranks, every rank's), and `term(piece, j)` is the `j`-th term of
+    /// this rank's piece. Shared, the sum is collective: the rank that holds a chunk's first
+    /// term sums it, receiving the chunk's other parts from the ranks that hold them (one
+    /// sparse all-to-all), and one all-gather of the chunks' sums gives every rank the total.
+    /// One process and any number of ranks give the same bits, and the whole chunks are summed
+    /// in parallel.
+    pub fn ordered_sum(&self, pieces: &SumPieces, term: impl Fn(usize, usize) -> f64 + Sync) -> f64 {
+        self.ordered_sums(pieces, |p, j| [term(p, j)])[0]
+    }
+
+    /// `N` ordered sums at once ([`Team::ordered_sum`], with the same messages): `term` gives
+    /// the `N` components of a term, and each component is summed on its own in that order.
+    pub fn ordered_sums<const N: usize>(
         &self,
-        pieces: &[(usize, usize)],
-        shared: bool,
-        term: impl Fn(usize, usize) -> f64 + Sync,
-    ) -> f64 {
+        pieces: &SumPieces,
+        term: impl Fn(usize, usize) -> [f64; N] + Sync,
+    ) -> [f64; N] {
         use rayon::prelude::*;
+        let add = |mut s: [f64; N], t: &[f64]| {
+            s.iter_mut().zip(t).for_each(|(a, b)| *a += b);
+            s
+        };
         // (piece, first term of the piece's part, its length, chunk), split at chunk bounds
         let mut parts = Vec::new();
-        for (p, &(start, len)) in pieces.iter().enumerate() {
+        for (p, &(start, len)) in pieces.mine.iter().enumerate() {
             let mut at = start;
             while at < start + len {
                 let chunk = at / SUM_CHUNK;
@@ -483,45 +531,56 @@ impl Team {
                 at = end;
             }
         }
-        let summed: Vec<f64> =
-            parts.par_iter().map(|&(p, from, len, _)| (from..from + len).fold(0.0, |s, j| s + term(p, j))).collect();
-        // whole chunks by their sum; a chunk's other parts by their terms, placed in the chunk
-        let mut words = Vec::new();
-        for (&(p, from, len, chunk), &sum) in parts.iter().zip(&summed) {
-            let place = pieces[p].0 + from;
-            if len == SUM_CHUNK {
-                words.extend([chunk as f64, place as f64, 0.0, sum]);
-            } else {
-                words.extend([chunk as f64, place as f64, len as f64]);
-                words.extend((from..from + len).map(|j| term(p, j)));
+        // a whole chunk by its sum (one entry, summed in parallel), a part by its terms
+        let values: Vec<Vec<f64>> = parts
+            .par_iter()
+            .map(|&(p, from, len, _)| match len == SUM_CHUNK {
+                true => (from..from + len).fold([0.0; N], |s, j| add(s, &term(p, j))).to_vec(),
+                false => (from..from + len).flat_map(|j| term(p, j)).collect(),
+            })
+            .collect();
+        let entry = |(&(p, from, _, chunk), v): (&(usize, usize, usize, usize), &Vec<f64>)| {
+            (chunk, pieces.mine[p].0 + from, v.clone())
+        };
+        let mine: Vec<(usize, usize, Vec<f64>)> = parts.iter().zip(&values).map(entry).collect();
+        let sums = match &pieces.all {
+            None => chunk_sums::<N>(mine),
+            Some(all) => {
+                let owner = chunk_owners(all);
+                let mut to_each = vec![Vec::new(); self.size()];
+                let mut kept = Vec::new();
+                for (chunk, place, v) in mine {
+                    match owner(chunk * SUM_CHUNK) {
+                        r if r == self.rank() => kept.push((chunk, place, v)),
+                        r => {
+                            to_each[r].extend([chunk as f64, place as f64, (v.len() / N) as f64]);
+                            to_each[r].extend(v);
+                        }
+                    }
+                }
+                for w in self.all_to_all(&to_each) {
+                    let mut at = 0;
+                    while at < w.len() {
+                        let (chunk, place, len) = (w[at] as usize, w[at + 1] as usize, w[at + 2] as usize);
+                        kept.push((chunk, place, w[at + 3..at + 3 + len * N].to_vec()));
+                        at += 3 + len * N;
+                    }
+                }
+                let words: Vec<f64> = chunk_sums::<N>(kept)
+                    .into_iter()
+                    .flat_map(|(chunk, s)| std::iter::once(chunk as f64).chain(s))
+                    .collect();
+                let mut all_sums: Vec<(usize, [f64; N])> = Vec::new();
+                for w in self.all_gather(&words) {
+                    for c in w.chunks_exact(1 + N) {
+                        all_sums.push((c[0] as usize, std::array::from_fn(|i| c[1 + i])));
+                    }
+                }
+                all_sums.sort_unstable_by_key(|c| c.0);
+                all_sums
             }
-        }
-        let all = if shared { self.all_gather(&words) } else { vec![words] };
-        // (chunk, place, sum or terms)
-        let mut found: Vec<(usize, usize, &[f64])> = Vec::new();
-        for w in &all {
-            let mut at = 0;
-            while at < w.len() {
-                let (chunk, place, len) = (w[at] as usize, w[at + 1] as usize, w[at + 2] as usize);
-                let n = len.max(1);
-                found.push((chunk, place, &w[at + 3..at + 3 + n]));
-                at += 3 + n;
-            }
-        }
-        found.sort_unstable_by_key(|&(chunk, place, _)| (chunk, place));
-        let mut total = 0.0;
-        let mut i = 0;
-        while i < found.len() {
-            let chunk = found[i].0;
-            let mut sum = 0.0;
-            while i < found.len() && found[i].0 == chunk {
-                // a whole chunk's one value is its sum; a part's terms continue the chunk's sum
-                sum = found[i].2.iter().fold(sum, |s, t| s + t);
-                i += 1;
-            }
-            total += sum;
-        }
-        total
+        };
+        sums.iter().fold([0.0; N], |t, (_, s)| add(t, s))
     }
 
     /// Send this rank's entries of `out` (the indices `computed_by(rank)` lists, in order) to
@@ -861,23 +920,33 @@ mod tests {
     fn ordered_sums_are_the_same_bits_on_any_ranks() {
         let n = 5 * SUM_CHUNK + 77;
         let terms: Vec<f64> = (0..n).map(|i| ((i as f64 * 0.7548).sin() * 1e3).powi(3) + 1e-7 * i as f64).collect();
-        let whole = Team::serial().ordered_sum(&[(0, n)], false, |_, j| terms[j]);
+        let alone = SumPieces { mine: vec![(0, n)], all: None };
+        let whole = Team::serial().ordered_sum(&alone, |_, j| terms[j]);
         let plain = terms.iter().fold(0.0, |s, t| s + t);
         let chunked: f64 = terms.chunks(SUM_CHUNK).map(|c| c.iter().fold(0.0, |s, t| s + t)).fold(0.0, |s, c| s + c);
         assert_eq!(whole.to_bits(), chunked.to_bits());
         assert_ne!(whole.to_bits(), plain.to_bits(), "the test's terms must tell the orders apart");
         assert!((whole - plain).abs() < 1e-9 * terms.iter().map(|t| t.abs()).sum::<f64>());
-        for size in [1, 2, 3, 4] {
-            let got = InProcess::run(size, |team| {
-                // uneven cuts, two pieces per rank, none on chunk bounds
-                let cut = |r: usize| (n * r * r / (size * size)).min(n);
-                let (lo, hi) = (cut(team.rank()), cut(team.rank() + 1));
+        for size in [1, 2, 3, 4, 7] {
+            // uneven cuts, two pieces per rank, none on chunk bounds (some ranks hold nothing)
+            let cut = |r: usize| (n * r * r / (size * size)).min(n);
+            let pieces_of = |r: usize| {
+                let (lo, hi) = (cut(r), cut(r + 1));
                 let mid = (lo + hi) / 2;
-                let pieces = [(lo, mid - lo), (mid, hi - mid)];
-                team.ordered_sum(&pieces, true, |p, j| terms[pieces[p].0 + j])
+                vec![(lo, mid - lo), (mid, hi - mid)]
+            };
+            let all: Vec<_> = (0..size).map(pieces_of).collect();
+            let got = InProcess::run(size, |team| {
+                let pieces = SumPieces { mine: pieces_of(team.rank()), all: Some(all.clone()) };
+                let two = team.ordered_sums(&pieces, |p, j| {
+                    let t = terms[pieces.mine[p].0 + j];
+                    [t, 2.0 * t]
+                });
+                (team.ordered_sum(&pieces, |p, j| terms[pieces.mine[p].0 + j]), two)
             });
-            for (r, g) in got.iter().enumerate() {
+            for (r, (g, two)) in got.iter().enumerate() {
                 assert_eq!(g.to_bits(), whole.to_bits(), "{size} ranks, rank {r}");
+                assert_eq!([two[0].to_bits(), two[1].to_bits()], [whole.to_bits(), (2.0 * whole).to_bits()]);
             }
         }
     }

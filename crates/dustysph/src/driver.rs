@@ -429,10 +429,11 @@ pub fn run_with(
         .map(|k| io::ev::SinkEvFile::create(&io::sink_ev_path(dir, &name, k + 1, ev_number)))
         .collect::<Result<Vec<_>, _>>()
         .map_err(output_err)?;
+    // the totals are reduced over the ranks (collective), without gathering the particles
     let mut write_ev = |ev: &mut Option<io::ev::EvFile>, sim: &Simulation, dt: f64| {
+        let totals = sim.totals_over_ranks();
         let Some(ev) = ev else { return Ok(()) };
-        let mean_c = sim.sound_speed.iter().sum::<f64>() / sim.sound_speed.len().max(1) as f64;
-        ev.write_row(sim.t, dt, &sim.totals(), sim.active(), mean_c).map_err(output_err)?;
+        ev.write_row(sim.t, dt, &totals, totals.particles, totals.c_s_mean).map_err(output_err)?;
         for (k, f) in sink_ev.iter_mut().enumerate() {
             f.write_row(sim.t, &sim.sinks, k).map_err(output_err)?;
         }
@@ -446,7 +447,7 @@ pub fn run_with(
             1
         }
     };
-    sim.with_whole(|s| write_ev(&mut ev, s, 0.0))?;
+    write_ev(&mut ev, sim, 0.0)?;
     let mut ckpt = Checkpointer {
         next_index: resume.map_or(0, |r| r.checkpoint + 1),
         last: Instant::now(),
@@ -498,7 +499,7 @@ pub fn run_with(
             };
             summary.steps += 1;
             let updates = (sim.updates - updates_start) as f64;
-            sim.with_whole(|s| write_ev(&mut ev, s, dt))?;
+            write_ev(&mut ev, sim, dt)?;
             let wall = start.elapsed().as_secs_f64().max(1e-9);
             report(&Progress {
                 t: sim.t,

@@ -35,8 +35,14 @@ fn run(setup: SetupName, sets: &[&str], t_end: f64, ranks: Option<usize>) -> (Ve
             })
             .unzip();
         let whole = sim.with_whole(|s| s.team.is_root().then(|| (s.phases().cloned().collect::<Vec<_>>(), s.totals())));
-        (whole, own.iter().sum::<u64>(), held.iter().sum::<usize>())
+        // the totals reduced over the ranks, as the .ev rows take them, without the gather
+        let reduced = sim.totals_over_ranks();
+        (whole, own.iter().sum::<u64>(), held.iter().sum::<usize>(), reduced)
     });
+    let gathered = results[0].0.as_ref().expect("rank 0 gathers").1.clone();
+    for (r, got) in results.iter().enumerate() {
+        assert_eq!(got.3, gathered, "rank {r} of {ranks}: the reduced totals differ from the gathered state's");
+    }
     let mean = results.iter().map(|r| r.1).sum::<u64>() as f64 / ranks as f64;
     let largest = results.iter().map(|r| r.1).max().unwrap() as f64 / mean;
     let halo = results.iter().map(|r| r.2).max().unwrap();

@@ -32,7 +32,7 @@
 //! larger h and the density loop (with block steps, the step end) starts again.
 
 use super::{Accreted, Simulation};
-use crate::comm::Words;
+use crate::comm::{SumPieces, Words};
 use crate::config::DragIntegration;
 use crate::halo::{mark_exports, Plan, Query};
 use crate::particles::{Particles, RecordShape};
@@ -68,13 +68,40 @@ struct Owned {
     side: Vec<Vec<f64>>,
 }
 
-/// This rank's part of a sum over every phase ([`Simulation::sum_layout`]).
+/// This rank's part of a sum over every phase ([`Simulation::sum_layout`]): per phase, the
+/// place of its first member in the summed sequence and how many (and every rank's, where the
+/// ranks hold different parts).
 #[derive(Clone, Debug, Default)]
 pub(super) struct SumLayout {
-    /// Per phase, the place of this rank's first member in the summed sequence, and how many.
-    pieces: Vec<(usize, usize)>,
-    /// Whether the ranks hold different parts (divided memory).
-    shared: bool,
+    pieces: SumPieces,
+}
+
+impl SumLayout {
+    /// The layout of `held[k]` members of every phase `k`, all held here.
+    pub(super) fn local(held: &[usize]) -> Self {
+        let mut base = 0;
+        let mine = held
+            .iter()
+            .map(|&n| {
+                let piece = (base, n);
+                base += n.div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
+                piece
+            })
+            .collect();
+        SumLayout { pieces: SumPieces { mine, all: None } }
+    }
+
+    /// Phase `k`'s piece alone (its sums as they are within the whole: each phase starts at a
+    /// chunk boundary).
+    pub(super) fn piece(&self, k: usize) -> SumPieces {
+        let all = self.pieces.all.as_ref().map(|all| all.iter().map(|r| vec![r[k]]).collect());
+        SumPieces { mine: vec![self.pieces.mine[k]], all }
+    }
+
+    /// Whether the ranks hold different parts (the sums are then collective).
+    pub(super) fn shared(&self) -> bool {
+        self.pieces.all.is_some()
+    }
 }
 
 /// One query per query group of `o` with an inactive particle: the box of its inactive
@@ -433,27 +460,30 @@ impl Simulation {
     /// of them (collective with divided memory).
     pub(super) fn sum_layout(&self, held: &[usize]) -> SumLayout {
         let shared = self.divided() && self.team.size() > 1;
+        if !shared {
+            return SumLayout::local(held);
+        }
         let mine: Vec<f64> = held.iter().map(|&n| n as f64).collect();
-        let all = if shared { self.team.all_gather(&mine) } else { vec![mine] };
-        let me = if shared { self.team.rank() } else { 0 };
+        let counts: Vec<Vec<usize>> =
+            self.team.all_gather(&mine).iter().map(|w| w.iter().map(|&n| n as usize).collect()).collect();
         let mut base = 0;
-        let pieces = (0..held.len())
-            .map(|k| {
-                let before: usize = all[..me].iter().map(|w| w[k] as usize).sum();
-                let total: usize = all.iter().map(|w| w[k] as usize).sum();
-                let piece = (base + before, held[k]);
-                base += total.div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
-                piece
-            })
-            .collect();
-        SumLayout { pieces, shared }
+        let mut all = vec![Vec::new(); counts.len()];
+        for k in 0..held.len() {
+            let mut at = base;
+            for (r, c) in counts.iter().enumerate() {
+                all[r].push((at, c[k]));
+                at += c[k];
+            }
+            base += (at - base).div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
+        }
+        SumLayout { pieces: SumPieces { mine: all[self.team.rank()].clone(), all: Some(all) } }
     }
 
     /// `Σ term(k, j)` over this rank's members `j` of every phase `k` of `layout`, in the
     /// single-process order (collective with divided memory): the same bits on any number of
     /// ranks or threads.
     pub(super) fn ordered_sum(&self, layout: &SumLayout, term: impl Fn(usize, usize) -> f64 + Sync) -> f64 {
-        self.team.ordered_sum(&layout.pieces, layout.shared, term)
+        self.team.ordered_sum(&layout.pieces, term)
     }
 
     /// The place of this rank's first own particle in the global order, its `n_own` particles

@@ -158,6 +158,10 @@ pub struct Totals {
     pub dust_mass: Vec<f64>,
     /// Momentum of each dust species.
     pub dust_momentum: Vec<Vec3>,
+    /// Number of particles of every phase (boundary particles included).
+    pub particles: usize,
+    /// Mean sound speed of the gas \[length/time\] (0 before the first force evaluation).
+    pub c_s_mean: f64,
 }
 
 /// One dust species: its grains, particles and tree.
@@ -1221,37 +1225,87 @@ impl Simulation {
         }
     }
 
-    /// Totals over all particles, summed sequentially in memory (tree) order, which depends only
-    /// on the particle data, never on the thread count.
+    /// Totals over every particle this process holds (with divided memory, inside
+    /// [`Self::with_whole`] on rank 0: all of them), summed in the order of
+    /// [`Team::ordered_sums`], which depends only on the particle data, never on the number of
+    /// threads or ranks.
     pub fn totals(&self) -> Totals {
+        let held: Vec<std::ops::Range<usize>> = self.phases().map(|p| 0..p.len()).collect();
+        let layout = divided::SumLayout::local(&held.iter().map(|r| r.len()).collect::<Vec<_>>());
+        self.totals_over(&held, &layout)
+    }
+
+    /// [`Self::totals`] over every rank's own particles (collective with divided memory): the
+    /// same bits as the totals of the gathered whole state, without gathering it.
+    pub fn totals_over_ranks(&self) -> Totals {
+        let held: Vec<std::ops::Range<usize>> = (0..1 + self.dust.len()).map(|k| self.own_particles(k)).collect();
+        let layout = self.sum_layout(&held.iter().map(|r| r.len()).collect::<Vec<_>>());
+        self.totals_over(&held, &layout)
+    }
+
+    /// The totals of the particles `held[k]` of every phase `k`, laid out as `layout` says.
+    fn totals_over(&self, held: &[std::ops::Range<usize>], layout: &divided::SumLayout) -> Totals {
+        let pm = self.point_masses();
+        let (column, table) = (self.column(), &self.softening_table);
+        let (gravity, point_masses) = (self.gravity.is_some(), self.has_point_masses());
         let mut t = Totals { rho_max: 0.0, ..Default::default() };
-        let add = |p: &Particles, t: &mut Totals, gas: bool| -> (f64, Vec3) {
-            let (mut mass, mut mom) = (0.0, [0.0; 3]);
-            for i in 0..p.len() {
-                let m = p.m[i];
-                mass += m;
-                t.ekin += 0.5 * m * dot(p.v[i], p.v[i]);
-                if gas {
-                    t.etherm += m * self.eos.thermal_energy(p.rho[i], p.u[i], p.x[i]);
-                }
-                let l = cross(p.x[i], p.v[i]);
-                for d in 0..3 {
-                    mom[d] += m * p.v[i][d];
-                    t.angular_momentum[d] += m * l[d];
-                    t.com[d] += m * p.x[i][d];
-                }
-            }
-            t.mass += mass;
+        let mut gas_n = 0.0f64;
+        let (mut rho_sum, mut v2_sum, mut c_sum) = (0.0f64, 0.0f64, 0.0f64);
+        for (k, own) in held.iter().enumerate() {
+            let (p, gas) = (self.phase(k), k == 0);
+            // per particle: m, m v, ½ m v², thermal energy, m x × v, m x, ½ m φ, the point
+            // masses' energy, for the gas ρ, v² and c_s, and a count
+            let s = self.team.ordered_sums(&layout.piece(k), |_, j| {
+                let i = own.start + j;
+                let (m, v, x) = (p.m[i], p.v[i], p.x[i]);
+                let (l, v2) = (cross(x, v), dot(v, v));
+                let e_th = if gas { m * self.eos.thermal_energy(p.rho[i], p.u[i], x) } else { 0.0 };
+                let phi = if gravity { 0.5 * m * p.phi[i] } else { 0.0 };
+                let e_pm = if point_masses { Self::point_mass_energy_of(&pm, column, table, x, m) } else { 0.0 };
+                let (rho, c) = match gas {
+                    true => (p.rho[i], self.sound_speed.get(i).copied().unwrap_or(0.0)),
+                    false => (0.0, 0.0),
+                };
+                let (mv, ml, mx) = (v.map(|c| m * c), l.map(|c| m * c), x.map(|c| m * c));
+                [
+                    m,
+                    mv[0],
+                    mv[1],
+                    mv[2],
+                    0.5 * m * v2,
+                    e_th,
+                    ml[0],
+                    ml[1],
+                    ml[2],
+                    mx[0],
+                    mx[1],
+                    mx[2],
+                    phi,
+                    e_pm,
+                    rho,
+                    v2,
+                    c,
+                    1.0,
+                ]
+            });
+            t.mass += s[0];
             for d in 0..3 {
-                t.momentum[d] += mom[d];
+                t.momentum[d] += s[1 + d];
+                t.angular_momentum[d] += s[6 + d];
+                t.com[d] += s[9 + d];
             }
-            (mass, mom)
-        };
-        add(&self.particles, &mut t, true);
-        for d in &self.dust {
-            let (m, mom) = add(&d.particles, &mut t, false);
-            t.dust_mass.push(m);
-            t.dust_momentum.push(mom);
+            t.ekin += s[4];
+            t.etherm += s[5];
+            t.epot += s[12] + s[13];
+            if gas {
+                (rho_sum, v2_sum, c_sum, gas_n) = (s[14], s[15], s[16], s[17]);
+                let rho_max = p.rho[own.clone()].iter().fold(0.0f64, |a, &b| a.max(b));
+                t.rho_max = if layout.shared() { self.max_over_ranks([rho_max])[0] } else { rho_max };
+            } else {
+                t.dust_mass.push(s[0]);
+                t.dust_momentum.push([s[1], s[2], s[3]]);
+            }
+            t.particles += s[17] as usize;
         }
         let sk = &self.sinks;
         for s in 0..sk.len() {
@@ -1266,24 +1320,13 @@ impl Simulation {
                 t.com[d] += m * sk.x[s][d];
             }
         }
-        if self.gravity.is_some() {
-            for p in self.phases() {
-                t.epot += 0.5 * p.m.iter().zip(&p.phi).map(|(m, phi)| m * phi).sum::<f64>();
-            }
+        if point_masses {
+            t.epot += self.sink_pair_energy(&pm);
         }
-        if self.has_point_masses() {
-            t.epot += self.point_mass_energy();
-        }
-        let p = &self.particles;
-        let mut v2 = 0.0;
-        for i in 0..p.len() {
-            t.rho_max = t.rho_max.max(p.rho[i]);
-            t.rho_mean += p.rho[i];
-            v2 += dot(p.v[i], p.v[i]);
-        }
-        let n = p.len().max(1) as f64;
-        t.rho_mean /= n;
-        t.v_rms = (v2 / n).sqrt();
+        let n = gas_n.max(1.0);
+        t.rho_mean = rho_sum / n;
+        t.v_rms = (v2_sum / n).sqrt();
+        t.c_s_mean = c_sum / n;
         for d in 0..3 {
             t.com[d] /= t.mass.max(1e-300);
         }

@@ -41,7 +41,7 @@ impl Column {
 
 /// A point mass acting on particles: position, mass, softening radius.
 #[derive(Clone, Copy)]
-struct PointMass {
+pub(super) struct PointMass {
     x: Vec3,
     m: f64,
     softening: f64,
@@ -212,7 +212,7 @@ impl Simulation {
 
     /// Sinks and the external mass (last) as point masses (the external mass only when it is a
     /// point mass, not a column field).
-    fn point_masses(&self) -> Vec<PointMass> {
+    pub(super) fn point_masses(&self) -> Vec<PointMass> {
         let mut pm: Vec<PointMass> = (0..self.sinks.len())
             .map(|s| PointMass { x: self.sinks.x[s], m: self.sinks.m[s], softening: self.sinks.softening[s] })
             .collect();
@@ -350,24 +350,31 @@ impl Simulation {
         self.fast_substep(0.0);
     }
 
-    /// Potential energy of the particles in the point masses' field plus the sinks' mutual
-    /// potential energy \[energy\].
-    pub(super) fn point_mass_energy(&self) -> f64 {
-        let pm = self.point_masses();
-        let column = self.column();
+    /// The potential energy of one particle (mass `m` at `x`) in the point masses' field
+    /// ([`Self::point_masses`], `pm`) and the external column's (`column`) \[energy\].
+    pub(super) fn point_mass_energy_of(
+        pm: &[PointMass],
+        column: Option<Column>,
+        table: &crate::gravity::SofteningTable,
+        x: Vec3,
+        m: f64,
+    ) -> f64 {
+        let mut e = 0.0;
+        for q in pm {
+            let d = [x[0] - q.x[0], x[1] - q.x[1], x[2] - q.x[2]];
+            e += m * q.m * point_mass_pair(table, dot(d, d), q.softening).1;
+        }
+        if let Some(c) = column {
+            e += m * c.field(x[1]).1;
+        }
+        e
+    }
+
+    /// The sinks' mutual potential energy, and the sinks' in the external mass's field
+    /// \[energy\].
+    pub(super) fn sink_pair_energy(&self, pm: &[PointMass]) -> f64 {
         let table = &self.softening_table;
         let mut e = 0.0;
-        for p in self.phases() {
-            for i in 0..p.len() {
-                for q in &pm {
-                    let d = [p.x[i][0] - q.x[0], p.x[i][1] - q.x[1], p.x[i][2] - q.x[2]];
-                    e += p.m[i] * q.m * point_mass_pair(table, dot(d, d), q.softening).1;
-                }
-                if let Some(c) = column {
-                    e += p.m[i] * c.field(p.x[i][1]).1;
-                }
-            }
-        }
         for s in 0..self.sinks.len() {
             for q in pm.iter().skip(s + 1) {
                 let d = [self.sinks.x[s][0] - q.x[0], self.sinks.x[s][1] - q.x[1], self.sinks.x[s][2] - q.x[2]];
