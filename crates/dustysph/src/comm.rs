@@ -539,10 +539,9 @@ impl Team {
                 false => (from..from + len).flat_map(|j| term(p, j)).collect(),
             })
             .collect();
-        let entry = |(&(p, from, _, chunk), v): (&(usize, usize, usize, usize), &Vec<f64>)| {
-            (chunk, pieces.mine[p].0 + from, v.clone())
-        };
-        let mine: Vec<(usize, usize, Vec<f64>)> = parts.iter().zip(&values).map(entry).collect();
+        let entry =
+            |(&(p, from, _, chunk), v): (&(usize, usize, usize, usize), Vec<f64>)| (chunk, pieces.mine[p].0 + from, v);
+        let mine: Vec<(usize, usize, Vec<f64>)> = parts.iter().zip(values).map(entry).collect();
         let sums = match &pieces.all {
             None => chunk_sums::<N>(mine),
             Some(all) => {

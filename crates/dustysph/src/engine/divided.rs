@@ -24,8 +24,10 @@
 //! them as halo. Every other pass (kicks, drifts, the EOS, corrections, bins, the limiter's
 //! wake-ups by id) runs on own and halo particles alike and gives the copies the owners' bits.
 //! The time step, the tolv test and the particle counts are reduced over the ranks (min and
-//! max are exact); the snapshots, checkpoints and `.ev` rows are written by rank 0 from the
-//! gathered state (`with_whole`), so they are the single-process files.
+//! max are exact), and so are the `.ev` rows' totals and the drag solvers' inner products, as
+//! ordered sums (`comm::Team::ordered_sums`, the single process's order); the snapshots and
+//! checkpoints are written by rank 0 from the gathered state (`with_whole`). So all are the
+//! single-process files.
 //!
 //! After every density loop `halo_short` checks that the halo still holds every neighbour
 //! (h grown or particles moved since it was found); if not, it is exchanged again from the
