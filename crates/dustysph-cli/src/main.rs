@@ -165,11 +165,24 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            if !f.message.is_empty() {
-                eprintln!("error: {}", f.message);
-            }
+            report_failure(&f);
             ExitCode::from(f.status)
         }
+    }
+}
+
+/// Print a failure once per run: bad input (exit 2) fails alike on every rank of an MPI run,
+/// so rank 0 alone says it; a failed run is said by every rank, with its rank where there are
+/// several (it may have failed on one rank only).
+fn report_failure(f: &Failure) {
+    if f.message.is_empty() {
+        return;
+    }
+    let world = dustysph::comm::world();
+    match (world.size(), world.rank()) {
+        (1, _) | (_, 0) => eprintln!("error: {}", f.message),
+        (size, rank) if f.status != 2 => eprintln!("error (rank {rank} of {size}): {}", f.message),
+        _ => {}
     }
 }
 

@@ -573,3 +573,19 @@ fn densities_with_divided_memory_are_the_single_process_densities_bit_for_bit() 
         assert!(list("halo").iter().all(|&k| k > 0.0 && k < 4000.0), "{line}");
     }
 }
+
+/// Bad input fails alike on every rank, and the error is printed once, by rank 0, naming the
+/// key and its valid range.
+#[test]
+fn bad_input_under_mpirun_is_reported_once() {
+    if !mpirun_available() {
+        return;
+    }
+    let out = scratch("bad-input");
+    let o = mpirun(3, &["run", "sod", "--out", out.to_str().unwrap(), "--quiet", "--set", "sph.hfact=-1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let said = text(&o);
+    assert_eq!(said.matches("error:").count(), 1, "{said}");
+    assert!(said.contains("sph.hfact"), "{said}");
+    let _ = std::fs::remove_dir_all(out);
+}
