@@ -1245,49 +1245,13 @@ impl Simulation {
 
     /// The totals of the particles `held[k]` of every phase `k`, laid out as `layout` says.
     fn totals_over(&self, held: &[std::ops::Range<usize>], layout: &divided::SumLayout) -> Totals {
-        let pm = self.point_masses();
-        let (column, table) = (self.column(), &self.softening_table);
-        let (gravity, point_masses) = (self.gravity.is_some(), self.has_point_masses());
+        let pm = self.has_point_masses().then(|| self.point_masses());
+        let column = self.column();
         let mut t = Totals { rho_max: 0.0, ..Default::default() };
-        let mut gas_n = 0.0f64;
-        let (mut rho_sum, mut v2_sum, mut c_sum) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut rho_sum, mut v2_sum, mut c_sum, mut gas_n) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         for (k, own) in held.iter().enumerate() {
-            let (p, gas) = (self.phase(k), k == 0);
-            // per particle: m, m v, ½ m v², thermal energy, m x × v, m x, ½ m φ, the point
-            // masses' energy, for the gas ρ, v² and c_s, and a count
-            let s = self.team.ordered_sums(&layout.piece(k), |_, j| {
-                let i = own.start + j;
-                let (m, v, x) = (p.m[i], p.v[i], p.x[i]);
-                let (l, v2) = (cross(x, v), dot(v, v));
-                let e_th = if gas { m * self.eos.thermal_energy(p.rho[i], p.u[i], x) } else { 0.0 };
-                let phi = if gravity { 0.5 * m * p.phi[i] } else { 0.0 };
-                let e_pm = if point_masses { Self::point_mass_energy_of(&pm, column, table, x, m) } else { 0.0 };
-                let (rho, c) = match gas {
-                    true => (p.rho[i], self.sound_speed.get(i).copied().unwrap_or(0.0)),
-                    false => (0.0, 0.0),
-                };
-                let (mv, ml, mx) = (v.map(|c| m * c), l.map(|c| m * c), x.map(|c| m * c));
-                [
-                    m,
-                    mv[0],
-                    mv[1],
-                    mv[2],
-                    0.5 * m * v2,
-                    e_th,
-                    ml[0],
-                    ml[1],
-                    ml[2],
-                    mx[0],
-                    mx[1],
-                    mx[2],
-                    phi,
-                    e_pm,
-                    rho,
-                    v2,
-                    c,
-                    1.0,
-                ]
-            });
+            let terms = |_, j| self.total_terms(k, own.start + j, pm.as_deref(), column);
+            let s = self.team.ordered_sums(&layout.piece(k), terms);
             t.mass += s[0];
             for d in 0..3 {
                 t.momentum[d] += s[1 + d];
@@ -1297,16 +1261,77 @@ impl Simulation {
             t.ekin += s[4];
             t.etherm += s[5];
             t.epot += s[12] + s[13];
-            if gas {
+            t.particles += s[17] as usize;
+            if k == 0 {
                 (rho_sum, v2_sum, c_sum, gas_n) = (s[14], s[15], s[16], s[17]);
-                let rho_max = p.rho[own.clone()].iter().fold(0.0f64, |a, &b| a.max(b));
+                let rho_max = self.particles.rho[own.clone()].iter().fold(0.0f64, |a, &b| a.max(b));
                 t.rho_max = if layout.shared() { self.max_over_ranks([rho_max])[0] } else { rho_max };
             } else {
                 t.dust_mass.push(s[0]);
                 t.dust_momentum.push([s[1], s[2], s[3]]);
             }
-            t.particles += s[17] as usize;
         }
+        self.add_sink_totals(&mut t);
+        if let Some(pm) = &pm {
+            t.epot += self.sink_pair_energy(pm);
+        }
+        let n = gas_n.max(1.0);
+        t.rho_mean = rho_sum / n;
+        t.v_rms = (v2_sum / n).sqrt();
+        t.c_s_mean = c_sum / n;
+        for d in 0..3 {
+            t.com[d] /= t.mass.max(1e-300);
+        }
+        t
+    }
+
+    /// Particle `i` of phase `k`'s terms of the totals: m, m v, ½ m v², its thermal energy,
+    /// m x × v, m x, ½ m φ, its energy in the point masses' field (`pm`, with the external
+    /// `column`), then for the gas ρ, v² and c_s, and a count.
+    fn total_terms(
+        &self,
+        k: usize,
+        i: usize,
+        pm: Option<&[splitting::PointMass]>,
+        column: Option<splitting::Column>,
+    ) -> [f64; 18] {
+        let (p, gas) = (self.phase(k), k == 0);
+        let (m, v, x) = (p.m[i], p.v[i], p.x[i]);
+        let (l, v2) = (cross(x, v), dot(v, v));
+        let e_th = if gas { m * self.eos.thermal_energy(p.rho[i], p.u[i], x) } else { 0.0 };
+        let phi = if self.gravity.is_some() { 0.5 * m * p.phi[i] } else { 0.0 };
+        let e_pm = pm.map_or(0.0, |pm| Self::point_mass_energy_of(pm, column, &self.softening_table, x, m));
+        let (rho, c) = match gas {
+            true => (p.rho[i], self.sound_speed.get(i).copied().unwrap_or(0.0)),
+            false => (0.0, 0.0),
+        };
+        let (mv, ml, mx) = (v.map(|c| m * c), l.map(|c| m * c), x.map(|c| m * c));
+        let gas_v2 = if gas { v2 } else { 0.0 };
+        [
+            m,
+            mv[0],
+            mv[1],
+            mv[2],
+            0.5 * m * v2,
+            e_th,
+            ml[0],
+            ml[1],
+            ml[2],
+            mx[0],
+            mx[1],
+            mx[2],
+            phi,
+            e_pm,
+            rho,
+            gas_v2,
+            c,
+            1.0,
+        ]
+    }
+
+    /// Add the sinks' mass, kinetic energy, momentum, angular momentum (spins included) and
+    /// mass moment to `t`.
+    fn add_sink_totals(&self, t: &mut Totals) {
         let sk = &self.sinks;
         for s in 0..sk.len() {
             let m = sk.m[s];
@@ -1320,17 +1345,6 @@ impl Simulation {
                 t.com[d] += m * sk.x[s][d];
             }
         }
-        if point_masses {
-            t.epot += self.sink_pair_energy(&pm);
-        }
-        let n = gas_n.max(1.0);
-        t.rho_mean = rho_sum / n;
-        t.v_rms = (v2_sum / n).sqrt();
-        t.c_s_mean = c_sum / n;
-        for d in 0..3 {
-            t.com[d] /= t.mass.max(1e-300);
-        }
-        t
     }
 
     /// Number of particles of all phases.
