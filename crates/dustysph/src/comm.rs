@@ -239,6 +239,12 @@ pub struct SumPieces {
     pub all: Option<Vec<Vec<(usize, usize)>>>,
 }
 
+/// `s + t`, component by component.
+fn add<const N: usize>(mut s: [f64; N], t: &[f64]) -> [f64; N] {
+    s.iter_mut().zip(t).for_each(|(a, b)| *a += b);
+    s
+}
+
 /// The sums of the chunks of `entries` (chunk, place, values: a whole chunk's `N` sums or a
 /// part's terms, `N` each), each from zero in the order of the places, in chunk order.
 fn chunk_sums<const N: usize>(mut entries: Vec<(usize, usize, Vec<f64>)>) -> Vec<(usize, [f64; N])> {
@@ -249,9 +255,7 @@ fn chunk_sums<const N: usize>(mut entries: Vec<(usize, usize, Vec<f64>)>) -> Vec
             out.push((chunk, [0.0; N]));
         }
         let sum = &mut out.last_mut().expect("a chunk").1;
-        for t in v.chunks_exact(N) {
-            sum.iter_mut().zip(t).for_each(|(a, b)| *a += b);
-        }
+        *sum = v.chunks_exact(N).fold(*sum, add);
     }
     out
 }
@@ -516,10 +520,6 @@ impl Team {
         term: impl Fn(usize, usize) -> [f64; N] + Sync,
     ) -> [f64; N] {
         use rayon::prelude::*;
-        let add = |mut s: [f64; N], t: &[f64]| {
-            s.iter_mut().zip(t).for_each(|(a, b)| *a += b);
-            s
-        };
         // (piece, first term of the piece's part, its length, chunk), split at chunk bounds
         let mut parts = Vec::new();
         for (p, &(start, len)) in pieces.mine.iter().enumerate() {

@@ -81,16 +81,24 @@ pub(super) struct SumLayout {
 impl SumLayout {
     /// The layout of `held[k]` members of every phase `k`, all held here.
     pub(super) fn local(held: &[usize]) -> Self {
-        let mut base = 0;
-        let mine = held
-            .iter()
-            .map(|&n| {
-                let piece = (base, n);
-                base += n.div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
-                piece
-            })
-            .collect();
+        let mine = Self::runs(&[held.to_vec()]).swap_remove(0);
         SumLayout { pieces: SumPieces { mine, all: None } }
+    }
+
+    /// Every rank's runs, for `counts[r][k]` members of phase `k` on rank `r`: phase after
+    /// phase, each from a chunk boundary, and within a phase the ranks in rank order.
+    fn runs(counts: &[Vec<usize>]) -> Vec<Vec<(usize, usize)>> {
+        let mut all = vec![Vec::new(); counts.len()];
+        let mut base = 0;
+        for k in 0..counts.first().map_or(0, Vec::len) {
+            let mut at = base;
+            for (r, c) in counts.iter().enumerate() {
+                all[r].push((at, c[k]));
+                at += c[k];
+            }
+            base += (at - base).div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
+        }
+        all
     }
 
     /// Phase `k`'s piece alone (its sums as they are within the whole: each phase starts at a
@@ -183,8 +191,8 @@ impl Simulation {
             .collect();
         let theirs = self.team.gather_lists(&queries);
         // the implicit drag acts on every pair with an active member, so an inactive particle
-        // needs its active partners too: each group without an active particle asks the other
-        // ranks for their active particles within its reach
+        // needs its active partners too: each group with inactive particles asks the other
+        // ranks for their active particles within the reach of those
         let partners = self.has_drag() && self.cfg.dust.integration == DragIntegration::Implicit && !all;
         let partner_queries: Vec<Query> = match partners {
             false => Vec::new(),
@@ -468,16 +476,7 @@ impl Simulation {
         let mine: Vec<f64> = held.iter().map(|&n| n as f64).collect();
         let counts: Vec<Vec<usize>> =
             self.team.all_gather(&mine).iter().map(|w| w.iter().map(|&n| n as usize).collect()).collect();
-        let mut base = 0;
-        let mut all = vec![Vec::new(); counts.len()];
-        for k in 0..held.len() {
-            let mut at = base;
-            for (r, c) in counts.iter().enumerate() {
-                all[r].push((at, c[k]));
-                at += c[k];
-            }
-            base += (at - base).div_ceil(crate::comm::SUM_CHUNK) * crate::comm::SUM_CHUNK;
-        }
+        let all = SumLayout::runs(&counts);
         SumLayout { pieces: SumPieces { mine: all[self.team.rank()].clone(), all: Some(all) } }
     }
 

@@ -24,7 +24,7 @@
 //! `m` stored fields). The gas is heated by each pair's share of the kinetic energy removed
 //! (`Δt c w_u w̄`, as in the implicit scheme), so kinetic + thermal energy is conserved.
 
-use super::implicit::{axpy, dot, Operator};
+use super::implicit::{axpy, Operator};
 use super::{EngineError, Field, Simulation};
 
 /// Relative change of the Krylov coefficients below which the Lanczos iteration stops.
@@ -120,7 +120,7 @@ impl Simulation {
     /// One Lanczos run from `b`: the tridiagonal coefficients, then (second pass) `φ(-Δt G) b`.
     fn krylov_phi(&self, op: &Operator, b: &Field, dt: f64, phi: fn(f64) -> f64) -> Result<Field, EngineError> {
         let zero: Field = b.iter().map(|v| vec![[0.0; 3]; v.len()]).collect();
-        let b_norm = dot(self, b, b).sqrt();
+        let b_norm = self.dot(op, b, b).sqrt();
         if b_norm == 0.0 {
             return Ok(zero);
         }
@@ -133,13 +133,13 @@ impl Simulation {
         let mut converged = false;
         for it in 0..KRYLOV_MAX_ITER {
             let w = self.apply_g(op, &q);
-            let a = dot(self, &q, &w);
+            let a = self.dot(op, &q, &w);
             let mut w = axpy(&w, -a, &q);
             if let Some(&b_last) = beta.last() {
                 w = axpy(&w, -b_last, &q_prev);
             }
             alpha.push(a);
-            let b_next = dot(self, &w, &w).sqrt();
+            let b_next = self.dot(op, &w, &w).sqrt();
             let coef = function_times_e1(&alpha, &beta, f);
             let size = coef.iter().map(|c| c * c).sum::<f64>().sqrt();
             let change = coef

@@ -181,6 +181,10 @@ struct Shares {
     phases: Vec<PhaseShare>,
     /// The inner products' terms ([`PhaseShare::summed`]) in the ordered sum.
     layout: SumLayout,
+    /// Per phase, the particles this rank sums the inner products over every particle over
+    /// (its own), and their layout.
+    own: Vec<std::ops::Range<usize>>,
+    own_layout: SumLayout,
 }
 
 /// The particles of one phase that the operator acts on, and how the ranks share them.
@@ -391,17 +395,6 @@ impl Jacobian {
     }
 }
 
-/// `<x, y> = Σ m x·y` over every particle, in the order of [`Simulation::ordered_sum`] (with
-/// divided memory over each rank's own particles, put together: collective).
-pub(super) fn dot(sim: &Simulation, x: &Field, y: &Field) -> f64 {
-    let own: Vec<std::ops::Range<usize>> = (0..x.len()).map(|k| sim.own_particles(k)).collect();
-    let layout = sim.sum_layout(&own.iter().map(|r| r.len()).collect::<Vec<_>>());
-    sim.ordered_sum(&layout, |k, j| {
-        let i = own[k].start + j;
-        sim.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
-    })
-}
-
 /// `x + s y`.
 pub(super) fn axpy(x: &Field, s: f64, y: &Field) -> Field {
     x.iter()
@@ -586,7 +579,9 @@ impl Simulation {
                 })
                 .collect();
             let layout = self.sum_layout(&phases.iter().map(|s| s.summed.len()).collect::<Vec<_>>());
-            Shares { phases, layout }
+            let own: Vec<_> = (0..phases.len()).map(|k| self.own_particles(k)).collect();
+            let own_layout = self.sum_layout(&own.iter().map(|r| r.len()).collect::<Vec<_>>());
+            Shares { phases, layout, own, own_layout }
         })
     }
 
@@ -658,14 +653,24 @@ impl Simulation {
         }
     }
 
-    /// `<x, y>` over the operator's support (equal to [`dot`] when x or y vanishes outside it),
-    /// in the order of [`Simulation::ordered_sum`] (collective with divided memory).
+    /// `<x, y> = Σ m x·y` over every particle, in the order of [`Simulation::ordered_sum`]
+    /// (with divided memory over each rank's own particles, put together: collective). The
+    /// layout is `op`'s, found once per solve.
+    pub(super) fn dot(&self, op: &Operator, x: &Field, y: &Field) -> f64 {
+        let shares = self.operator_shares(op);
+        self.ordered_sum(&shares.own_layout, |k, j| self.mass_weighted(k, shares.own[k].start + j, x, y))
+    }
+
+    /// `<x, y>` over the operator's support (equal to [`Self::dot`] when x or y vanishes
+    /// outside it), in the order of [`Simulation::ordered_sum`] (collective with divided memory).
     fn dot_on_support(&self, op: &Operator, x: &Field, y: &Field) -> f64 {
         let shares = self.operator_shares(op);
-        self.ordered_sum(&shares.layout, |k, j| {
-            let i = shares.phases[k].summed[j] as usize;
-            self.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
-        })
+        self.ordered_sum(&shares.layout, |k, j| self.mass_weighted(k, shares.phases[k].summed[j] as usize, x, y))
+    }
+
+    /// `m x·y` of particle `i` of phase `k`.
+    fn mass_weighted(&self, k: usize, i: usize, x: &Field, y: &Field) -> f64 {
+        self.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
     }
 
     /// `x ← x + s y` over the operator's support.
@@ -749,7 +754,7 @@ impl Simulation {
         // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
         // so every CG vector vanishes there and the iteration runs over the support only
         let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
-        let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
         Ok(self.cg(op, None, dt, x, r, scale, tol)?.0)
     }
 
@@ -863,11 +868,11 @@ impl Simulation {
         let mut v_ref = v0.clone();
         let mut tol = PICARD_FIRST_TOL;
         let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
-        let scale = dot(self, v0, v0).sqrt().max(1e-300);
+        let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
         let mut last_change = f64::INFINITY;
         for k in 0..PICARD_MAX_ITER {
             let change = axpy(&v_new, -1.0, &v_ref);
-            let change = dot(self, &change, &change).sqrt() / dot(self, &v_new, &v_new).sqrt().max(1e-300);
+            let change = self.dot(op, &change, &change).sqrt() / self.dot(op, &v_new, &v_new).sqrt().max(1e-300);
             // a loose solve may stop at once (change 0) without being converged
             let converged = change <= PICARD_TOL && tol <= PICARD_TOL;
             newton &= change < last_change;
