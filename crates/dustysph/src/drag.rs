@@ -587,6 +587,102 @@ pub fn refreshed_coefficient(
     (c, c * (1.0 + speed_exponent(regime, speed, md.c_iso)))
 }
 
+/// One chunk of pairs for [`refreshed_coefficients`], as a struct of arrays: each pair's r̂,
+/// geometry, medium and relative velocity (lanes past the chunk's count hold any finite values).
+#[derive(Clone, Copy, Debug)]
+pub struct RefreshLanes {
+    /// Unit vectors r̂, component by component.
+    pub rhat: [[f64; LANES]; 3],
+    /// Relative velocities, component by component.
+    pub dv: [[f64; LANES]; 3],
+    /// [`PairState::geom`].
+    pub geom: [f64; LANES],
+    /// [`PairMedium::rho_g`].
+    pub rho_g: [f64; LANES],
+    /// [`PairMedium::rho_d`].
+    pub rho_d: [f64; LANES],
+    /// [`PairMedium::c_iso`].
+    pub c_iso: [f64; LANES],
+}
+
+impl Default for RefreshLanes {
+    /// Every lane a harmless finite pair (unit densities and sound speed, at rest).
+    fn default() -> Self {
+        let one = [1.0; LANES];
+        RefreshLanes { rhat: [one; 3], dv: [[0.0; LANES]; 3], geom: one, rho_g: one, rho_d: one, c_iso: one }
+    }
+}
+
+impl RefreshLanes {
+    /// Put pair `(rhat, geom, md, dv)` into lane `l`.
+    #[inline(always)]
+    pub fn set(&mut self, l: usize, rhat: Vec3, geom: f64, md: &PairMedium, dv: Vec3) {
+        for d in 0..3 {
+            self.rhat[d][l] = rhat[d];
+            self.dv[d][l] = dv[d];
+        }
+        self.geom[l] = geom;
+        self.rho_g[l] = md.rho_g;
+        self.rho_d[l] = md.rho_d;
+        self.c_iso[l] = md.c_iso;
+    }
+}
+
+/// [`refreshed_coefficient`] of the first `count` lanes of `p`, bit for bit, into `c` and
+/// `jac`. Where every pair is in the Epstein regime (the disc's case), the lanes are computed
+/// side by side without branches, as SIMD (six divisions and a square root a pair, eight at a
+/// time); other laws and regimes take the scalar path lane by lane.
+#[inline]
+pub fn refreshed_coefficients(
+    p: &RefreshLanes,
+    count: usize,
+    grain: &Grain,
+    prm: &DragParams,
+    c: &mut [f64; LANES],
+    jac: &mut [f64; LANES],
+) {
+    let mut speed = [0.0; LANES];
+    for l in 0..LANES {
+        let (dv, r) = ([p.dv[0][l], p.dv[1][l], p.dv[2][l]], [p.rhat[0][l], p.rhat[1][l], p.rhat[2][l]]);
+        speed[l] = match prm.drag_speed {
+            DragSpeed::Projected => crate::vec3::dot(dv, r).abs(),
+            DragSpeed::Full => crate::vec3::norm(dv),
+        };
+    }
+    let epstein = match prm.law {
+        DragLaw::Epstein => true,
+        // the same test as `stopping_time`'s, `s < 2.25 λ`
+        DragLaw::EpsteinStokes => {
+            let mut all = true;
+            for l in 0..LANES {
+                all &= l >= count || grain.size < 2.25 * (prm.s_eff / p.rho_g[l]);
+            }
+            all
+        }
+        _ => false,
+    };
+    if !epstein {
+        for l in 0..count {
+            let md = PairMedium { rho_g: p.rho_g[l], rho_d: p.rho_d[l], c_iso: p.c_iso[l] };
+            let (dv, r) = ([p.dv[0][l], p.dv[1][l], p.dv[2][l]], [p.rhat[0][l], p.rhat[1][l], p.rhat[2][l]]);
+            (c[l], jac[l]) = refreshed_coefficient(r, p.geom[l], &md, dv, grain, prm);
+        }
+        return;
+    }
+    let rs_s = grain.density * grain.size;
+    for l in 0..LANES {
+        // `epstein` and `speed_exponent`, operation for operation
+        let (w, c_iso) = (speed[l], p.c_iso[l]);
+        let x = 9.0 * std::f64::consts::PI / 128.0 * w * w / (c_iso * c_iso);
+        let f = (1.0 + x).sqrt();
+        let v_th = prm.epstein_prefactor * c_iso;
+        let t_s = rs_s / ((p.rho_g[l] + p.rho_d[l]) * v_th * f);
+        let c_l = if t_s.is_finite() { p.geom[l] / t_s } else { 0.0 };
+        c[l] = c_l;
+        jac[l] = c_l * (1.0 + x / (1.0 + x));
+    }
+}
+
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
 /// `v_ref`), for partners `nb` given with their indices; with the reconstruction, each pair's
 /// limited mid-point correction `MC(S_a, S_b)` of its relative velocity [length/time] in
@@ -895,6 +991,47 @@ mod tests {
 
     /// The Newton coefficient's exponent `d ln(1/t_s)/d ln w` against a central difference of
     /// the stopping time itself, in every non-linear regime.
+    #[test]
+    fn refreshed_coefficients_in_lanes_are_the_scalar_ones_bit_for_bit() {
+        // pairs of every regime: subsonic and supersonic Epstein, and (dense gas, short mean
+        // free path) the three Stokes regimes, mixed in one chunk and alone
+        let grain = Grain { size: 0.1, density: 1.0 };
+        let pair = |n: usize| {
+            let t = n as f64;
+            let d = [t.sin(), (1.3 * t).cos(), 0.4 + 0.1 * t];
+            let rhat = crate::vec3::scale(d, 1.0 / crate::vec3::norm(d));
+            let dv = [0.3 * t.cos(), -0.2 * t, 1e-3 * (t * t - 3.0)];
+            let md =
+                PairMedium { rho_g: 10f64.powf((n % 5) as f64 - 2.0), rho_d: 0.3 + 0.01 * t, c_iso: 1.0 + 0.1 * t };
+            (rhat, 0.7 + 0.05 * t, md, dv)
+        };
+        for law in [DragLaw::Epstein, DragLaw::Stokes, DragLaw::EpsteinStokes, DragLaw::ConstantK, DragLaw::ConstantTs]
+        {
+            for speed in [DragSpeed::Projected, DragSpeed::Full] {
+                for s_eff in [1e-9, 1e-3, 1.0] {
+                    let prm = DragParams { s_eff, drag_speed: speed, ..params(law) };
+                    for (first, count) in [(0, LANES), (3, 5), (8, 1), (11, LANES)] {
+                        let mut lanes = RefreshLanes::default();
+                        for l in 0..count {
+                            let (rhat, geom, md, dv) = pair(first + l);
+                            lanes.set(l, rhat, geom, &md, dv);
+                        }
+                        let (mut c, mut jac) = ([f64::NAN; LANES], [f64::NAN; LANES]);
+                        refreshed_coefficients(&lanes, count, &grain, &prm, &mut c, &mut jac);
+                        for l in 0..count {
+                            let (rhat, geom, md, dv) = pair(first + l);
+                            let (c1, j1) = refreshed_coefficient(rhat, geom, &md, dv, &grain, &prm);
+                            let what = format!("{law:?}, {speed:?}, s_eff {s_eff}, pair {}", first + l);
+                            assert!(c1 > 0.0 && j1 >= c1, "{what}: c {c1}, Newton {j1}");
+                            assert_eq!(c[l].to_bits(), c1.to_bits(), "{what}: c {} vs {c1}", c[l]);
+                            assert_eq!(jac[l].to_bits(), j1.to_bits(), "{what}: Newton {} vs {j1}", jac[l]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn speed_exponent_is_the_stopping_times_log_slope() {
         let grain = Grain { size: 0.1, density: 1.0 };

@@ -39,8 +39,10 @@ use super::divided::SumLayout;
 use super::loops;
 use super::{midpoint, EngineError, Field, Simulation};
 use crate::drag::{
-    refreshed_coefficient, DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairMedium, PairState,
+    refreshed_coefficients, DragLaw, DragPair, DragScheme, DragSpeed, NonlinearSolver, PairMedium, PairState,
+    RefreshLanes,
 };
+use crate::lanes::LANES;
 use crate::particles::Particles;
 use crate::vec3::Vec3;
 use rayon::prelude::*;
@@ -299,18 +301,30 @@ fn refresh_rows(
     let blocks: Vec<_> = blocks.zip(accel.chunks_mut(ROW_PARTICLES_PER_TASK)).collect();
     blocks.into_par_iter().for_each(|(((particles, c_out), (_, jac_out)), accel)| {
         let offset = start[particles.start];
+        let mut lanes = RefreshLanes::default();
+        let (mut c_l, mut jac_l) = ([0.0; LANES], [0.0; LANES]);
         for (i, acc) in particles.zip(accel) {
-            for r in start[i]..start[i + 1] {
-                let (md, dv) = pair(i, j[r] as usize);
-                let (c_r, jac_r) = refreshed_coefficient(rhat[r], geom[r], &md, dv, grain, prm);
-                c_out[r - offset] = c_r;
-                if let Some(x) = jac_out.get_mut(r - offset) {
-                    *x = jac_r;
+            // the coefficients `LANES` pairs at a time, then the acceleration pair by pair
+            for first in (start[i]..start[i + 1]).step_by(LANES) {
+                let count = LANES.min(start[i + 1] - first);
+                for l in 0..count {
+                    let r = first + l;
+                    let (md, dv) = pair(i, j[r] as usize);
+                    lanes.set(l, rhat[r], geom[r], &md, dv);
                 }
-                let rh = rhat[r];
-                let cw = c_r * (dv[0] * rh[0] + dv[1] * rh[1] + dv[2] * rh[2]);
-                for d in 0..3 {
-                    acc[d] -= cw * rh[d];
+                refreshed_coefficients(&lanes, count, grain, prm, &mut c_l, &mut jac_l);
+                let out = first - offset..first - offset + count;
+                c_out[out.clone()].copy_from_slice(&c_l[..count]);
+                if let Some(x) = jac_out.get_mut(out) {
+                    x.copy_from_slice(&jac_l[..count]);
+                }
+                for l in 0..count {
+                    let rh = rhat[first + l];
+                    let dv = [lanes.dv[0][l], lanes.dv[1][l], lanes.dv[2][l]];
+                    let cw = c_l[l] * (dv[0] * rh[0] + dv[1] * rh[1] + dv[2] * rh[2]);
+                    for d in 0..3 {
+                        acc[d] -= cw * rh[d];
+                    }
                 }
             }
         }
