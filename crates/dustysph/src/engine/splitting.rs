@@ -13,6 +13,7 @@
 //! leave their phase and their mass, momentum and angular momentum go to the sink.
 
 use super::{Accreted, Simulation};
+use crate::lanes::LANES;
 use crate::sinks::{accrete, capture, point_mass_pair, Capture};
 use crate::vec3::{dot, Vec3};
 use rayon::prelude::*;
@@ -81,6 +82,89 @@ fn particle_field(
         *w2_max = w2_max.max(w * w);
     }
     a
+}
+
+/// [`particle_field`] of `LANES` particles at once (positions `x`, masses `m`; the lanes with
+/// `live` false are left out and get zero), the same bits lane by lane and the reactions added
+/// to `back` in lane order, as one call per particle in turn would. Where every live lane lies
+/// outside every point mass's softening (the disc's case), the square roots and divisions run
+/// side by side as SIMD; otherwise, or with a column field, it calls [`particle_field`] per
+/// lane.
+#[allow(clippy::too_many_arguments)]
+fn particle_field_lanes(
+    pm: &[PointMass],
+    column: Option<Column>,
+    table: &crate::gravity::SofteningTable,
+    x: &[Vec3; LANES],
+    m: &[f64; LANES],
+    live: &[bool; LANES],
+    n_sinks: usize,
+    back: &mut [Vec3],
+    w2_max: &mut f64,
+) -> [Vec3; LANES] {
+    let mut a = [[0.0; 3]; LANES];
+    let newtonian = |q: &PointMass| {
+        let mut all = true;
+        for l in 0..LANES {
+            let d = [x[l][0] - q.x[0], x[l][1] - q.x[1], x[l][2] - q.x[2]];
+            all &= !live[l] || q.softening <= 0.0 || dot(d, d) >= q.softening * q.softening;
+        }
+        all
+    };
+    if column.is_some() || !pm.iter().all(newtonian) {
+        for l in (0..LANES).filter(|&l| live[l]) {
+            a[l] = particle_field(pm, column, table, x[l], m[l], n_sinks, back, w2_max);
+        }
+        return a;
+    }
+    for (s, q) in pm.iter().enumerate() {
+        // `particle_field` with `point_mass_pair`'s Newtonian branch, operation for operation
+        let mut g = [0.0; LANES];
+        let mut d = [[0.0; 3]; LANES];
+        for l in 0..LANES {
+            d[l] = [x[l][0] - q.x[0], x[l][1] - q.x[1], x[l][2] - q.x[2]];
+            let r_inv = 1.0 / dot(d[l], d[l]).sqrt();
+            g[l] = r_inv * r_inv * r_inv;
+            for c in 0..3 {
+                a[l][c] -= q.m * g[l] * d[l][c];
+            }
+        }
+        for l in (0..LANES).filter(|&l| live[l]) {
+            if s < n_sinks {
+                for c in 0..3 {
+                    back[s][c] += m[l] * g[l] * d[l][c];
+                }
+            }
+            *w2_max = w2_max.max(q.m * g[l]);
+        }
+    }
+    for (a, &live) in a.iter_mut().zip(live) {
+        if !live {
+            *a = [0.0; 3];
+        }
+    }
+    a
+}
+
+/// A particle's first half kick (when `kicked`: fixed particles only drift) and its drift
+/// over `h`: its new position.
+#[inline(always)]
+fn kick_drift(
+    domain: &crate::domain::Domain,
+    mut x: Vec3,
+    v: &mut Vec3,
+    a: Vec3,
+    kicked: bool,
+    h: f64,
+    hh: f64,
+) -> Vec3 {
+    for d in 0..3 {
+        if kicked {
+            v[d] += hh * a[d];
+        }
+        x[d] += h * v[d];
+    }
+    domain.wrap(x)
 }
 
 /// Add the chunks' sink reactions to `reaction` and their squared orbital frequencies to
@@ -272,21 +356,34 @@ impl Simulation {
                     let mut back = vec![[0.0; 3]; n_sinks];
                     let mut each = Vec::new();
                     let mut w_max: f64 = 0.0;
-                    for k in 0..xs.len() {
+                    let lanes = if seg.kind == Segment::EACH { 0 } else { xs.len() / LANES * LANES };
+                    for first in (0..lanes).step_by(LANES) {
+                        // kick and drift `LANES` particles, their fields side by side, and kick
+                        let mut live = [false; LANES];
+                        let (mut xl, mut ml) = ([[0.0; 3]; LANES], [0.0; LANES]);
+                        for l in 0..LANES {
+                            let (k, i) = (first + l, seg.start + first + l);
+                            live[l] = !fixed[i];
+                            (xs[k], ml[l]) = (kick_drift(&domain, xs[k], &mut vs[k], as_[k], live[l], h, hh), m[i]);
+                            xl[l] = xs[k];
+                        }
+                        let al =
+                            particle_field_lanes(&pm, column, table, &xl, &ml, &live, n_sinks, &mut back, &mut w_max);
+                        for l in (0..LANES).filter(|&l| live[l]) {
+                            let (v, a) = (&mut vs[first + l], &mut as_[first + l]);
+                            *a = al[l];
+                            for d in 0..3 {
+                                v[d] += hh * a[d];
+                            }
+                        }
+                    }
+                    for k in lanes..xs.len() {
                         let i = seg.start + k;
                         let (x, v, a) = (&mut xs[k], &mut vs[k], &mut as_[k]);
+                        *x = kick_drift(&domain, *x, v, *a, !fixed[i], h, hh);
                         if fixed[i] {
-                            for d in 0..3 {
-                                x[d] += h * v[d];
-                            }
-                            *x = domain.wrap(*x);
                             continue;
                         }
-                        for d in 0..3 {
-                            v[d] += hh * a[d];
-                            x[d] += h * v[d];
-                        }
-                        *x = domain.wrap(*x);
                         if seg.kind == Segment::EACH {
                             // one particle's reaction alone, to be summed in the chunk's order
                             let mut mine = vec![[0.0; 3]; n_sinks];
@@ -499,5 +596,48 @@ impl Simulation {
             self.set_side_columns(k, side);
         }
         any
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn particle_fields_in_lanes_are_one_particle_at_a_time_bit_for_bit() {
+        let table = crate::gravity::SofteningTable::new::<crate::kernel::Quintic>();
+        // a star and a planet (sinks, the planet softened) and an external mass (no reaction)
+        let star = PointMass { x: [0.01, -0.02, 0.0], m: 1.0, softening: 0.0 };
+        let planet = PointMass { x: [3.0, 1.0, 0.1], m: 1e-3, softening: 0.5 };
+        let external = PointMass { x: [-0.3, 0.2, 0.05], m: 0.5, softening: 0.0 };
+        let at = |l: usize, near: bool| {
+            let t = l as f64;
+            let r = if near && l % 3 == 0 { 0.2 } else { 1.0 + 0.7 * t };
+            [r * t.cos() + if near { 3.0 } else { 0.0 }, r * t.sin() + if near { 1.0 } else { 0.0 }, 0.05 * t]
+        };
+        for (pm, n_sinks) in [(vec![star], 1), (vec![star, planet], 2), (vec![star, external], 1)] {
+            for near in [false, true] {
+                for dead in [None, Some(2)] {
+                    let x: [Vec3; LANES] = std::array::from_fn(|l| at(l, near));
+                    let m: [f64; LANES] = std::array::from_fn(|l| 1e-6 * (1.0 + l as f64));
+                    let live: [bool; LANES] = std::array::from_fn(|l| Some(l) != dead);
+                    let (mut back, mut w2) = (vec![[0.1, 0.2, 0.3]; n_sinks], 0.0);
+                    let a = particle_field_lanes(&pm, None, &table, &x, &m, &live, n_sinks, &mut back, &mut w2);
+                    let (mut back1, mut w21) = (vec![[0.1, 0.2, 0.3]; n_sinks], 0.0);
+                    for l in 0..LANES {
+                        let a1 = match live[l] {
+                            true => particle_field(&pm, None, &table, x[l], m[l], n_sinks, &mut back1, &mut w21),
+                            false => [0.0; 3],
+                        };
+                        let what = format!("{} point masses, near {near}, lane {l}", pm.len());
+                        assert!(!live[l] || a1[0] != 0.0, "{what}: no field");
+                        assert_eq!(a[l].map(f64::to_bits), a1.map(f64::to_bits), "{what}: {:?} vs {a1:?}", a[l]);
+                    }
+                    let bits = |b: &[Vec3]| b.iter().flat_map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+                    assert_eq!(bits(&back), bits(&back1), "the reactions on the sinks");
+                    assert!(w2 > 0.0 && w2.to_bits() == w21.to_bits(), "orbital frequency {w2} vs {w21}");
+                }
+            }
+        }
     }
 }
