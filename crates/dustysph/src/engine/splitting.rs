@@ -612,7 +612,7 @@ mod tests {
         let external = PointMass { x: [-0.3, 0.2, 0.05], m: 0.5, softening: 0.0 };
         let at = |l: usize, near: bool| {
             let t = l as f64;
-            let r = if near && l % 3 == 0 { 0.2 } else { 1.0 + 0.7 * t };
+            let r = if near && l.is_multiple_of(3) { 0.2 } else { 1.0 + 0.7 * t };
             [r * t.cos() + if near { 3.0 } else { 0.0 }, r * t.sin() + if near { 1.0 } else { 0.0 }, 0.05 * t]
         };
         for (pm, n_sinks) in [(vec![star], 1), (vec![star, planet], 2), (vec![star, external], 1)] {
