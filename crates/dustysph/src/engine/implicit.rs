@@ -833,9 +833,13 @@ impl Simulation {
 
     /// The non-linear backward-Euler system `v + Δt M⁻¹ L(v) v = v0`, from the solve with the
     /// stopping times at `v0`, by Newton's method or by Picard iteration; either way it stops
-    /// when the velocities change by less than `PICARD_TOL`, and the answer is then a last
-    /// solve with the stopping times refreshed at the converged velocities, converged to
-    /// `CG_TOL` (so that the heating's pair energies are exact for the velocities returned).
+    /// when the velocities change by less than `PICARD_TOL`. The answer must solve the linear
+    /// system of the operator's coefficients to `CG_TOL` (so that the heating's pair energies
+    /// are exact for the velocities returned): the converged iterate when it already does
+    /// (checked by one operator product: the usual case with Newton, whose last solve is to
+    /// `CG_TOL` and whose linearisation differs from those coefficients by `d ln c/d ln w`
+    /// times the last change), otherwise a last solve with the stopping times refreshed at
+    /// the converged velocities.
     ///
     /// **Picard** freezes the stopping times at the last iterate `v_k` and solves
     /// `(I + Δt M⁻¹ L(v_k)) v_{k+1} = v0`: linear convergence, about a factor 20 per iteration
@@ -891,6 +895,10 @@ impl Simulation {
             let converged = change <= PICARD_TOL && tol <= PICARD_TOL;
             newton &= change < last_change;
             last_change = change;
+            if converged && self.solves_frozen_system(op, dt, v0, &v_new, scale) {
+                // the closing refresh and solve would change v_new by less than CG_TOL
+                return Ok((v_new, v_ref));
+            }
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
                 let a = self.refresh_operator(op, None, &v_ref);
@@ -919,6 +927,18 @@ impl Simulation {
             }
         }
         Ok((v_new, v_ref))
+    }
+
+    /// Whether `v` solves the backward-Euler system of `op`'s present coefficients (the
+    /// stopping times of the last refresh) to the closing solve's tolerance, `|v0 - A v| <=
+    /// CG_TOL · scale` (+ the reconstruction's constant part): then `v` is an answer as exact
+    /// as that solve's, and consistent with the coefficients the heating takes. One operator
+    /// product, where the closing refresh and solve would take a refresh and at least one.
+    fn solves_frozen_system(&self, op: &Operator, dt: f64, v0: &Field, v: &Field, scale: f64) -> bool {
+        let a_drag = self.apply_operator(op, v);
+        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
+        let r = axpy(&axpy(v0, -1.0, v), dt, &forcing);
+        self.dot(op, &r, &r).sqrt() <= CG_TOL * scale
     }
 
     /// Set every phase's velocities from `v`.
