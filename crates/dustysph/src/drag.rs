@@ -389,16 +389,21 @@ struct PairLanes {
 }
 
 impl PairLanes {
-    fn new<K: Kernel>(pair: &PairContext, chunk: &[&DragView; LANES], count: usize) -> Self {
+    /// The lanes of `chunk`'s first `count` partners; the relative velocity along r̂ from the
+    /// particles' velocities `v`, or with `reference` from `v_ref` (the implicit operator's).
+    fn new<K: Kernel>(pair: &PairContext, chunk: &[&DragView; LANES], count: usize, reference: bool) -> Self {
         // a local copy of the particle: read through the context's reference, its fields could
         // alias the lanes written below, and the loop would not vectorise
         let (a, grain, prm) = (*pair.a, *pair.grain, *pair.prm);
         let (a, a_is_gas, grain, prm) = (&a, pair.a_is_gas, &grain, &prm);
+        let velocity = |p: &DragView| if reference { p.v_ref } else { p.v };
+        let av = velocity(a);
         // the partners' fields, lane by lane (a far massless point past `count`)
         let mut b = [[0.0; 11]; LANES];
         for (l, row) in b.iter_mut().enumerate() {
-            let v = if l < count { chunk[l] } else { &NO_PARTNER };
-            *row = [v.x[0], v.x[1], v.x[2], v.v[0], v.v[1], v.v[2], v.h, v.m, v.rho, v.c_iso, v.rho_gas_site];
+            let p = if l < count { chunk[l] } else { &NO_PARTNER };
+            let v = velocity(p);
+            *row = [p.x[0], p.x[1], p.x[2], v[0], v[1], v[2], p.h, p.m, p.rho, p.c_iso, p.rho_gas_site];
         }
         let mut out = PairLanes {
             valid: [false; LANES],
@@ -417,7 +422,7 @@ impl PairLanes {
             out.valid[l] = r2 != 0.0 && r2 < (K::SUPPORT * h).powi(2);
             let r = r2.sqrt();
             let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
-            let w_pair = (a.v[0] - bvx) * rhat[0] + (a.v[1] - bvy) * rhat[1] + (a.v[2] - bvz) * rhat[2];
+            let w_pair = (av[0] - bvx) * rhat[0] + (av[1] - bvy) * rhat[1] + (av[2] - bvz) * rhat[2];
             let (rho_g, rho_d, c_iso) = if a_is_gas {
                 (gas_density_choice(prm, a.rho, bsite), brho, a.c_iso)
             } else {
@@ -442,7 +447,7 @@ fn drag_chunk<K: Kernel>(
     s: &mut DragSums,
 ) {
     let PairContext { a, a_is_gas, grain, prm } = *pair;
-    let lanes = PairLanes::new::<K>(pair, chunk, count);
+    let lanes = PairLanes::new::<K>(pair, chunk, count, false);
     let epstein_lanes = epstein_in_lanes(prm, scheme);
     for (l, b) in chunk.iter().take(count).enumerate() {
         if !lanes.valid[l] {
@@ -700,32 +705,41 @@ pub fn drag_pairs<'a, K: Kernel>(
     out.clear();
     state.clear();
     recon.clear();
-    for (j, b) in nb {
-        let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
-        let r2 = dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2];
-        let h = a.h.max(b.h);
-        if r2 == 0.0 || r2 >= (K::SUPPORT * h).powi(2) {
-            continue;
-        }
-        let r = r2.sqrt();
-        let rhat = [dx[0] / r, dx[1] / r, dx[2] / r];
-        let dv = crate::vec3::sub(a.v_ref, b.v_ref);
-        let speed = match prm.drag_speed {
-            DragSpeed::Projected => crate::vec3::dot(dv, rhat).abs(),
-            DragSpeed::Full => crate::vec3::norm(dv),
-        };
-        let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
-        let rho_g = pair_gas_density(prm, gas, dust);
-        let (t_s, _) = stopping_time(prm, grain, rho_g, dust.rho, gas.c_iso, speed);
-        if t_s.is_finite() {
-            if prm.reconstruct {
-                recon.push(mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat)));
+    let pair = PairContext { a, a_is_gas, grain, prm };
+    // the lanes' Epstein stopping time is the pair's in that regime with the projected speed
+    let epstein_lanes =
+        matches!(prm.law, DragLaw::Epstein | DragLaw::EpsteinStokes) && prm.drag_speed == DragSpeed::Projected;
+    for_each_chunk(nb, (0, &NO_PARTNER), |chunk, count| {
+        let views: [&DragView; LANES] = std::array::from_fn(|l| chunk[l].1);
+        let lanes = PairLanes::new::<K>(&pair, &views, count, true);
+        for (l, &(j, b)) in chunk.iter().take(count).enumerate() {
+            if !lanes.valid[l] {
+                continue;
             }
-            let geom = 3.0 * b.m * K::drag(r, h) / (a.rho + b.rho);
-            out.push(DragPair { j, rhat, c: geom / t_s });
-            state.push(PairState { geom });
+            let rhat = lanes.rhat[l];
+            let t_s = if epstein_lanes && lanes.is_epstein[l] {
+                lanes.t_epstein[l]
+            } else {
+                let dv = crate::vec3::sub(a.v_ref, b.v_ref);
+                let speed = match prm.drag_speed {
+                    DragSpeed::Projected => crate::vec3::dot(dv, rhat).abs(),
+                    DragSpeed::Full => crate::vec3::norm(dv),
+                };
+                let (gas, dust) = if a_is_gas { (a, b) } else { (b, a) };
+                stopping_time(prm, grain, pair_gas_density(prm, gas, dust), dust.rho, gas.c_iso, speed).0
+            };
+            if t_s.is_finite() {
+                if prm.reconstruct {
+                    let dx = [a.x[0] - b.x[0], a.x[1] - b.x[1], a.x[2] - b.x[2]];
+                    recon
+                        .push(mc_limiter(project_gradient(&a.grad_v, dx, rhat), project_gradient(&b.grad_v, dx, rhat)));
+                }
+                let geom = lanes.coef[l];
+                out.push(DragPair { j, rhat, c: geom / t_s });
+                state.push(PairState { geom });
+            }
         }
-    }
+    });
 }
 
 #[cfg(test)]
