@@ -409,12 +409,19 @@ impl Jacobian {
     }
 }
 
-/// `x + s y`.
+/// `x + s y` (in parallel: element by element, so the same bits on any thread count).
 pub(super) fn axpy(x: &Field, s: f64, y: &Field) -> Field {
+    let term = |a: &Vec3, b: &Vec3| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]];
     x.iter()
         .zip(y)
-        .map(|(xs, ys)| xs.iter().zip(ys).map(|(a, b)| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]).collect())
+        .map(|(xs, ys)| xs.par_iter().with_min_len(ROW_PARTICLES_PER_TASK).zip(ys).map(|(a, b)| term(a, b)).collect())
         .collect()
+}
+
+/// A field of `like`'s shape whose values are unspecified (here zero): storage for a result
+/// that a pass writes where it is read.
+fn field_like(like: &Field) -> Field {
+    like.iter().map(|p| vec![[0.0; 3]; p.len()]).collect()
 }
 
 impl Simulation {
@@ -787,7 +794,8 @@ impl Simulation {
         tol: f64,
     ) -> Result<(Field, usize), EngineError> {
         let mut p = r.clone();
-        let mut ap = r.clone();
+        // written on the support, where alone it is read
+        let mut ap = field_like(&r);
         let mut rr = self.dot_on_support(op, &r, &r);
         for iterations in 0..CG_MAX_ITER {
             if rr.sqrt() <= tol * scale {
