@@ -283,7 +283,7 @@ impl<'a> Reverses<'a> {
     }
 }
 
-/// [`refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
+/// [`crate::drag::refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
 /// and relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
 /// coefficient into it (one per pair). Returns, per particle, the drag acceleration at those
 /// velocities with the new coefficients, `-Σ c (Δv·r̂) r̂` (the same sum, term for term and in
@@ -464,7 +464,7 @@ impl Simulation {
 
     /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
     /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
-    /// coefficient `c (1 + d ln c/d ln w)` ([`refreshed_coefficient`]). Returns the refreshed
+    /// coefficient `c (1 + d ln c/d ln w)` ([`crate::drag::refreshed_coefficient`]). Returns the refreshed
     /// operator's drag accelerations of `v_ref`, the same bits as
     /// [`Self::apply_operator`]`(op, v_ref)`, found in the same pass.
     fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) -> Field {
