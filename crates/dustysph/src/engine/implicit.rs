@@ -75,7 +75,9 @@ pub(super) struct Operator {
 
 /// The pairs of every particle of one phase with its partners in one other, in compressed
 /// rows (particle `i`'s pairs are `start[i]..start[i + 1]`) and one array per field: a CG
-/// iteration streams the partner, r̂ and one coefficient of each pair and nothing else.
+/// iteration streams the partner, r̂ and one coefficient of each pair and nothing else. The
+/// per-pair arrays hold at least `start[n]` elements; any past it are stale storage
+/// ([`grow_for_overwrite`]).
 #[derive(Default)]
 struct PairRows {
     start: Vec<usize>,
@@ -96,14 +98,18 @@ struct PairRows {
 /// per-particle passes (`PARTICLES_PER_TASK`): a phase of 12,500 still gives both threads work.
 const ROW_PARTICLES_PER_TASK: usize = 4096;
 
-/// `v` at length `len` for a caller that overwrites every element: only new elements are
-/// initialised (to `zero`), and a storage that must grow is not copied first.
-fn resize_for_overwrite<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
-    if v.capacity() < len {
-        v.clear();
+/// `v` at least `len` long, for a caller that overwrites its first `len` elements and reads no
+/// others: it never shrinks, so a storage whose use goes up and down between step ends (the
+/// rows of a small block step after a large one) is not zeroed again each time it grows back
+/// (a serial pass over tens of megabytes in a large disc); past its longest use only new
+/// elements are initialised (to `zero`), and a storage that must grow is not copied first.
+fn grow_for_overwrite<T: Clone>(v: &mut Vec<T>, len: usize, zero: T) {
+    if v.len() < len {
+        if v.capacity() < len {
+            v.clear();
+        }
+        v.resize(len, zero);
     }
-    v.truncate(len);
-    v.resize(len, zero);
 }
 
 /// The storage of the last solve's operator, kept for the next one: the pair arrays of a
@@ -121,20 +127,20 @@ impl PairRows {
     /// of the other side's pairs (`reverses` of `other`), into `self`'s storage (whatever it
     /// held is overwritten).
     fn fill(&mut self, lists: &loops::PairLists, other: &loops::PairLists, reverses: &Reverses, reconstruct: bool) {
-        let n = lists.pairs.len();
+        let n = lists.of.len();
         self.start.clear();
         self.start.push(0);
         for i in 0..n {
-            let count = lists.pairs[i].len() + reverses.start[i + 1] - reverses.start[i];
+            let count = lists.of[i].pairs.len() + reverses.start[i + 1] - reverses.start[i];
             self.start.push(self.start[i] + count);
         }
         let total = self.start[n];
         // every element is written below
-        resize_for_overwrite(&mut self.j, total, 0);
-        resize_for_overwrite(&mut self.rhat, total, [0.0; 3]);
-        resize_for_overwrite(&mut self.c, total, 0.0);
-        resize_for_overwrite(&mut self.geom, total, 0.0);
-        resize_for_overwrite(&mut self.recon, if reconstruct { total } else { 0 }, 0.0);
+        grow_for_overwrite(&mut self.j, total, 0);
+        grow_for_overwrite(&mut self.rhat, total, [0.0; 3]);
+        grow_for_overwrite(&mut self.c, total, 0.0);
+        grow_for_overwrite(&mut self.geom, total, 0.0);
+        grow_for_overwrite(&mut self.recon, if reconstruct { total } else { 0 }, 0.0);
         let PairRows { start, j, rhat, c, geom, recon } = self;
         let blocks = row_blocks(start, j).into_iter().zip(row_blocks(start, rhat)).zip(row_blocks(start, c));
         let blocks = blocks.zip(row_blocks(start, geom)).zip(row_blocks(start, recon));
@@ -142,8 +148,8 @@ impl PairRows {
         blocks.into_par_iter().for_each(|(((((rows, j), (_, rhat)), (_, c)), (_, geom)), (_, recon))| {
             let mut at = 0;
             for i in rows {
-                let own = lists.pairs[i].iter().zip(&lists.states[i]).enumerate();
-                let own = own.map(|(k, (p, st))| (*p, *st, if reconstruct { lists.recon[i][k] } else { 0.0 }));
+                let own = lists.of[i].pairs.iter().zip(&lists.of[i].states).enumerate();
+                let own = own.map(|(k, (p, st))| (*p, *st, if reconstruct { lists.of[i].recon[k] } else { 0.0 }));
                 for (p, st, s) in own.chain(reverses.of_partner(other, i, reconstruct)) {
                     j[at] = p.j;
                     rhat[at] = p.rhat;
@@ -156,6 +162,11 @@ impl PairRows {
                 }
             }
         });
+    }
+
+    /// Number of pairs (the per-pair arrays may be longer: [`grow_for_overwrite`]).
+    fn pairs(&self) -> usize {
+        self.start.last().copied().unwrap_or(0)
     }
 
     /// Number of particles.
@@ -242,7 +253,7 @@ impl<'a> Reverses<'a> {
                     if !from.active[a] {
                         continue;
                     }
-                    for (i, pair) in lists.pairs[a].iter().enumerate() {
+                    for (i, pair) in lists.of[a].pairs.iter().enumerate() {
                         if !to.active[pair.j as usize] {
                             out.push((pair.j, a as u32, i as u32));
                         }
@@ -277,8 +288,9 @@ impl<'a> Reverses<'a> {
     ) -> impl Iterator<Item = (DragPair, PairState, f64)> + 'b {
         self.at[self.start[j]..self.start[j + 1]].iter().map(move |&(a, i)| {
             let (a, i) = (a as usize, i as usize);
-            let (rp, rs) = lists.pairs[a][i].reversed(&lists.states[a][i], a as u32, self.m_from[a], self.m_to[j]);
-            (rp, rs, if reconstruct { lists.recon[a][i] } else { 0.0 })
+            let own = &lists.of[a];
+            let (rp, rs) = own.pairs[i].reversed(&own.states[i], a as u32, self.m_from[a], self.m_to[j]);
+            (rp, rs, if reconstruct { own.recon[i] } else { 0.0 })
         })
     }
 }
@@ -400,7 +412,7 @@ impl Jacobian {
         let mut sized = |rows: &Vec<PairRows>| -> Vec<Vec<f64>> {
             let size = |r: &PairRows| {
                 let mut v = spare.next().unwrap_or_default();
-                resize_for_overwrite(&mut v, r.j.len(), 0.0);
+                grow_for_overwrite(&mut v, r.pairs(), 0.0);
                 v
             };
             rows.iter().map(size).collect()

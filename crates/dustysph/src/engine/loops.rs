@@ -3,6 +3,7 @@
 //! the physics of each pair lives in `density`, `hydro` and `drag`.
 
 use super::EngineError;
+use super::PARTICLES_PER_TASK;
 use crate::comm::Team;
 use crate::density::{density_at_h, solve_h, DensityError, DensityResult};
 use crate::domain::Domain;
@@ -15,6 +16,7 @@ use crate::particles::Particles;
 use crate::schedule::{for_each_group, map_groups};
 use crate::tree::{morton_sort, Candidates, Reach, Tree};
 use crate::vec3::Vec3;
+use rayon::prelude::*;
 
 /// Headroom of the density search radius over the group's largest h from the last step.
 const H_SEARCH_MARGIN: f64 = 1.05;
@@ -301,7 +303,7 @@ impl<'a> DragSide<'a> {
 /// `team`'s share of `targets` (the caller completes them), or of every particle held here
 /// without a team.
 #[allow(clippy::too_many_arguments)]
-fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send>(
+fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync>(
     targets: &DragSide,
     sources: &DragSide,
     all: bool,
@@ -312,7 +314,9 @@ fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send>(
     f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
 ) -> Vec<T> {
     let (tp, sp) = (targets.particles, sources.particles);
-    let mut out = vec![empty; tp.len()];
+    // in parallel: for the operator's pair lists, tens of bytes for every particle
+    let mut out: Vec<T> =
+        (0..tp.len()).into_par_iter().with_min_len(PARTICLES_PER_TASK).map(|_| empty.clone()).collect();
     if sp.is_empty() {
         return out;
     }
@@ -414,34 +418,34 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     grain: &Grain,
     prm: &DragParams,
 ) -> PairLists {
-    let empty = (Vec::new(), Vec::new(), Vec::new());
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
     // every active particle's, the halo's too: with divided memory an inactive own particle's
     // row takes the reverses of its active partners' pairs, wherever they are owned
-    let lists = over_drag_partners::<K, _, _>(targets, sources, false, domain, None, empty, view, |a, partners| {
+    let empty = ParticlePairs::default();
+    let of = over_drag_partners::<K, _, _>(targets, sources, false, domain, None, empty, view, |a, partners| {
         // at most one pair per candidate partner: one allocation each, no regrowth
         let most = partners.size_hint().1.unwrap_or(0);
         let (mut pairs, mut state) = (Vec::with_capacity(most), Vec::with_capacity(most));
         let mut recon = Vec::with_capacity(if prm.reconstruct { most } else { 0 });
         drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state, &mut recon);
-        (pairs, state, recon)
+        ParticlePairs { pairs, states: state, recon }
     });
-    let mut out = PairLists::default();
-    for (p, s, r) in lists {
-        out.pairs.push(p);
-        out.states.push(s);
-        out.recon.push(r);
-    }
-    out
+    PairLists { of }
 }
 
-/// The drag operator's pairs of every particle of one phase with one other: the pairs, their
-/// refresh states and (with the reconstruction only) their mid-point corrections.
-#[derive(Default)]
+/// The drag operator's pairs of every particle of one phase with one other, particle by
+/// particle (empty for the inactive ones).
 pub(super) struct PairLists {
-    pub pairs: Vec<Vec<DragPair>>,
-    pub states: Vec<Vec<PairState>>,
-    pub recon: Vec<Vec<f64>>,
+    pub of: Vec<ParticlePairs>,
+}
+
+/// One particle's pairs of the drag operator: the pairs, their refresh states and (with the
+/// reconstruction only) their mid-point corrections.
+#[derive(Clone, Default)]
+pub(super) struct ParticlePairs {
+    pub pairs: Vec<DragPair>,
+    pub states: Vec<PairState>,
+    pub recon: Vec<f64>,
 }
 
 /// The time-step limiter's neighbour pass (Saitoh & Makino 2009) from the particles `t` (tree
