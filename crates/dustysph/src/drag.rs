@@ -204,14 +204,20 @@ pub fn stopping_time(prm: &DragParams, grain: &Grain, rho_g: f64, rho_d: f64, c_
         DragLaw::Epstein => epstein(prm, grain, rho, c_iso, dv),
         DragLaw::Stokes => stokes(prm, grain, rho_g, rho, c_iso, dv),
         DragLaw::EpsteinStokes => {
-            let lambda = prm.s_eff / rho_g;
-            if grain.size < 2.25 * lambda {
+            if epstein_regime(prm, grain, rho_g) {
                 epstein(prm, grain, rho, c_iso, dv)
             } else {
                 stokes(prm, grain, rho_g, rho, c_iso, dv)
             }
         }
     }
+}
+
+/// Whether grains of `grain` in gas of density `rho_g` are in the Epstein regime of
+/// [`DragLaw::EpsteinStokes`]: smaller than 9/4 of the mean free path `λ = s_eff/ρ_g`.
+#[inline]
+fn epstein_regime(prm: &DragParams, grain: &Grain, rho_g: f64) -> bool {
+    grain.size < 2.25 * (prm.s_eff / rho_g)
 }
 
 fn epstein(prm: &DragParams, grain: &Grain, rho: f64, c_iso: f64, dv: f64) -> (f64, Regime) {
@@ -429,7 +435,7 @@ impl PairLanes {
                 (gas_density_choice(prm, brho, a.rho_gas_site), a.rho, bc)
             };
             out.t_epstein[l] = epstein(prm, grain, rho_g + rho_d, c_iso, w_pair.abs()).0;
-            out.is_epstein[l] = only_epstein || grain.size < 2.25 * (prm.s_eff / rho_g);
+            out.is_epstein[l] = only_epstein || epstein_regime(prm, grain, rho_g);
             out.coef[l] = 3.0 * bm * K::drag(r, h) / (a.rho + brho);
             (out.rhat[l], out.w_pair[l]) = (rhat, w_pair);
         }
@@ -646,45 +652,36 @@ pub fn refreshed_coefficients(
     c: &mut [f64; LANES],
     jac: &mut [f64; LANES],
 ) {
-    let mut speed = [0.0; LANES];
-    for l in 0..LANES {
-        let (dv, r) = ([p.dv[0][l], p.dv[1][l], p.dv[2][l]], [p.rhat[0][l], p.rhat[1][l], p.rhat[2][l]]);
-        speed[l] = match prm.drag_speed {
-            DragSpeed::Projected => crate::vec3::dot(dv, r).abs(),
-            DragSpeed::Full => crate::vec3::norm(dv),
-        };
-    }
-    let epstein = match prm.law {
+    let epstein_lanes = match prm.law {
         DragLaw::Epstein => true,
-        // the same test as `stopping_time`'s, `s < 2.25 λ`
         DragLaw::EpsteinStokes => {
             let mut all = true;
             for l in 0..LANES {
-                all &= l >= count || grain.size < 2.25 * (prm.s_eff / p.rho_g[l]);
+                all &= l >= count || epstein_regime(prm, grain, p.rho_g[l]);
             }
             all
         }
         _ => false,
     };
-    if !epstein {
+    let pair = |l: usize| ([p.dv[0][l], p.dv[1][l], p.dv[2][l]], [p.rhat[0][l], p.rhat[1][l], p.rhat[2][l]]);
+    if !epstein_lanes {
         for l in 0..count {
             let md = PairMedium { rho_g: p.rho_g[l], rho_d: p.rho_d[l], c_iso: p.c_iso[l] };
-            let (dv, r) = ([p.dv[0][l], p.dv[1][l], p.dv[2][l]], [p.rhat[0][l], p.rhat[1][l], p.rhat[2][l]]);
+            let (dv, r) = pair(l);
             (c[l], jac[l]) = refreshed_coefficient(r, p.geom[l], &md, dv, grain, prm);
         }
         return;
     }
-    let rs_s = grain.density * grain.size;
     for l in 0..LANES {
-        // `epstein` and `speed_exponent`, operation for operation
-        let (w, c_iso) = (speed[l], p.c_iso[l]);
-        let x = 9.0 * std::f64::consts::PI / 128.0 * w * w / (c_iso * c_iso);
-        let f = (1.0 + x).sqrt();
-        let v_th = prm.epstein_prefactor * c_iso;
-        let t_s = rs_s / ((p.rho_g[l] + p.rho_d[l]) * v_th * f);
-        let c_l = if t_s.is_finite() { p.geom[l] / t_s } else { 0.0 };
-        c[l] = c_l;
-        jac[l] = c_l * (1.0 + x / (1.0 + x));
+        // `refreshed_coefficient` in the Epstein regime, without its branches
+        let (dv, r) = pair(l);
+        let speed = match prm.drag_speed {
+            DragSpeed::Projected => crate::vec3::dot(dv, r).abs(),
+            DragSpeed::Full => crate::vec3::norm(dv),
+        };
+        let t_s = epstein(prm, grain, p.rho_g[l] + p.rho_d[l], p.c_iso[l], speed).0;
+        c[l] = if t_s.is_finite() { p.geom[l] / t_s } else { 0.0 };
+        jac[l] = c[l] * (1.0 + speed_exponent(Regime::Epstein, speed, p.c_iso[l]));
     }
 }
 

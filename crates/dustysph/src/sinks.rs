@@ -75,13 +75,26 @@ impl Sinks {
 /// separation `r² = d²`, kernel-softened within `radius` (0: Newtonian).
 #[inline]
 pub fn point_mass_pair(table: &SofteningTable, r2: f64, radius: f64) -> (f64, f64) {
-    if radius <= 0.0 || r2 >= radius * radius {
-        let r_inv = 1.0 / r2.sqrt();
-        return (r_inv * r_inv * r_inv, -r_inv);
+    if outside_softening(r2, radius) {
+        return newtonian_pair(r2);
     }
     let h = radius / table.support;
     let (g, p) = table.eval(r2.sqrt() / h);
     (g / (h * h * h), p / h)
+}
+
+/// Whether separation `r² = d²` lies outside the softening `radius` (0: Newtonian everywhere),
+/// where [`point_mass_pair`] is [`newtonian_pair`].
+#[inline]
+pub fn outside_softening(r2: f64, radius: f64) -> bool {
+    radius <= 0.0 || r2 >= radius * radius
+}
+
+/// [`point_mass_pair`] unsoftened: `(1/r³, -1/r)`.
+#[inline]
+pub fn newtonian_pair(r2: f64) -> (f64, f64) {
+    let r_inv = 1.0 / r2.sqrt();
+    (r_inv * r_inv * r_inv, -r_inv)
 }
 
 /// What an accretion check decided for one particle and one sink.

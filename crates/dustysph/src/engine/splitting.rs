@@ -14,7 +14,7 @@
 
 use super::{Accreted, Simulation};
 use crate::lanes::LANES;
-use crate::sinks::{accrete, capture, point_mass_pair, Capture};
+use crate::sinks::{accrete, capture, newtonian_pair, outside_softening, point_mass_pair, Capture};
 use crate::vec3::{dot, Vec3};
 use rayon::prelude::*;
 use std::ops::Range;
@@ -107,7 +107,7 @@ fn particle_field_lanes(
         let mut all = true;
         for l in 0..LANES {
             let d = [x[l][0] - q.x[0], x[l][1] - q.x[1], x[l][2] - q.x[2]];
-            all &= !live[l] || q.softening <= 0.0 || dot(d, d) >= q.softening * q.softening;
+            all &= !live[l] || outside_softening(dot(d, d), q.softening);
         }
         all
     };
@@ -118,13 +118,12 @@ fn particle_field_lanes(
         return a;
     }
     for (s, q) in pm.iter().enumerate() {
-        // `particle_field` with `point_mass_pair`'s Newtonian branch, operation for operation
+        // `particle_field` with `point_mass_pair`'s Newtonian branch
         let mut g = [0.0; LANES];
         let mut d = [[0.0; 3]; LANES];
         for l in 0..LANES {
             d[l] = [x[l][0] - q.x[0], x[l][1] - q.x[1], x[l][2] - q.x[2]];
-            let r_inv = 1.0 / dot(d[l], d[l]).sqrt();
-            g[l] = r_inv * r_inv * r_inv;
+            g[l] = newtonian_pair(dot(d[l], d[l])).0;
             for c in 0..3 {
                 a[l][c] -= q.m * g[l] * d[l][c];
             }
