@@ -688,7 +688,8 @@ pub fn refreshed_coefficients(
 /// The pairs of the linear drag operator of particle `a` ([`DragScheme::Linear`] with t_s from
 /// `v_ref`), for partners `nb` given with their indices; with the reconstruction, each pair's
 /// limited mid-point correction `MC(S_a, S_b)` of its relative velocity [length/time] in
-/// `recon` (untouched without: the solver's pairs carry nothing they do not use).
+/// `recon` (untouched without: the solver's pairs carry nothing they do not use). The pairs are
+/// appended to what `out`, `state` and `recon` hold (one group's particles share them).
 pub fn drag_pairs<'a, K: Kernel>(
     a: &DragView,
     nb: impl IntoIterator<Item = (u32, &'a DragView)>,
@@ -699,9 +700,6 @@ pub fn drag_pairs<'a, K: Kernel>(
     state: &mut Vec<PairState>,
     recon: &mut Vec<f64>,
 ) {
-    out.clear();
-    state.clear();
-    recon.clear();
     let pair = PairContext { a, a_is_gas, grain, prm };
     // the lanes' Epstein stopping time is the pair's in that regime with the projected speed
     let epstein_lanes =

@@ -71,6 +71,8 @@ pub(super) struct Operator {
     shares: std::sync::OnceLock<Shares>,
     /// Storage for a [`Jacobian`] (from the last solve's).
     spare_jac: Vec<Vec<f64>>,
+    /// Storage for the next operator's pair lists (this one's).
+    spare_lists: Vec<loops::PairArena>,
 }
 
 /// The pairs of every particle of one phase with its partners in one other, in compressed
@@ -120,6 +122,8 @@ pub(super) struct SpareRows {
     rows: Vec<PairRows>,
     /// The Newton coefficients' storage ([`Jacobian`]).
     jac: Vec<Vec<f64>>,
+    /// The pair lists' storage ([`loops::drag_pair_lists`]).
+    lists: Vec<loops::PairArena>,
 }
 
 impl PairRows {
@@ -127,11 +131,11 @@ impl PairRows {
     /// of the other side's pairs (`reverses` of `other`), into `self`'s storage (whatever it
     /// held is overwritten).
     fn fill(&mut self, lists: &loops::PairLists, other: &loops::PairLists, reverses: &Reverses, reconstruct: bool) {
-        let n = lists.of.len();
+        let n = lists.len();
         self.start.clear();
         self.start.push(0);
         for i in 0..n {
-            let count = lists.of[i].pairs.len() + reverses.start[i + 1] - reverses.start[i];
+            let count = lists.of(i).0.len() + reverses.start[i + 1] - reverses.start[i];
             self.start.push(self.start[i] + count);
         }
         let total = self.start[n];
@@ -148,8 +152,9 @@ impl PairRows {
         blocks.into_par_iter().for_each(|(((((rows, j), (_, rhat)), (_, c)), (_, geom)), (_, recon))| {
             let mut at = 0;
             for i in rows {
-                let own = lists.of[i].pairs.iter().zip(&lists.of[i].states).enumerate();
-                let own = own.map(|(k, (p, st))| (*p, *st, if reconstruct { lists.of[i].recon[k] } else { 0.0 }));
+                let (pairs, states, corrections) = lists.of(i);
+                let own = pairs.iter().zip(states).enumerate();
+                let own = own.map(|(k, (p, st))| (*p, *st, if reconstruct { corrections[k] } else { 0.0 }));
                 for (p, st, s) in own.chain(reverses.of_partner(other, i, reconstruct)) {
                     j[at] = p.j;
                     rhat[at] = p.rhat;
@@ -253,7 +258,7 @@ impl<'a> Reverses<'a> {
                     if !from.active[a] {
                         continue;
                     }
-                    for (i, pair) in lists.of[a].pairs.iter().enumerate() {
+                    for (i, pair) in lists.of(a).0.iter().enumerate() {
                         if !to.active[pair.j as usize] {
                             out.push((pair.j, a as u32, i as u32));
                         }
@@ -288,9 +293,9 @@ impl<'a> Reverses<'a> {
     ) -> impl Iterator<Item = (DragPair, PairState, f64)> + 'b {
         self.at[self.start[j]..self.start[j + 1]].iter().map(move |&(a, i)| {
             let (a, i) = (a as usize, i as usize);
-            let own = &lists.of[a];
-            let (rp, rs) = own.pairs[i].reversed(&own.states[i], a as u32, self.m_from[a], self.m_to[j]);
-            (rp, rs, if reconstruct { own.recon[i] } else { 0.0 })
+            let (pairs, states, corrections) = lists.of(a);
+            let (rp, rs) = pairs[i].reversed(&states[i], a as u32, self.m_from[a], self.m_to[j]);
+            (rp, rs, if reconstruct { corrections[i] } else { 0.0 })
         })
     }
 }
@@ -452,12 +457,20 @@ impl Simulation {
     fn build_operator(&self, v_ref: &Field, complete: bool, mut spare: SpareRows) -> Operator {
         let c_iso = self.gas_c_iso();
         let (gas, dust_sides) = self.drag_sides(&c_iso, v_ref, v_ref, v_ref);
-        let mut op = Operator { gas: Vec::new(), dust: Vec::new(), shares: Default::default(), spare_jac: spare.jac };
+        let spare_lists = std::sync::Mutex::new(spare.lists);
+        let mut op = Operator {
+            gas: Vec::new(),
+            dust: Vec::new(),
+            shares: Default::default(),
+            spare_jac: spare.jac,
+            spare_lists: Vec::new(),
+        };
         let recon = self.drag.reconstruct;
         crate::with_kernel!(self.cfg.sph.kernel, K => {
             for (k, (d, dust)) in self.dust.iter().zip(&dust_sides).enumerate() {
-                let g = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, &d.grain, &self.drag);
-                let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, &d.grain, &self.drag);
+                let (grain, prm) = (&d.grain, &self.drag);
+                let g = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, grain, prm, &spare_lists);
+                let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, grain, prm, &spare_lists);
                 let (gp, dp) = (&self.particles, &self.dust[k].particles);
                 let (to_dust, to_gas) = match complete {
                     true => (Reverses::of(&g, gp, dp), Reverses::of(&dd, dp, gp)),
@@ -469,8 +482,11 @@ impl Simulation {
                 let mut rows = spare.rows.pop().unwrap_or_default();
                 rows.fill(&dd, &g, &to_dust, recon);
                 op.dust.push(rows);
+                let mut spare = spare_lists.lock().expect("the spare pair storage");
+                spare.extend(g.into_storage().into_iter().chain(dd.into_storage()));
             }
         });
+        op.spare_lists = spare_lists.into_inner().expect("the spare pair storage");
         op
     }
 
@@ -580,7 +596,8 @@ impl Simulation {
                 }
             }
         }
-        self.spare_rows = SpareRows { rows: op.gas.into_iter().chain(op.dust).collect(), jac: op.spare_jac };
+        let rows = op.gas.into_iter().chain(op.dust).collect();
+        self.spare_rows = SpareRows { rows, jac: op.spare_jac, lists: op.spare_lists };
         Ok(v_new)
     }
 

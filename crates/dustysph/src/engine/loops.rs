@@ -313,6 +313,24 @@ fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync>(
     source_view: impl Fn(usize, Vec3) -> V + Sync,
     f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
 ) -> Vec<T> {
+    let each = |_: &mut (), a: &DragView, partners: &mut dyn Iterator<Item = (u32, &V)>| f(a, partners);
+    over_drag_partners_with::<K, _, _, _>(targets, sources, all, domain, team, empty, source_view, || (), each)
+}
+
+/// [`over_drag_partners`] with a scratch per thread, made by `scratch()`: `f(scratch, view,
+/// partners)`.
+#[allow(clippy::too_many_arguments)]
+fn over_drag_partners_with<K: Kernel, V: Send, T: Clone + Send + Sync, S>(
+    targets: &DragSide,
+    sources: &DragSide,
+    all: bool,
+    domain: &Domain,
+    team: Option<&Team>,
+    empty: T,
+    source_view: impl Fn(usize, Vec3) -> V + Sync,
+    scratch: impl Fn() -> S + Sync,
+    f: impl Fn(&mut S, &DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
+) -> Vec<T> {
     let (tp, sp) = (targets.particles, sources.particles);
     // in parallel: for the operator's pair lists, tens of bytes for every particle
     let mut out: Vec<T> =
@@ -331,8 +349,8 @@ fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync>(
         work,
         tree,
         active,
-        || (Candidates::default(), CandidateSoa::default(), Vec::<V>::new()),
-        |(cand, soa, nb), (group, (lo, hi, h_active), chunk)| {
+        || (Candidates::default(), CandidateSoa::default(), Vec::<V>::new(), scratch()),
+        |(cand, soa, nb, mine), (group, (lo, hi, h_active), chunk)| {
             let node = tree.nodes[group as usize];
             let reach = Reach::Symmetric { support: K::SUPPORT };
             sources.tree.candidates_near_box(lo, hi, K::SUPPORT * h_active, reach, &sp.x, &sp.h, domain, cand);
@@ -346,7 +364,7 @@ fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync>(
                 }
                 let n = soa.select(tp.x[a], support2 * tp.h[a] * tp.h[a], support2);
                 let mut partners = soa.selected[..n].iter().map(|&j| (cand.idx[j as usize], &nb[j as usize]));
-                chunk[k] = f(&targets.view(a), &mut partners);
+                chunk[k] = f(mine, &targets.view(a), &mut partners);
             }
         },
     );
@@ -409,7 +427,9 @@ pub(super) fn gas_density_at<K: Kernel>(
 
 /// The linear drag operator's pairs of every particle of `targets` with partners in `sources`
 /// (t_s from the sides' `v_ref`): the implicit solver's cached operator, built whole on every
-/// rank (pair lists are not exchanged).
+/// rank (pair lists are not exchanged). The lists' storage is taken from `spare` where it has
+/// some ([`PairLists::into_storage`]).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn drag_pair_lists<K: Kernel>(
     targets: &DragSide,
     sources: &DragSide,
@@ -417,35 +437,96 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     domain: &Domain,
     grain: &Grain,
     prm: &DragParams,
+    spare: &std::sync::Mutex<Vec<PairArena>>,
 ) -> PairLists {
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
+    let (made, next) = (std::sync::Mutex::new(Vec::new()), std::sync::atomic::AtomicU32::new(0));
+    let scratch = || {
+        let id = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut arena = spare.lock().expect("the spare pair storage").pop().unwrap_or_default();
+        arena.clear();
+        ArenaSlot { id, arena, made: &made }
+    };
+    let each = |slot: &mut ArenaSlot, a: &DragView, partners: &mut dyn Iterator<Item = (u32, &DragView)>| {
+        let ar = &mut slot.arena;
+        let first = ar.pairs.len();
+        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut ar.pairs, &mut ar.states, &mut ar.recon);
+        (slot.id, first as u32, ar.pairs.len() as u32)
+    };
     // every active particle's, the halo's too: with divided memory an inactive own particle's
     // row takes the reverses of its active partners' pairs, wherever they are owned
-    let empty = ParticlePairs::default();
-    let of = over_drag_partners::<K, _, _>(targets, sources, false, domain, None, empty, view, |a, partners| {
-        // at most one pair per candidate partner: one allocation each, no regrowth
-        let most = partners.size_hint().1.unwrap_or(0);
-        let (mut pairs, mut state) = (Vec::with_capacity(most), Vec::with_capacity(most));
-        let mut recon = Vec::with_capacity(if prm.reconstruct { most } else { 0 });
-        drag_pairs::<K>(a, partners, targets_are_gas, grain, prm, &mut pairs, &mut state, &mut recon);
-        ParticlePairs { pairs, states: state, recon }
-    });
-    PairLists { of }
+    let at =
+        over_drag_partners_with::<K, _, _, _>(targets, sources, false, domain, None, (0, 0, 0), view, scratch, each);
+    let mut made = made.into_inner().expect("the pair storage made");
+    made.sort_by_key(|&(id, _)| id);
+    PairLists { arenas: made.into_iter().map(|(_, a)| a).collect(), at }
 }
 
-/// The drag operator's pairs of every particle of one phase with one other, particle by
-/// particle (empty for the inactive ones).
+/// The drag operator's pairs of every particle of one phase with one other (none for the
+/// inactive particles), in one set of arrays per thread that found them: no allocation per
+/// particle, and storage that the next step end reuses.
 pub(super) struct PairLists {
-    pub of: Vec<ParticlePairs>,
+    /// The arrays, by the number [`ArenaSlot`] gave them.
+    arenas: Vec<PairArena>,
+    /// Per particle, the arrays holding its pairs and their range there (empty where it has
+    /// none; the arrays are then unspecified).
+    at: Vec<(u32, u32, u32)>,
 }
 
-/// One particle's pairs of the drag operator: the pairs, their refresh states and (with the
-/// reconstruction only) their mid-point corrections.
-#[derive(Clone, Default)]
-pub(super) struct ParticlePairs {
-    pub pairs: Vec<DragPair>,
-    pub states: Vec<PairState>,
-    pub recon: Vec<f64>,
+/// Pairs of the drag operator, particle after particle: the pairs, their refresh states and
+/// (with the reconstruction only) their mid-point corrections.
+#[derive(Default)]
+pub(super) struct PairArena {
+    pairs: Vec<DragPair>,
+    states: Vec<PairState>,
+    recon: Vec<f64>,
+}
+
+impl PairArena {
+    fn clear(&mut self) {
+        self.pairs.clear();
+        self.states.clear();
+        self.recon.clear();
+    }
+}
+
+/// One thread's [`PairArena`] in [`drag_pair_lists`], numbered in the order the threads took
+/// theirs; handed to `made` when the thread is done.
+struct ArenaSlot<'a> {
+    id: u32,
+    arena: PairArena,
+    made: &'a std::sync::Mutex<Vec<(u32, PairArena)>>,
+}
+
+impl Drop for ArenaSlot<'_> {
+    fn drop(&mut self) {
+        let arena = std::mem::take(&mut self.arena);
+        self.made.lock().expect("the pair storage made").push((self.id, arena));
+    }
+}
+
+impl PairLists {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.at.len()
+    }
+
+    /// Particle `i`'s pairs, their refresh states and mid-point corrections (empty without the
+    /// reconstruction).
+    pub fn of(&self, i: usize) -> (&[DragPair], &[PairState], &[f64]) {
+        let (k, first, end) = self.at[i];
+        if first == end {
+            return (&[], &[], &[]);
+        }
+        let ar = &self.arenas[k as usize];
+        let range = first as usize..end as usize;
+        (&ar.pairs[range.clone()], &ar.states[range.clone()], ar.recon.get(range).unwrap_or(&[]))
+    }
+
+    /// The lists' storage, for the next ones.
+    pub fn into_storage(self) -> Vec<PairArena> {
+        self.arenas
+    }
 }
 
 /// The time-step limiter's neighbour pass (Saitoh & Makino 2009) from the particles `t` (tree
