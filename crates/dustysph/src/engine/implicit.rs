@@ -184,13 +184,19 @@ impl PairRows {
         self.start[i]..self.start[i + 1]
     }
 
-    /// Every pair's `(particle, partner)`, in row order, with its coefficient and state.
-    fn for_each_pair_mut(&mut self, mut f: impl FnMut(usize, usize, &mut f64, &mut f64)) {
-        for i in 0..self.len() {
-            for r in self.start[i]..self.start[i + 1] {
-                f(i, self.j[r] as usize, &mut self.c[r], &mut self.geom[r]);
+    /// Every pair's `(particle, partner)` with its coefficient and state (in parallel over
+    /// blocks of rows: each pair on its own, so the same bits on any thread count).
+    fn for_each_pair_mut(&mut self, f: impl Fn(usize, usize, &mut f64, &mut f64) + Sync) {
+        let PairRows { start, j, c, geom, .. } = self;
+        let blocks: Vec<_> = row_blocks(start, c).into_iter().zip(row_blocks(start, geom)).collect();
+        blocks.into_par_iter().for_each(|((particles, c), (_, geom))| {
+            let offset = start[particles.start];
+            for i in particles {
+                for r in start[i]..start[i + 1] {
+                    f(i, j[r] as usize, &mut c[r - offset], &mut geom[r - offset]);
+                }
             }
-        }
+        });
     }
 }
 
@@ -472,16 +478,19 @@ impl Simulation {
                 let g = loops::drag_pair_lists::<K>(&gas, dust, true, &self.domain, grain, prm, &spare_lists);
                 let dd = loops::drag_pair_lists::<K>(dust, &gas, false, &self.domain, grain, prm, &spare_lists);
                 let (gp, dp) = (&self.particles, &self.dust[k].particles);
+                // the two sides side by side (each has serial parts)
                 let (to_dust, to_gas) = match complete {
-                    true => (Reverses::of(&g, gp, dp), Reverses::of(&dd, dp, gp)),
+                    true => rayon::join(|| Reverses::of(&g, gp, dp), || Reverses::of(&dd, dp, gp)),
                     false => (Reverses::none(dp.len()), Reverses::none(gp.len())),
                 };
-                let mut rows = spare.rows.pop().unwrap_or_default();
-                rows.fill(&g, &dd, &to_gas, recon);
-                op.gas.push(rows);
-                let mut rows = spare.rows.pop().unwrap_or_default();
-                rows.fill(&dd, &g, &to_dust, recon);
-                op.dust.push(rows);
+                let mut gas_rows = spare.rows.pop().unwrap_or_default();
+                let mut dust_rows = spare.rows.pop().unwrap_or_default();
+                rayon::join(
+                    || gas_rows.fill(&g, &dd, &to_gas, recon),
+                    || dust_rows.fill(&dd, &g, &to_dust, recon),
+                );
+                op.gas.push(gas_rows);
+                op.dust.push(dust_rows);
                 let mut spare = spare_lists.lock().expect("the spare pair storage");
                 spare.extend(g.into_storage().into_iter().chain(dd.into_storage()));
             }
@@ -562,6 +571,8 @@ impl Simulation {
     fn pair_heating(&self, op: &Operator, v_new: &Field, v_mid: &Field) -> Vec<f64> {
         let proj = |x: Vec3, y: Vec3, r: Vec3| (x[0] - y[0]) * r[0] + (x[1] - y[1]) * r[1] + (x[2] - y[2]) * r[2];
         let mut du: Vec<f64> = (0..self.particles.len())
+            .into_par_iter()
+            .with_min_len(ROW_PARTICLES_PER_TASK)
             .map(|a| {
                 let mut du = 0.0;
                 for (k, rows) in op.gas.iter().enumerate() {
