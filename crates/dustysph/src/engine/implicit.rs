@@ -372,11 +372,18 @@ fn row_blocks<'a, T>(start: &[usize], mut values: &'a mut [T]) -> Vec<(std::ops:
     out
 }
 
-/// `out[i] = v` for each `i` of `at` with its `v` of `values`.
-fn scatter(at: &[u32], values: Vec<Vec3>, out: &mut [Vec3]) {
-    for (&i, v) in at.iter().zip(values) {
-        out[i as usize] = v;
-    }
+/// `f(i, &mut x[i])` for every index `i` of `at` (ascending), in parallel over blocks of
+/// [`ROW_PARTICLES_PER_TASK`] particles: an element-wise pass over the operator's support, the
+/// same bits on any thread count.
+fn for_each_at<T: Send>(at: &[u32], x: &mut [T], f: impl Fn(usize, &mut T) + Sync) {
+    x.par_chunks_mut(ROW_PARTICLES_PER_TASK).enumerate().for_each(|(b, block)| {
+        let first = b * ROW_PARTICLES_PER_TASK;
+        let lo = at.partition_point(|&i| (i as usize) < first);
+        let hi = at.partition_point(|&i| (i as usize) < first + block.len());
+        for &i in &at[lo..hi] {
+            f(i as usize, &mut block[i as usize - first]);
+        }
+    });
 }
 
 /// `Σ c S r̂` over the pairs `row` of `rows`: the constant part of the reconstructed drag
@@ -670,41 +677,26 @@ impl Simulation {
     fn apply_operator_into(&self, op: &Operator, jac: Option<&Jacobian>, y: &Field, out: &mut Field) {
         let shares = &self.operator_shares(op).phases;
         let gas_fixed = &self.particles.fixed;
-        let gas: Vec<Vec3> = shares[0]
-            .mine
-            .par_iter()
-            .map(|&a| {
-                let a = a as usize;
-                let mut acc = [0.0; 3];
-                if !gas_fixed[a] {
-                    for (k, rows) in op.gas.iter().enumerate() {
-                        let coef = jac.map_or(&rows.c[..], |j| &j.gas[k][..]);
-                        let s = pair_accel(rows, coef, rows.row(a), y[0][a], &y[k + 1]);
-                        for d in 0..3 {
-                            acc[d] += s[d];
-                        }
+        let gas_of = |a: usize| {
+            let mut acc = [0.0; 3];
+            if !gas_fixed[a] {
+                for (k, rows) in op.gas.iter().enumerate() {
+                    let coef = jac.map_or(&rows.c[..], |j| &j.gas[k][..]);
+                    let s = pair_accel(rows, coef, rows.row(a), y[0][a], &y[k + 1]);
+                    for d in 0..3 {
+                        acc[d] += s[d];
                     }
                 }
-                acc
-            })
-            .collect();
-        scatter(&shares[0].mine, gas, &mut out[0]);
+            }
+            acc
+        };
+        for_each_at(&shares[0].mine, &mut out[0], |a, o| *o = gas_of(a));
         for (k, rows) in op.dust.iter().enumerate() {
             let fixed = &self.dust[k].particles.fixed;
             let coef = jac.map_or(&rows.c[..], |jc| &jc.dust[k][..]);
-            let dust: Vec<Vec3> = shares[k + 1]
-                .mine
-                .par_iter()
-                .map(|&j| {
-                    let j = j as usize;
-                    if fixed[j] {
-                        [0.0; 3]
-                    } else {
-                        pair_accel(rows, coef, rows.row(j), y[k + 1][j], &y[0])
-                    }
-                })
-                .collect();
-            scatter(&shares[k + 1].mine, dust, &mut out[k + 1]);
+            let dust_of =
+                |j: usize| if fixed[j] { [0.0; 3] } else { pair_accel(rows, coef, rows.row(j), y[k + 1][j], &y[0]) };
+            for_each_at(&shares[k + 1].mine, &mut out[k + 1], |j, o| *o = dust_of(j));
         }
         for (k, (s, field)) in shares.iter().zip(out.iter_mut()).enumerate() {
             match &self.phase_tree(k).halo {
@@ -737,22 +729,20 @@ impl Simulation {
     /// `x ← x + s y` over the operator's support.
     fn axpy_on_support(&self, op: &Operator, x: &mut Field, s: f64, y: &Field) {
         for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for &i in &share.support {
-                let i = i as usize;
-                let (xi, yi) = (&mut x[k][i], y[k][i]);
+            for_each_at(&share.support, &mut x[k], |i, xi| {
+                let yi = y[k][i];
                 *xi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
-            }
+            });
         }
     }
 
     /// `y ← x + s y` over the operator's support.
     fn xpay_on_support(&self, op: &Operator, x: &Field, s: f64, y: &mut Field) {
         for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for &i in &share.support {
-                let i = i as usize;
-                let (xi, yi) = (x[k][i], &mut y[k][i]);
+            for_each_at(&share.support, &mut y[k], |i, yi| {
+                let xi = x[k][i];
                 *yi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
-            }
+            });
         }
     }
 
