@@ -101,6 +101,11 @@ impl SumLayout {
         all
     }
 
+    /// Whether every term is held here (one process, or every rank holding every particle).
+    pub(super) fn is_local(&self) -> bool {
+        self.pieces.all.is_none()
+    }
+
     /// Phase `k`'s piece alone (its sums as they are within the whole: each phase starts at a
     /// chunk boundary).
     pub(super) fn piece(&self, k: usize) -> SumPieces {

@@ -439,9 +439,14 @@ impl Jacobian {
     }
 }
 
+/// `x + s y` of one particle.
+fn axpy_one(x: Vec3, s: f64, y: Vec3) -> Vec3 {
+    [x[0] + s * y[0], x[1] + s * y[1], x[2] + s * y[2]]
+}
+
 /// `x + s y` (in parallel: element by element, so the same bits on any thread count).
 pub(super) fn axpy(x: &Field, s: f64, y: &Field) -> Field {
-    let term = |a: &Vec3, b: &Vec3| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]];
+    let term = |a: &Vec3, b: &Vec3| axpy_one(*a, s, *b);
     x.iter()
         .zip(y)
         .map(|(xs, ys)| xs.par_iter().with_min_len(ROW_PARTICLES_PER_TASK).zip(ys).map(|(a, b)| term(a, b)).collect())
@@ -721,6 +726,65 @@ impl Simulation {
         self.ordered_sum(&shares.layout, |k, j| self.mass_weighted(k, shares.phases[k].summed[j] as usize, x, y))
     }
 
+    /// Per phase, the sums of `term(k, i)` over each chunk of [`crate::comm::SUM_CHUNK`] own
+    /// particles, each from zero in particle order: the chunks of [`Self::dot`]'s ordered sum
+    /// on one process (the whole phase, in parallel).
+    fn own_chunk_sums(&self, op: &Operator, term: impl Fn(usize, usize) -> f64 + Sync) -> Vec<Vec<f64>> {
+        let own = &self.operator_shares(op).own;
+        own.iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let chunks = r.len().div_ceil(crate::comm::SUM_CHUNK);
+                (0..chunks).into_par_iter().map(|c| self.own_chunk_sum(op, k, c, &term)).collect()
+            })
+            .collect()
+    }
+
+    /// The sum of `term(k, i)` over chunk `c` of phase `k`'s own particles, from zero in order.
+    fn own_chunk_sum(&self, op: &Operator, k: usize, c: usize, term: &impl Fn(usize, usize) -> f64) -> f64 {
+        let own = &self.operator_shares(op).own[k];
+        let first = own.start + c * crate::comm::SUM_CHUNK;
+        (first..(first + crate::comm::SUM_CHUNK).min(own.end)).fold(0.0, |s, i| s + term(k, i))
+    }
+
+    /// `Σ term(k, i)` over every own particle, the same bits as [`Self::dot`]'s ordered sum,
+    /// for terms that outside the chunks holding the operator's support are those `base`
+    /// summed (its [`Self::own_chunk_sums`]), or zero without a base: only the chunks with a
+    /// member of the support are summed again (a step end with few active particles does
+    /// not pass over every particle). With divided memory, the ordered sum itself.
+    fn dot_near_support(
+        &self,
+        op: &Operator,
+        base: Option<&[Vec<f64>]>,
+        term: impl Fn(usize, usize) -> f64 + Sync,
+    ) -> f64 {
+        let shares = self.operator_shares(op);
+        if !shares.own_layout.is_local() {
+            return self.ordered_sum(&shares.own_layout, |k, j| term(k, shares.own[k].start + j));
+        }
+        let chunk = crate::comm::SUM_CHUNK;
+        let mut total = 0.0;
+        for (k, own) in shares.own.iter().enumerate() {
+            let mut touched: Vec<usize> = shares.phases[k]
+                .support
+                .iter()
+                .filter(|&&i| own.contains(&(i as usize)))
+                .map(|&i| (i as usize - own.start) / chunk)
+                .collect();
+            touched.dedup();
+            let again: Vec<f64> = touched.par_iter().map(|&c| self.own_chunk_sum(op, k, c, &term)).collect();
+            let mut next = touched.iter().zip(again).peekable();
+            for c in 0..own.len().div_ceil(chunk) {
+                let s = match next.next_if(|(&t, _)| t == c) {
+                    Some((_, s)) => s,
+                    None => base.map_or(0.0, |b| b[k][c]),
+                };
+                total += s;
+            }
+        }
+        total
+    }
+
     /// `m x·y` of particle `i` of phase `k`.
     fn mass_weighted(&self, k: usize, i: usize, x: &Field, y: &Field) -> f64 {
         self.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
@@ -782,7 +846,7 @@ impl Simulation {
     }
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`,
-    /// to the relative residual `tol`.
+    /// to the residual `tol · scale` (`scale` the norm of `v0`).
     /// With `start`, CG starts from its field (a Picard iteration's previous solution) instead of
     /// `v0`, whose drag accelerations come with it.
     fn solve_with_operator(
@@ -792,6 +856,7 @@ impl Simulation {
         v0: &Field,
         start: Option<(&Field, Field)>,
         tol: f64,
+        scale: f64,
     ) -> Result<Field, EngineError> {
         // from x0 with its drag accelerations (given, or found here)
         let (x0, a_drag) = match start {
@@ -805,7 +870,6 @@ impl Simulation {
         // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
         // so every CG vector vanishes there and the iteration runs over the support only
         let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
-        let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
         Ok(self.cg(op, None, dt, x, r, scale, tol)?.0)
     }
 
@@ -861,7 +925,8 @@ impl Simulation {
     /// final stopping times were taken at.
     fn backward_euler_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
         if matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs) {
-            return Ok((self.solve_with_operator(op, dt, v0, None, CG_TOL)?, v0.clone()));
+            let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
+            return Ok((self.solve_with_operator(op, dt, v0, None, CG_TOL, scale)?, v0.clone()));
         }
         let newton = self.drag.nonlinear_solver == NonlinearSolver::Newton
             && self.drag.drag_speed == DragSpeed::Projected
@@ -923,12 +988,25 @@ impl Simulation {
         let mut newton = newton;
         let mut v_ref = v0.clone();
         let mut tol = PICARD_FIRST_TOL;
-        let mut v_new = self.solve_with_operator(op, dt, v0, None, tol)?;
-        let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
+        // every iterate is v0 outside the support: its norms sum again only the chunks there
+        let (v0_sums, v0_norm2) = match self.operator_shares(op).own_layout.is_local() {
+            true => {
+                let sums = self.own_chunk_sums(op, |k, i| self.mass_weighted(k, i, v0, v0));
+                let norm2 = sums.iter().flatten().fold(0.0, |t, s| t + s);
+                (sums, norm2)
+            }
+            false => (Vec::new(), self.dot(op, v0, v0)),
+        };
+        let scale = v0_norm2.sqrt().max(1e-300);
+        let mut v_new = self.solve_with_operator(op, dt, v0, None, tol, scale)?;
         let mut last_change = f64::INFINITY;
         for k in 0..PICARD_MAX_ITER {
-            let change = axpy(&v_new, -1.0, &v_ref);
-            let change = self.dot(op, &change, &change).sqrt() / self.dot(op, &v_new, &v_new).sqrt().max(1e-300);
+            let change2 = self.dot_near_support(op, None, |k, i| {
+                let d = axpy_one(v_new[k][i], -1.0, v_ref[k][i]);
+                self.phase(k).m[i] * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            });
+            let norm2 = self.dot_near_support(op, Some(&v0_sums), |k, i| self.mass_weighted(k, i, &v_new, &v_new));
+            let change = change2.sqrt() / norm2.sqrt().max(1e-300);
             // a loose solve may stop at once (change 0) without being converged
             let converged = change <= PICARD_TOL && tol <= PICARD_TOL;
             newton &= change < last_change;
@@ -940,7 +1018,7 @@ impl Simulation {
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
                 let a = self.refresh_operator(op, None, &v_ref);
-                v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), CG_TOL)?;
+                v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), CG_TOL, scale)?;
                 break;
             }
             match jac.as_deref_mut().filter(|_| newton) {
@@ -960,7 +1038,7 @@ impl Simulation {
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
                     let a = self.refresh_operator(op, None, &v_ref);
-                    v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), tol)?;
+                    v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), tol, scale)?;
                 }
             }
         }
@@ -975,8 +1053,12 @@ impl Simulation {
     fn solves_frozen_system(&self, op: &Operator, dt: f64, v0: &Field, v: &Field, scale: f64) -> bool {
         let a_drag = self.apply_operator(op, v);
         let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
-        let r = axpy(&axpy(v0, -1.0, v), dt, &forcing);
-        self.dot(op, &r, &r).sqrt() <= CG_TOL * scale
+        // r = (v0 - v) + Δt forcing, zero outside the support
+        let r2 = self.dot_near_support(op, None, |k, i| {
+            let r = axpy_one(axpy_one(v0[k][i], -1.0, v[k][i]), dt, forcing[k][i]);
+            self.phase(k).m[i] * (r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+        });
+        r2.sqrt() <= CG_TOL * scale
     }
 
     /// Set every phase's velocities from `v`.
@@ -997,5 +1079,57 @@ impl Simulation {
             self.heat_gas(dt, &heat);
         }
         self.store_velocity_field(v_new);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SetupName;
+    use crate::setups;
+
+    /// The norms summed again only where the operator's support lies are the ordered sums'
+    /// bits, for a field equal to the base outside the support and for one vanishing there;
+    /// and the shortcut is taken (a base of another field gives another sum).
+    #[test]
+    fn sums_near_the_support_are_the_ordered_sums_bit_for_bit() {
+        let mut cfg = setups::default_config(SetupName::Dustybox);
+        cfg.setup.nx = 36;
+        let ic = setups::build(&cfg).unwrap();
+        let mut sim = Simulation::new(cfg, ic).unwrap();
+        for p in sim.phases_mut() {
+            let n = p.len();
+            for (i, a) in p.active.iter_mut().enumerate() {
+                *a = i == 3 || i == n / 2;
+            }
+        }
+        let v0: Field = sim.velocity_field();
+        let op = sim.build_operator(&v0, true, SpareRows::default());
+        let shares = sim.operator_shares(&op);
+        let (mut x, mut z) = (v0.clone(), field_like(&v0));
+        for (k, share) in shares.phases.iter().enumerate() {
+            let n = sim.phase(k).len();
+            assert!(!share.support.is_empty() && share.support.len() < n / 4, "a small support");
+            assert!(n > 4 * crate::comm::SUM_CHUNK, "several chunks");
+            for &i in &share.support {
+                let i = i as usize;
+                let d = [(i as f64 * 0.37).sin(), 1e-3 * i as f64, -0.25];
+                x[k][i] = axpy_one(x[k][i], 0.1, d);
+                z[k][i] = d;
+            }
+        }
+        let sim = &sim;
+        fn norm<'a>(sim: &'a Simulation, f: &'a Field) -> impl Fn(usize, usize) -> f64 + Sync + 'a {
+            move |k, i| sim.mass_weighted(k, i, f, f)
+        }
+        let base = sim.own_chunk_sums(&op, norm(sim, &v0));
+        let whole = base.iter().flatten().fold(0.0, |t, s| t + s);
+        assert_eq!(whole.to_bits(), sim.dot(&op, &v0, &v0).to_bits());
+        let near = sim.dot_near_support(&op, Some(&base), norm(sim, &x));
+        assert_eq!(near.to_bits(), sim.dot(&op, &x, &x).to_bits());
+        let vanishing = sim.dot_near_support(&op, None, norm(sim, &z));
+        assert_eq!(vanishing.to_bits(), sim.dot(&op, &z, &z).to_bits());
+        let other = sim.own_chunk_sums(&op, norm(sim, &z));
+        assert_ne!(sim.dot_near_support(&op, Some(&other), norm(sim, &x)).to_bits(), near.to_bits(), "the base is used");
     }
 }
