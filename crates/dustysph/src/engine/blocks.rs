@@ -475,16 +475,17 @@ impl Simulation {
                 self.restore_inactive(&saved, false);
                 let predicted = self.velocity_field();
                 let t_drag = std::time::Instant::now();
-                let mut v = self.implicit_drag_pairs(tick, tau)?;
+                let mut v = self.implicit_drag_pairs(tick, tau, &predicted)?;
                 self.timings.drag += t_drag.elapsed();
                 for (k, p) in self.phases().enumerate() {
-                    for i in 0..p.len() {
+                    let (kicked, predicted) = (&saved.v[k], &predicted[k]);
+                    v[k].par_iter_mut().enumerate().with_min_len(PARTICLES_PER_TASK).for_each(|(i, vi)| {
                         if !p.active[i] && !p.fixed[i] {
                             for d in 0..3 {
-                                v[k][i][d] = saved.v[k][i][d] + (v[k][i][d] - predicted[k][i][d]);
+                                vi[d] = kicked[i][d] + (vi[d] - predicted[i][d]);
                             }
                         }
-                    }
+                    });
                 }
                 self.store_velocity_field(v);
             } else {

@@ -603,16 +603,15 @@ impl Simulation {
     }
 
     /// The individual-step implicit drag at `tick`: every pair with an active member acts over
-    /// its own `Δt_aj`, from the current velocities (the inactive particles' predicted ones);
-    /// returns the new velocities and heats the gas.
-    pub(super) fn implicit_drag_pairs(&mut self, tick: u64, tau: f64) -> Result<Field, EngineError> {
-        let v0 = self.velocity_field();
+    /// its own `Δt_aj`, from the current velocities `v0` (the inactive particles' predicted
+    /// ones: the caller's copy of every phase's); returns the new velocities and heats the gas.
+    pub(super) fn implicit_drag_pairs(&mut self, tick: u64, tau: f64, v0: &Field) -> Result<Field, EngineError> {
         let spare = std::mem::take(&mut self.spare_rows);
-        let mut op = self.build_operator(&v0, true, spare);
+        let mut op = self.build_operator(v0, true, spare);
         self.scale_by_pair_steps(&mut op, tick, tau);
-        let (v_new, _) = self.backward_euler_solve(&mut op, 1.0, &v0)?;
+        let (v_new, _) = self.backward_euler_solve(&mut op, 1.0, v0)?;
         if self.eos.evolves_u() {
-            let du = self.pair_heating(&op, &v_new, &midpoint(&v0, &v_new));
+            let du = self.pair_heating(&op, &v_new, &midpoint(v0, &v_new));
             for (i, d) in du.iter().enumerate() {
                 if !self.particles.fixed[i] {
                     self.particles.u[i] += d;
@@ -1130,6 +1129,10 @@ mod tests {
         let vanishing = sim.dot_near_support(&op, None, norm(sim, &z));
         assert_eq!(vanishing.to_bits(), sim.dot(&op, &z, &z).to_bits());
         let other = sim.own_chunk_sums(&op, norm(sim, &z));
-        assert_ne!(sim.dot_near_support(&op, Some(&other), norm(sim, &x)).to_bits(), near.to_bits(), "the base is used");
+        assert_ne!(
+            sim.dot_near_support(&op, Some(&other), norm(sim, &x)).to_bits(),
+            near.to_bits(),
+            "the base is used"
+        );
     }
 }
