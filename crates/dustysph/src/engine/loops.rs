@@ -297,30 +297,13 @@ impl<'a> DragSide<'a> {
     }
 }
 
-/// For every particle of `targets`, call `f(view, partners)` with its drag partners in
-/// `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given as
-/// (index in `sources`, view with the periodic image applied). Results in particle order, of
-/// `team`'s share of `targets` (the caller completes them), or of every particle held here
-/// without a team.
+/// For every particle of `targets`, call `f(scratch, view, partners)` with its drag partners
+/// in `sources` (the other phase): pairs closer than `R max(h_a, h_j)` (PHYSICS.md §2.3), given
+/// as (index in `sources`, view with the periodic image applied), and a scratch per thread made
+/// by `scratch()`. Results in particle order, of `team`'s share of `targets` (the caller
+/// completes them), or of every particle held here without a team.
 #[allow(clippy::too_many_arguments)]
-fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync>(
-    targets: &DragSide,
-    sources: &DragSide,
-    all: bool,
-    domain: &Domain,
-    team: Option<&Team>,
-    empty: T,
-    source_view: impl Fn(usize, Vec3) -> V + Sync,
-    f: impl Fn(&DragView, &mut dyn Iterator<Item = (u32, &V)>) -> T + Sync,
-) -> Vec<T> {
-    let each = |_: &mut (), a: &DragView, partners: &mut dyn Iterator<Item = (u32, &V)>| f(a, partners);
-    over_drag_partners_with::<K, _, _, _>(targets, sources, all, domain, team, empty, source_view, || (), each)
-}
-
-/// [`over_drag_partners`] with a scratch per thread, made by `scratch()`: `f(scratch, view,
-/// partners)`.
-#[allow(clippy::too_many_arguments)]
-fn over_drag_partners_with<K: Kernel, V: Send, T: Clone + Send + Sync, S>(
+fn over_drag_partners<K: Kernel, V: Send, T: Clone + Send + Sync, S>(
     targets: &DragSide,
     sources: &DragSide,
     all: bool,
@@ -384,10 +367,17 @@ pub(super) fn drag_pass<K: Kernel>(
 ) -> Vec<DragSums> {
     let empty = DragSums { t_s_min: f64::INFINITY, ..Default::default() };
     let view = |b: usize, x: Vec3| DragView { x, ..sources.view(b) };
-    let mut out =
-        over_drag_partners::<K, _, _>(targets, sources, false, domain, Some(team), empty, view, |a, partners| {
-            drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme)
-        });
+    let mut out = over_drag_partners::<K, _, _, _>(
+        targets,
+        sources,
+        false,
+        domain,
+        Some(team),
+        empty,
+        view,
+        || (),
+        |_, a, partners| drag_sums::<K>(a, partners.map(|(_, b)| b), targets_are_gas, grain, prm, scheme),
+    );
     team.complete(targets.tree, &targets.particles.active, &mut out);
     out
 }
@@ -404,23 +394,33 @@ pub(super) fn gas_density_at<K: Kernel>(
 ) -> Vec<f64> {
     // the partners' position (periodic image applied), h and mass only
     let view = |b: usize, x: Vec3| (x, gas.particles.h[b], gas.particles.m[b]);
-    let mut out = over_drag_partners::<K, _, _>(dust, gas, all, domain, Some(team), 0.0, view, |a, partners| {
-        // the terms `LANES` partners at a time (vectorised), summed in partner order
-        let term = |x: Vec3, h: f64, m: f64| m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, x)), a.h.max(h));
-        // -0.0, as `Iterator::sum` starts (a dust particle without partners keeps its sign)
-        let mut sum = -0.0;
-        for_each_chunk(partners.map(|(_, &b)| b), ([0.0; 3], 1.0, 0.0), |chunk, count| {
-            let mut t = [0.0; LANES];
-            for l in 0..LANES {
-                let (x, h, m) = chunk[l];
-                t[l] = term(x, h, m);
-            }
-            for &tl in &t[..count] {
-                sum += tl;
-            }
-        });
-        sum
-    });
+    let mut out = over_drag_partners::<K, _, _, _>(
+        dust,
+        gas,
+        all,
+        domain,
+        Some(team),
+        0.0,
+        view,
+        || (),
+        |_, a, partners| {
+            // the terms `LANES` partners at a time (vectorised), summed in partner order
+            let term = |x: Vec3, h: f64, m: f64| m * K::w(crate::vec3::norm(crate::vec3::sub(a.x, x)), a.h.max(h));
+            // -0.0, as `Iterator::sum` starts (a dust particle without partners keeps its sign)
+            let mut sum = -0.0;
+            for_each_chunk(partners.map(|(_, &b)| b), ([0.0; 3], 1.0, 0.0), |chunk, count| {
+                let mut t = [0.0; LANES];
+                for l in 0..LANES {
+                    let (x, h, m) = chunk[l];
+                    t[l] = term(x, h, m);
+                }
+                for &tl in &t[..count] {
+                    sum += tl;
+                }
+            });
+            sum
+        },
+    );
     team.complete(dust.tree, if all { &[] } else { &dust.particles.active }, &mut out);
     out
 }
@@ -455,8 +455,7 @@ pub(super) fn drag_pair_lists<K: Kernel>(
     };
     // every active particle's, the halo's too: with divided memory an inactive own particle's
     // row takes the reverses of its active partners' pairs, wherever they are owned
-    let at =
-        over_drag_partners_with::<K, _, _, _>(targets, sources, false, domain, None, (0, 0, 0), view, scratch, each);
+    let at = over_drag_partners::<K, _, _, _>(targets, sources, false, domain, None, (0, 0, 0), view, scratch, each);
     let mut made = made.into_inner().expect("the pair storage made");
     made.sort_by_key(|&(id, _)| id);
     PairLists { arenas: made.into_iter().map(|(_, a)| a).collect(), at }
