@@ -503,8 +503,8 @@ impl Simulation {
                 );
                 op.gas.push(gas_rows);
                 op.dust.push(dust_rows);
-                let mut spare = spare_lists.lock().expect("the spare pair storage");
-                spare.extend(g.into_storage().into_iter().chain(dd.into_storage()));
+                let mut pool = spare_lists.lock().expect("the spare pair storage");
+                pool.extend(g.into_storage().into_iter().chain(dd.into_storage()));
             }
         });
         op.spare_lists = spare_lists.into_inner().expect("the spare pair storage");
@@ -786,26 +786,25 @@ impl Simulation {
 
     /// `m x·y` of particle `i` of phase `k`.
     fn mass_weighted(&self, k: usize, i: usize, x: &Field, y: &Field) -> f64 {
-        self.phase(k).m[i] * (x[k][i][0] * y[k][i][0] + x[k][i][1] * y[k][i][1] + x[k][i][2] * y[k][i][2])
+        self.mass_weighted_of(k, i, x[k][i], y[k][i])
+    }
+
+    /// `m a·b` of particle `i` of phase `k`, for vectors made on the fly.
+    fn mass_weighted_of(&self, k: usize, i: usize, a: Vec3, b: Vec3) -> f64 {
+        self.phase(k).m[i] * crate::vec3::dot(a, b)
     }
 
     /// `x ← x + s y` over the operator's support.
     fn axpy_on_support(&self, op: &Operator, x: &mut Field, s: f64, y: &Field) {
         for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for_each_at(&share.support, &mut x[k], |i, xi| {
-                let yi = y[k][i];
-                *xi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
-            });
+            for_each_at(&share.support, &mut x[k], |i, xi| *xi = axpy_one(*xi, s, y[k][i]));
         }
     }
 
     /// `y ← x + s y` over the operator's support.
     fn xpay_on_support(&self, op: &Operator, x: &Field, s: f64, y: &mut Field) {
         for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for_each_at(&share.support, &mut y[k], |i, yi| {
-                let xi = x[k][i];
-                *yi = [xi[0] + s * yi[0], xi[1] + s * yi[1], xi[2] + s * yi[2]];
-            });
+            for_each_at(&share.support, &mut y[k], |i, yi| *yi = axpy_one(x[k][i], s, *yi));
         }
     }
 
@@ -1002,7 +1001,7 @@ impl Simulation {
         for k in 0..PICARD_MAX_ITER {
             let change2 = self.dot_near_support(op, None, |k, i| {
                 let d = axpy_one(v_new[k][i], -1.0, v_ref[k][i]);
-                self.phase(k).m[i] * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+                self.mass_weighted_of(k, i, d, d)
             });
             let norm2 = self.dot_near_support(op, Some(&v0_sums), |k, i| self.mass_weighted(k, i, &v_new, &v_new));
             let change = change2.sqrt() / norm2.sqrt().max(1e-300);
@@ -1055,7 +1054,7 @@ impl Simulation {
         // r = (v0 - v) + Δt forcing, zero outside the support
         let r2 = self.dot_near_support(op, None, |k, i| {
             let r = axpy_one(axpy_one(v0[k][i], -1.0, v[k][i]), dt, forcing[k][i]);
-            self.phase(k).m[i] * (r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+            self.mass_weighted_of(k, i, r, r)
         });
         r2.sqrt() <= CG_TOL * scale
     }
