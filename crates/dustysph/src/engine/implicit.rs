@@ -209,6 +209,11 @@ struct Shares {
     /// (its own), and their layout.
     own: Vec<std::ops::Range<usize>>,
     own_layout: SumLayout,
+    /// Per species, the place in the dust's support of every gas row's partner (pair by pair,
+    /// as the rows' `j`), and in the gas's support of every dust row's ([`OUTSIDE`] for a
+    /// partner without pairs, which only a halo copy's row can have with divided memory).
+    gas_partner: Vec<Vec<u32>>,
+    dust_partner: Vec<Vec<u32>>,
 }
 
 /// The particles of one phase that the operator acts on, and how the ranks share them.
@@ -230,7 +235,22 @@ struct PhaseShare {
     /// The members of `support` this rank sums the inner products over: all of them where
     /// every rank holds every particle, its own (`mine`) with divided memory.
     summed: Vec<u32>,
+    /// Each particle's place in `support` ([`OUTSIDE`] where it has no pairs): where its
+    /// entry of a [`Compact`] vector lies.
+    position: Vec<u32>,
+    /// The places in `support` of `mine`'s members, and of `summed`'s.
+    mine_at: Vec<u32>,
+    summed_at: Vec<u32>,
 }
+
+/// [`PhaseShare::position`] of a particle outside the support.
+const OUTSIDE: u32 = u32::MAX;
+
+/// Values on the operator's support: per phase, one per member of [`PhaseShare::support`], in
+/// its order. The solver's vectors live there: its residuals and directions vanish elsewhere,
+/// and its iterates keep the starting velocities, so a step end with a few active particles
+/// does not pass over every particle at each CG iteration.
+type Compact = Vec<Vec<Vec3>>;
 
 /// The pairs of one side's lists whose partner is inactive on the other side, grouped by that
 /// partner: the reverses that complete the partner's row (`Simulation::build_operator`). For
@@ -306,33 +326,46 @@ impl<'a> Reverses<'a> {
     }
 }
 
-/// [`crate::drag::refreshed_coefficient`] of every pair of one side's rows, `pair(i, j)` giving the medium
-/// and relative velocity of particle `i` with its partner `j`; with `jac`, each pair's Newton
-/// coefficient into it (one per pair). Returns, per particle, the drag acceleration at those
-/// velocities with the new coefficients, `-Σ c (Δv·r̂) r̂` (the same sum, term for term and in
-/// the same order, as [`pair_accel`] of the refreshed rows: the refresh has every term at hand).
+/// [`crate::drag::refreshed_coefficient`] of every pair of the rows of `members` (ascending
+/// particles of one side), `pair(i, s, j, r)` giving the medium and relative velocity of
+/// member `i` (the `s`-th) with its partner `j` (pair `r` of the rows); with `jac`, each pair's
+/// Newton coefficient into it (one per pair). Returns, per member, the drag acceleration at
+/// those velocities with the new coefficients, `-Σ c (Δv·r̂) r̂` (the same sum, term for term
+/// and in the same order, as [`pair_accel`] of the refreshed rows: the refresh has every term
+/// at hand). Other rows keep their coefficients.
 fn refresh_rows(
     rows: &mut PairRows,
     jac: Option<&mut Vec<f64>>,
+    members: &[u32],
     grain: &crate::drag::Grain,
     prm: &crate::drag::DragParams,
-    pair: impl Fn(usize, usize) -> (PairMedium, Vec3) + Sync,
+    pair: impl Fn(usize, usize, usize, usize) -> (PairMedium, Vec3) + Sync,
 ) -> Vec<Vec3> {
-    let mut accel = vec![[0.0; 3]; rows.len()];
+    let mut accel = vec![[0.0; 3]; members.len()];
     let PairRows { start, j, rhat, c, geom, .. } = rows;
     let blocks = row_blocks(start, c).into_iter().zip(row_blocks(start, jac.map_or(&mut [][..], |j| &mut j[..])));
-    let blocks: Vec<_> = blocks.zip(accel.chunks_mut(ROW_PARTICLES_PER_TASK)).collect();
-    blocks.into_par_iter().for_each(|(((particles, c_out), (_, jac_out)), accel)| {
-        let offset = start[particles.start];
+    // each block's members and their accelerations
+    let mut rest = &mut accel[..];
+    let mut done = 0;
+    let mut work = Vec::new();
+    for ((particles, c_out), (_, jac_out)) in blocks {
+        let to = members.partition_point(|&i| (i as usize) < particles.end);
+        let (mine, after) = std::mem::take(&mut rest).split_at_mut(to - done);
+        work.push((particles.start, done..to, c_out, jac_out, mine));
+        (rest, done) = (after, to);
+    }
+    work.into_par_iter().for_each(|(first_particle, at, c_out, jac_out, accel)| {
+        let offset = start[first_particle];
         let mut lanes = RefreshLanes::default();
         let (mut c_l, mut jac_l) = ([0.0; LANES], [0.0; LANES]);
-        for (i, acc) in particles.zip(accel) {
+        for (s, acc) in at.zip(accel) {
+            let i = members[s] as usize;
             // the coefficients `LANES` pairs at a time, then the acceleration pair by pair
             for first in (start[i]..start[i + 1]).step_by(LANES) {
                 let count = LANES.min(start[i + 1] - first);
                 for l in 0..count {
                     let r = first + l;
-                    let (md, dv) = pair(i, j[r] as usize);
+                    let (md, dv) = pair(i, s, j[r] as usize, r);
                     lanes.set(l, rhat[r], geom[r], &md, dv);
                 }
                 refreshed_coefficients(&lanes, count, grain, prm, &mut c_l, &mut jac_l);
@@ -399,11 +432,19 @@ fn reconstruction_accel(rows: &PairRows, row: std::ops::Range<usize>) -> Vec3 {
 }
 
 /// `-Σ c ((y_a - y_j)·r̂) r̂` over the pairs `row` of `rows`, with the coefficients `coef` (the
-/// rows' own `c`, or Newton's; one per pair).
+/// rows' own `c`, or Newton's; one per pair); `y_j` is `partner[at[r]]` (`at`: each pair's
+/// partner's place in the partner phase's vector).
 #[inline(always)]
-fn pair_accel(rows: &PairRows, coef: &[f64], row: std::ops::Range<usize>, ya: Vec3, partner: &[Vec3]) -> Vec3 {
+fn pair_accel(
+    rows: &PairRows,
+    coef: &[f64],
+    at: &[u32],
+    row: std::ops::Range<usize>,
+    ya: Vec3,
+    partner: &[Vec3],
+) -> Vec3 {
     let mut acc = [0.0; 3];
-    let pairs = rows.j[row.clone()].iter().zip(&rows.rhat[row.clone()]).zip(&coef[row]);
+    let pairs = at[row.clone()].iter().zip(&rows.rhat[row.clone()]).zip(&coef[row]);
     for ((&j, rhat), c) in pairs {
         let yj = partner[j as usize];
         let w = (ya[0] - yj[0]) * rhat[0] + (ya[1] - yj[1]) * rhat[1] + (ya[2] - yj[2]) * rhat[2];
@@ -511,41 +552,72 @@ impl Simulation {
         op
     }
 
-    /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (no neighbour
-    /// search: the pair lists keep their geometry), and with `jac` every pair's Newton
-    /// coefficient `c (1 + d ln c/d ln w)` ([`crate::drag::refreshed_coefficient`]). Returns the refreshed
-    /// operator's drag accelerations of `v_ref`, the same bits as
-    /// [`Self::apply_operator`]`(op, v_ref)`, found in the same pass.
-    fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Field) -> Field {
+    /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (on the
+    /// support; `v0` elsewhere) with no neighbour search (the pair lists keep their geometry),
+    /// and with `jac` every pair's Newton coefficient `c (1 + d ln c/d ln w)`
+    /// ([`crate::drag::refreshed_coefficient`]); each rank refreshes the rows of its members of
+    /// the support, the only rows its products read. Returns the refreshed operator's drag
+    /// accelerations of `v_ref`, the same bits as [`Self::apply_on_support`]`(op, v_ref)`, found
+    /// in the same pass.
+    fn refresh_operator(
+        &self,
+        op: &mut Operator,
+        mut jac: Option<&mut Jacobian>,
+        v_ref: &Compact,
+        v0: &Field,
+    ) -> Compact {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
-        let mut accel: Field = vec![vec![[0.0; 3]; gas.len()]];
+        let shares = std::mem::take(&mut op.shares);
+        let sh = shares.get().expect("the operator's shares, made by its first product");
+        let mut accel = self.zero_on_support_of(sh);
         for k in 0..self.dust.len() {
             let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
             let site = |j: usize| dust.rho_gas_site.get(j).copied().unwrap_or(0.0);
             let medium = |a: usize, j: usize| PairMedium::of(&self.drag, gas.rho[a], c_iso[a], dust.rho[j], site(j));
+            // a partner outside the support (only in a halo copy's row) keeps v0
+            let at = |kp: usize, place: u32, i: usize| match place {
+                OUTSIDE => v0[kp][i],
+                s => v_ref[kp][s as usize],
+            };
             // gas a with dust partner j, then dust j with gas partner a
-            let gas_side = |a: usize, j: usize| (medium(a, j), crate::vec3::sub(v_ref[0][a], v_ref[k + 1][j]));
-            let dust_side = |j: usize, a: usize| (medium(a, j), crate::vec3::sub(v_ref[k + 1][j], v_ref[0][a]));
+            let (to_dust, to_gas) = (&sh.gas_partner[k], &sh.dust_partner[k]);
+            let gas_side = |a: usize, s: usize, j: usize, r: usize| {
+                (medium(a, j), crate::vec3::sub(v_ref[0][s], at(k + 1, to_dust[r], j)))
+            };
+            let dust_side = |j: usize, s: usize, a: usize, r: usize| {
+                (medium(a, j), crate::vec3::sub(v_ref[k + 1][s], at(0, to_gas[r], a)))
+            };
+            let (gas_share, dust_share) = (&sh.phases[0], &sh.phases[k + 1]);
             let jac_gas = jac.as_deref_mut().map(|j| &mut j.gas[k]);
-            let on_gas = refresh_rows(&mut op.gas[k], jac_gas, grain, &self.drag, gas_side);
+            let on_gas = refresh_rows(&mut op.gas[k], jac_gas, &gas_share.mine, grain, &self.drag, |a, m, j, r| {
+                gas_side(a, gas_share.mine_at[m] as usize, j, r)
+            });
             // as `apply_operator_into` sums them: per gas particle, species by species from 0
-            for (a, s) in accel[0].iter_mut().zip(&on_gas) {
+            for (&s, x) in gas_share.mine_at.iter().zip(&on_gas) {
+                let a = &mut accel[0][s as usize];
                 for d in 0..3 {
-                    a[d] += s[d];
+                    a[d] += x[d];
                 }
             }
             let jac_dust = jac.as_deref_mut().map(|j| &mut j.dust[k]);
-            accel.push(refresh_rows(&mut op.dust[k], jac_dust, grain, &self.drag, dust_side));
+            let on_dust = refresh_rows(&mut op.dust[k], jac_dust, &dust_share.mine, grain, &self.drag, |j, m, a, r| {
+                dust_side(j, dust_share.mine_at[m] as usize, a, r)
+            });
+            for (&s, x) in dust_share.mine_at.iter().zip(on_dust) {
+                accel[k + 1][s as usize] = x;
+            }
         }
+        op.shares = shares;
         // fixed particles feel no drag (`apply_operator_into`)
         for (k, field) in accel.iter_mut().enumerate() {
-            for (a, &fixed) in field.iter_mut().zip(&self.phase(k).fixed) {
-                if fixed {
+            let (share, fixed) = (&self.operator_shares(op).phases[k], &self.phase(k).fixed);
+            for (&i, a) in share.support.iter().zip(field.iter_mut()) {
+                if fixed[i as usize] {
                     *a = [0.0; 3];
                 }
             }
-            self.complete_copies(k, field);
+            self.complete_on_support(op, k, field);
         }
         accel
     }
@@ -578,27 +650,25 @@ impl Simulation {
         }
     }
 
-    /// `Δu` of every gas particle from the operator's pairs (coefficients already multiplied by
-    /// their step lengths): `Σ c w' w̄`, `w'` from `v_new`, `w̄` from `v_mid`.
-    fn pair_heating(&self, op: &Operator, v_new: &Field, v_mid: &Field) -> Vec<f64> {
+    /// `Δu` of the gas on the operator's support from its pairs (coefficients already
+    /// multiplied by their step lengths): `Σ c w' w̄`, `w'` from `v_new`, `w̄` from `v_mid`
+    /// (vectors on the support).
+    fn pair_heating(&self, op: &Operator, v_new: &Compact, v_mid: &Compact) -> Vec<f64> {
         let proj = |x: Vec3, y: Vec3, r: Vec3| (x[0] - y[0]) * r[0] + (x[1] - y[1]) * r[1] + (x[2] - y[2]) * r[2];
-        let mut du: Vec<f64> = (0..self.particles.len())
-            .into_par_iter()
-            .with_min_len(ROW_PARTICLES_PER_TASK)
-            .map(|a| {
-                let mut du = 0.0;
-                for (k, rows) in op.gas.iter().enumerate() {
-                    for r in rows.row(a) {
-                        let (j, rhat) = (rows.j[r] as usize, rows.rhat[r]);
-                        du += rows.c[r]
-                            * proj(v_new[0][a], v_new[k + 1][j], rhat)
-                            * proj(v_mid[0][a], v_mid[k + 1][j], rhat);
-                    }
+        let shares = self.operator_shares(op);
+        let gas = &shares.phases[0];
+        let mut du = vec![0.0; gas.support.len()];
+        for_each_at(&gas.mine_at, &mut du, |s, du| {
+            let a = gas.support[s] as usize;
+            for (k, rows) in op.gas.iter().enumerate() {
+                for r in rows.row(a) {
+                    let (j, rhat) = (shares.gas_partner[k][r] as usize, rows.rhat[r]);
+                    *du +=
+                        rows.c[r] * proj(v_new[0][s], v_new[k + 1][j], rhat) * proj(v_mid[0][s], v_mid[k + 1][j], rhat);
                 }
-                du
-            })
-            .collect();
-        self.complete_copies(0, &mut du);
+            }
+        });
+        self.complete_on_support(op, 0, &mut du);
         du
     }
 
@@ -611,13 +681,14 @@ impl Simulation {
         self.scale_by_pair_steps(&mut op, tick, tau);
         let (v_new, _) = self.backward_euler_solve(&mut op, 1.0, v0)?;
         if self.eos.evolves_u() {
-            let du = self.pair_heating(&op, &v_new, &midpoint(v0, &v_new));
-            for (i, d) in du.iter().enumerate() {
-                if !self.particles.fixed[i] {
-                    self.particles.u[i] += d;
+            let du = self.pair_heating(&op, &v_new, &midpoint(&self.on_support(&op, v0), &v_new));
+            for (&i, d) in self.operator_shares(&op).phases[0].support.iter().zip(&du) {
+                if !self.particles.fixed[i as usize] {
+                    self.particles.u[i as usize] += d;
                 }
             }
         }
+        let v_new = self.with_support(&op, &v_new, v0.clone());
         let rows = op.gas.into_iter().chain(op.dust).collect();
         self.spare_rows = SpareRows { rows, jac: op.spare_jac, lists: op.spare_lists };
         Ok(v_new)
@@ -647,46 +718,110 @@ impl Simulation {
                         with_pairs(plan.as_ref().map_or_else(|| cut[self.team.rank()].clone(), |p| p.own.clone()));
                     let summed = if plan.is_some() { mine.clone() } else { support.clone() };
                     let paired = weights.iter().map(|&w| w > 0).collect();
-                    PhaseShare { weights, paired, cut, support, mine, summed }
+                    let mut position = vec![OUTSIDE; weights.len()];
+                    for (s, &i) in support.iter().enumerate() {
+                        position[i as usize] = s as u32;
+                    }
+                    let places = |list: &[u32]| list.iter().map(|&i| position[i as usize]).collect();
+                    let (mine_at, summed_at) = (places(&mine), places(&summed));
+                    PhaseShare { weights, paired, cut, support, mine, summed, position, mine_at, summed_at }
                 })
                 .collect();
             let layout = self.sum_layout(&phases.iter().map(|s| s.summed.len()).collect::<Vec<_>>());
             let own: Vec<_> = (0..phases.len()).map(|k| self.own_particles(k)).collect();
             let own_layout = self.sum_layout(&own.iter().map(|r| r.len()).collect::<Vec<_>>());
-            Shares { phases, layout, own, own_layout }
+            let partners = |rows: &PairRows, to: &PhaseShare| -> Vec<u32> {
+                let j = &rows.j[..rows.pairs()];
+                j.par_iter().with_min_len(ROW_PARTICLES_PER_TASK).map(|&j| to.position[j as usize]).collect()
+            };
+            let gas_partner = op.gas.iter().enumerate().map(|(k, r)| partners(r, &phases[k + 1])).collect();
+            let dust_partner = op.dust.iter().map(|r| partners(r, &phases[0])).collect();
+            Shares { phases, layout, own, own_layout, gas_partner, dust_partner }
         })
     }
 
-    /// With divided memory, give the halo copies of phase `k` their owners' entries of
-    /// `field`, for a pass over the operator's rows that is right for own particles only (a
-    /// copy's row lacks the partners only its owner holds); collective then.
-    fn complete_copies<T: crate::comm::Words>(&self, k: usize, field: &mut [T]) {
-        if let Some(plan) = &self.phase_tree(k).halo {
-            self.team.complete_halo(plan, &[], field);
+    /// With more than one rank, give every rank the entries of `values` (phase `k`'s, on the
+    /// operator's support) that the others computed: each rank computes its members of the
+    /// support (`PhaseShare::mine`), and the others' are exchanged: with divided memory each
+    /// halo copy receives its owner's entry, otherwise each rank's range is sent to every
+    /// other (collective then).
+    fn complete_on_support<T: crate::comm::Words + Copy + Default>(&self, op: &Operator, k: usize, values: &mut [T]) {
+        if self.team.size() == 1 {
+            return;
+        }
+        let s = &self.operator_shares(op).phases[k];
+        let mut full = vec![T::default(); s.weights.len()];
+        for (&i, v) in s.support.iter().zip(values.iter()) {
+            full[i as usize] = *v;
+        }
+        match &self.phase_tree(k).halo {
+            Some(plan) => self.team.complete_halo(plan, &s.paired, &mut full),
+            None => self.team.complete_ranges(&s.cut, &s.weights, &mut full),
+        }
+        for (&i, v) in s.support.iter().zip(values.iter_mut()) {
+            *v = full[i as usize];
+        }
+    }
+
+    /// `values` of `op`'s support members, as [`Compact`] vectors.
+    fn on_support(&self, op: &Operator, values: &Field) -> Compact {
+        let shares = &self.operator_shares(op).phases;
+        shares.iter().zip(values).map(|(s, v)| s.support.iter().map(|&i| v[i as usize]).collect()).collect()
+    }
+
+    /// Zero vectors on `op`'s support.
+    fn zero_on_support(&self, op: &Operator) -> Compact {
+        self.zero_on_support_of(self.operator_shares(op))
+    }
+
+    /// Zero vectors on the support of `shares`.
+    fn zero_on_support_of(&self, shares: &Shares) -> Compact {
+        shares.phases.iter().map(|s| vec![[0.0; 3]; s.support.len()]).collect()
+    }
+
+    /// `outside` with its entries on `op`'s support replaced by those of `on`.
+    fn with_support(&self, op: &Operator, on: &Compact, mut outside: Field) -> Field {
+        for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
+            for_each_at(&share.support, &mut outside[k], |i, x| *x = on[k][share.position[i] as usize]);
+        }
+        outside
+    }
+
+    /// Entry `i` of phase `k` of a vector that is `on` on `op`'s support and `outside` elsewhere.
+    fn entry(&self, op: &Operator, on: &Compact, outside: &Field, k: usize, i: usize) -> Vec3 {
+        match self.operator_shares(op).phases[k].position[i] {
+            OUTSIDE => outside[k][i],
+            s => on[k][s as usize],
         }
     }
 
     /// The drag accelerations of the velocity field `y` under the cached operator (zero
     /// outside its support).
     pub(super) fn apply_operator(&self, op: &Operator, y: &Field) -> Field {
-        let mut out: Field = y.iter().map(|p| vec![[0.0; 3]; p.len()]).collect();
+        let on = self.apply_on_support(op, &self.on_support(op, y));
+        self.with_support(op, &on, field_like(y))
+    }
+
+    /// The drag accelerations of `y` (on the support, where alone the operator acts).
+    fn apply_on_support(&self, op: &Operator, y: &Compact) -> Compact {
+        let mut out = self.zero_on_support(op);
         self.apply_operator_into(op, None, y, &mut out);
         out
     }
 
-    /// [`Self::apply_operator`] into `out`, writing the operator's support only. Each rank
-    /// computes its share of the support (by pair count), and one all-gather per phase
-    /// completes it (`crate::comm`).
+    /// [`Self::apply_on_support`] into `out`. Each rank computes its share of the support (by
+    /// pair count), and one exchange per phase completes it (`crate::comm`).
     /// With `jac`, the pairs take its Newton coefficients.
-    fn apply_operator_into(&self, op: &Operator, jac: Option<&Jacobian>, y: &Field, out: &mut Field) {
-        let shares = &self.operator_shares(op).phases;
-        let gas_fixed = &self.particles.fixed;
-        let gas_of = |a: usize| {
+    fn apply_operator_into(&self, op: &Operator, jac: Option<&Jacobian>, y: &Compact, out: &mut Compact) {
+        let shares = self.operator_shares(op);
+        let (gas_share, gas_fixed) = (&shares.phases[0], &self.particles.fixed);
+        let gas_of = |s: usize| {
+            let a = gas_share.support[s] as usize;
             let mut acc = [0.0; 3];
             if !gas_fixed[a] {
                 for (k, rows) in op.gas.iter().enumerate() {
                     let coef = jac.map_or(&rows.c[..], |j| &j.gas[k][..]);
-                    let s = pair_accel(rows, coef, rows.row(a), y[0][a], &y[k + 1]);
+                    let s = pair_accel(rows, coef, &shares.gas_partner[k], rows.row(a), y[0][s], &y[k + 1]);
                     for d in 0..3 {
                         acc[d] += s[d];
                     }
@@ -694,19 +829,23 @@ impl Simulation {
             }
             acc
         };
-        for_each_at(&shares[0].mine, &mut out[0], |a, o| *o = gas_of(a));
+        for_each_at(&gas_share.mine_at, &mut out[0], |s, o| *o = gas_of(s));
         for (k, rows) in op.dust.iter().enumerate() {
-            let fixed = &self.dust[k].particles.fixed;
+            let (share, fixed) = (&shares.phases[k + 1], &self.dust[k].particles.fixed);
             let coef = jac.map_or(&rows.c[..], |jc| &jc.dust[k][..]);
-            let dust_of =
-                |j: usize| if fixed[j] { [0.0; 3] } else { pair_accel(rows, coef, rows.row(j), y[k + 1][j], &y[0]) };
-            for_each_at(&shares[k + 1].mine, &mut out[k + 1], |j, o| *o = dust_of(j));
+            let partner = &shares.dust_partner[k];
+            let dust_of = |s: usize| {
+                let j = share.support[s] as usize;
+                if fixed[j] {
+                    [0.0; 3]
+                } else {
+                    pair_accel(rows, coef, partner, rows.row(j), y[k + 1][s], &y[0])
+                }
+            };
+            for_each_at(&share.mine_at, &mut out[k + 1], |s, o| *o = dust_of(s));
         }
-        for (k, (s, field)) in shares.iter().zip(out.iter_mut()).enumerate() {
-            match &self.phase_tree(k).halo {
-                Some(plan) => self.team.complete_halo(plan, &s.paired, field),
-                None => self.team.complete_ranges(&s.cut, &s.weights, field),
-            }
+        for (k, field) in out.iter_mut().enumerate() {
+            self.complete_on_support(op, k, field);
         }
     }
 
@@ -718,11 +857,15 @@ impl Simulation {
         self.ordered_sum(&shares.own_layout, |k, j| self.mass_weighted(k, shares.own[k].start + j, x, y))
     }
 
-    /// `<x, y>` over the operator's support (equal to [`Self::dot`] when x or y vanishes
-    /// outside it), in the order of [`Simulation::ordered_sum`] (collective with divided memory).
-    fn dot_on_support(&self, op: &Operator, x: &Field, y: &Field) -> f64 {
+    /// `<x, y>` of vectors on the operator's support (equal to [`Self::dot`] of the fields
+    /// that vanish outside it), in the order of [`Simulation::ordered_sum`] (collective with
+    /// divided memory).
+    fn dot_on_support(&self, op: &Operator, x: &Compact, y: &Compact) -> f64 {
         let shares = self.operator_shares(op);
-        self.ordered_sum(&shares.layout, |k, j| self.mass_weighted(k, shares.phases[k].summed[j] as usize, x, y))
+        self.ordered_sum(&shares.layout, |k, j| {
+            let (i, s) = (shares.phases[k].summed[j] as usize, shares.phases[k].summed_at[j] as usize);
+            self.mass_weighted_of(k, i, x[k][s], y[k][s])
+        })
     }
 
     /// Per phase, the sums of `term(k, i)` over each chunk of [`crate::comm::SUM_CHUNK`] own
@@ -794,85 +937,91 @@ impl Simulation {
         self.phase(k).m[i] * crate::vec3::dot(a, b)
     }
 
-    /// `x ← x + s y` over the operator's support.
-    fn axpy_on_support(&self, op: &Operator, x: &mut Field, s: f64, y: &Field) {
-        for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for_each_at(&share.support, &mut x[k], |i, xi| *xi = axpy_one(*xi, s, y[k][i]));
+    /// `x ← x + s y` (vectors on the support).
+    fn axpy_on_support(x: &mut Compact, s: f64, y: &Compact) {
+        for (x, y) in x.iter_mut().zip(y) {
+            let blocks = x.par_chunks_mut(ROW_PARTICLES_PER_TASK).zip(y.par_chunks(ROW_PARTICLES_PER_TASK));
+            blocks.for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(xi, yi)| *xi = axpy_one(*xi, s, *yi)));
         }
     }
 
-    /// `y ← x + s y` over the operator's support.
-    fn xpay_on_support(&self, op: &Operator, x: &Field, s: f64, y: &mut Field) {
-        for (k, share) in self.operator_shares(op).phases.iter().enumerate() {
-            for_each_at(&share.support, &mut y[k], |i, yi| *yi = axpy_one(x[k][i], s, *yi));
+    /// `y ← x + s y` (vectors on the support).
+    fn xpay_on_support(x: &Compact, s: f64, y: &mut Compact) {
+        for (x, y) in x.iter().zip(y) {
+            let blocks = y.par_chunks_mut(ROW_PARTICLES_PER_TASK).zip(x.par_chunks(ROW_PARTICLES_PER_TASK));
+            blocks.for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(yi, xi)| *yi = axpy_one(*xi, s, *yi)));
         }
     }
 
-    /// The reconstruction's constant accelerations (zero for fixed particles).
+    /// The reconstruction's constant accelerations (zero for fixed particles and outside the
+    /// operator's support).
     pub(super) fn reconstruction_field(&self, op: &Operator) -> Field {
-        let sum_species = |rows: &[PairRows], n: usize, fixed: &[bool]| -> Vec<Vec3> {
-            (0..n)
-                .map(|a| {
-                    let mut acc = [0.0; 3];
-                    if !fixed[a] {
-                        for r in rows {
-                            let s = reconstruction_accel(r, r.row(a));
-                            for d in 0..3 {
-                                acc[d] += s[d];
-                            }
+        let on = self.reconstruction_on_support(op);
+        let zero: Field = (0..1 + self.dust.len()).map(|k| vec![[0.0; 3]; self.phase(k).len()]).collect();
+        self.with_support(op, &on, zero)
+    }
+
+    /// [`Self::reconstruction_field`] on the operator's support.
+    fn reconstruction_on_support(&self, op: &Operator) -> Compact {
+        let shares = self.operator_shares(op);
+        let mut out = self.zero_on_support(op);
+        for (k, field) in out.iter_mut().enumerate() {
+            let share = &shares.phases[k];
+            let (fixed, rows) = (&self.phase(k).fixed, if k == 0 { &op.gas[..] } else { &op.dust[k - 1..k] });
+            for_each_at(&share.mine_at, field, |s, o| {
+                let a = share.support[s] as usize;
+                if !fixed[a] {
+                    for r in rows {
+                        let s = reconstruction_accel(r, r.row(a));
+                        for d in 0..3 {
+                            o[d] += s[d];
                         }
                     }
-                    acc
-                })
-                .collect()
-        };
-        let mut out = vec![sum_species(&op.gas, self.particles.len(), &self.particles.fixed)];
-        for (k, rows) in op.dust.iter().enumerate() {
-            let p = &self.dust[k].particles;
-            out.push(sum_species(std::slice::from_ref(rows), p.len(), &p.fixed));
-        }
-        for (k, field) in out.iter_mut().enumerate() {
-            self.complete_copies(k, field);
+                }
+            });
+            self.complete_on_support(op, k, field);
         }
         out
     }
 
-    /// `A p = p - Δt a_drag(p)` into `ap`, on the operator's support (p vanishes outside it).
-    fn apply_a_into(&self, dt: f64, op: &Operator, jac: Option<&Jacobian>, p: &Field, ap: &mut Field) {
+    /// `A p = p - Δt a_drag(p)` into `ap` (vectors on the support).
+    fn apply_a_into(&self, dt: f64, op: &Operator, jac: Option<&Jacobian>, p: &Compact, ap: &mut Compact) {
         self.apply_operator_into(op, jac, p, ap);
-        self.xpay_on_support(op, p, -dt, ap);
+        Self::xpay_on_support(p, -dt, ap);
     }
 
     /// CG for `(I + Δt M⁻¹ L) v' = v0` (+ the reconstruction's constant part) with `L` = `op`,
-    /// to the residual `tol · scale` (`scale` the norm of `v0`).
-    /// With `start`, CG starts from its field (a Picard iteration's previous solution) instead of
-    /// `v0`, whose drag accelerations come with it.
+    /// to the residual `tol · scale` (`scale` the norm of `v0`), on the operator's support
+    /// (`v0` there; elsewhere the solution is `v0` itself).
+    /// With `start`, CG starts from its vector (a Picard iteration's previous solution) instead
+    /// of `v0`, whose drag accelerations come with it.
     fn solve_with_operator(
         &self,
         op: &Operator,
         dt: f64,
-        v0: &Field,
-        start: Option<(&Field, Field)>,
+        v0: &Compact,
+        start: Option<(&Compact, Compact)>,
         tol: f64,
         scale: f64,
-    ) -> Result<Field, EngineError> {
+    ) -> Result<Compact, EngineError> {
         // from x0 with its drag accelerations (given, or found here)
         let (x0, a_drag) = match start {
             Some((x0, a)) => (x0, a),
-            None => (v0, self.apply_operator(op, v0)),
+            None => (v0, self.apply_on_support(op, v0)),
         };
         let x = x0.clone();
         // A v' = b with b = v0 (+ Δt a_S, the reconstruction's constant part);
         // r = b - A x0 = (v0 - x0) + Δt (a_drag(x0) + a_S)
-        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
-        // outside the support r = v0 - x0 = 0 (x0 is v0 there, or a solution that kept it),
-        // so every CG vector vanishes there and the iteration runs over the support only
+        let forcing = match self.drag.reconstruct {
+            true => axpy(&a_drag, 1.0, &self.reconstruction_on_support(op)),
+            false => a_drag,
+        };
         let r = axpy(&axpy(v0, -1.0, x0), dt, &forcing);
         Ok(self.cg(op, None, dt, x, r, scale, tol)?.0)
     }
 
     /// CG for `(I + Δt M⁻¹ L) x' = b` with `L` = `op` (with `jac`, its Newton coefficients),
-    /// from `x` with the residual `r = b - A x` (zero outside the operator's support), until
+    /// from `x` with the residual `r = b - A x`, vectors on the operator's support, until
     /// `|r| <= tol · scale`; returns the solution and the iterations it took.
     #[allow(clippy::too_many_arguments)]
     fn cg(
@@ -880,13 +1029,12 @@ impl Simulation {
         op: &Operator,
         jac: Option<&Jacobian>,
         dt: f64,
-        mut x: Field,
-        mut r: Field,
+        mut x: Compact,
+        mut r: Compact,
         scale: f64,
         tol: f64,
-    ) -> Result<(Field, usize), EngineError> {
+    ) -> Result<(Compact, usize), EngineError> {
         let mut p = r.clone();
-        // written on the support, where alone it is read
         let mut ap = field_like(&r);
         let mut rr = self.dot_on_support(op, &r, &r);
         for iterations in 0..CG_MAX_ITER {
@@ -895,10 +1043,10 @@ impl Simulation {
             }
             self.apply_a_into(dt, op, jac, &p, &mut ap);
             let alpha = rr / self.dot_on_support(op, &p, &ap);
-            self.axpy_on_support(op, &mut x, alpha, &p);
-            self.axpy_on_support(op, &mut r, -alpha, &ap);
+            Self::axpy_on_support(&mut x, alpha, &p);
+            Self::axpy_on_support(&mut r, -alpha, &ap);
             let rr_new = self.dot_on_support(op, &r, &r);
-            self.xpay_on_support(op, &r, rr_new / rr, &mut p);
+            Self::xpay_on_support(&r, rr_new / rr, &mut p);
             rr = rr_new;
         }
         Err(EngineError::Setup(format!(
@@ -912,6 +1060,7 @@ impl Simulation {
         let v0 = self.velocity_field();
         let mut op = self.operator(&v0);
         let (v_new, v_ref) = self.backward_euler_solve(&mut op, dt, &v0)?;
+        let (v_new, v_ref) = (self.with_support(&op, &v_new, v0.clone()), self.with_support(&op, &v_ref, v0.clone()));
         let w = v_new.clone();
         self.finish_operator_drag(dt, &w, &v_ref, &v0, v_new);
         Ok(())
@@ -920,11 +1069,12 @@ impl Simulation {
     /// The backward-Euler solve from `v0` with the operator (built at `v0`); for non-linear
     /// laws, iterated to the solution of the non-linear system by Newton's method or Picard
     /// iteration ([`Self::nonlinear_solve`]). Returns the solution and the velocities the
-    /// final stopping times were taken at.
-    fn backward_euler_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Field, Field), EngineError> {
+    /// final stopping times were taken at, on the operator's support (elsewhere both are `v0`).
+    fn backward_euler_solve(&self, op: &mut Operator, dt: f64, v0: &Field) -> Result<(Compact, Compact), EngineError> {
         if matches!(self.drag.law, DragLaw::ConstantK | DragLaw::ConstantTs) {
             let scale = self.dot(op, v0, v0).sqrt().max(1e-300);
-            return Ok((self.solve_with_operator(op, dt, v0, None, CG_TOL, scale)?, v0.clone()));
+            let v0_on = self.on_support(op, v0);
+            return Ok((self.solve_with_operator(op, dt, &v0_on, None, CG_TOL, scale)?, v0_on));
         }
         let newton = self.drag.nonlinear_solver == NonlinearSolver::Newton
             && self.drag.drag_speed == DragSpeed::Projected
@@ -965,7 +1115,7 @@ impl Simulation {
         dt: f64,
         v0: &Field,
         newton: bool,
-    ) -> Result<(Field, Field), EngineError> {
+    ) -> Result<(Compact, Compact), EngineError> {
         let mut jac = newton.then(|| Jacobian::like(op));
         let solved = self.nonlinear_iterations(op, jac.as_mut(), dt, v0, newton);
         if let Some(jac) = jac {
@@ -982,9 +1132,10 @@ impl Simulation {
         dt: f64,
         v0: &Field,
         newton: bool,
-    ) -> Result<(Field, Field), EngineError> {
+    ) -> Result<(Compact, Compact), EngineError> {
         let mut newton = newton;
-        let mut v_ref = v0.clone();
+        let v0_on = self.on_support(op, v0);
+        let mut v_ref = v0_on.clone();
         let mut tol = PICARD_FIRST_TOL;
         // every iterate is v0 outside the support: its norms sum again only the chunks there
         let (v0_sums, v0_norm2) = match self.operator_shares(op).own_layout.is_local() {
@@ -996,35 +1147,38 @@ impl Simulation {
             false => (Vec::new(), self.dot(op, v0, v0)),
         };
         let scale = v0_norm2.sqrt().max(1e-300);
-        let mut v_new = self.solve_with_operator(op, dt, v0, None, tol, scale)?;
+        let mut v_new = self.solve_with_operator(op, dt, &v0_on, None, tol, scale)?;
         let mut last_change = f64::INFINITY;
         for k in 0..PICARD_MAX_ITER {
             let change2 = self.dot_near_support(op, None, |k, i| {
-                let d = axpy_one(v_new[k][i], -1.0, v_ref[k][i]);
+                let d = axpy_one(self.entry(op, &v_new, v0, k, i), -1.0, self.entry(op, &v_ref, v0, k, i));
                 self.mass_weighted_of(k, i, d, d)
             });
-            let norm2 = self.dot_near_support(op, Some(&v0_sums), |k, i| self.mass_weighted(k, i, &v_new, &v_new));
+            let norm2 = self.dot_near_support(op, Some(&v0_sums), |k, i| {
+                let v = self.entry(op, &v_new, v0, k, i);
+                self.mass_weighted_of(k, i, v, v)
+            });
             let change = change2.sqrt() / norm2.sqrt().max(1e-300);
             // a loose solve may stop at once (change 0) without being converged
             let converged = change <= PICARD_TOL && tol <= PICARD_TOL;
             newton &= change < last_change;
             last_change = change;
-            if converged && self.solves_frozen_system(op, dt, v0, &v_new, scale) {
+            if converged && self.solves_frozen_system(op, dt, &v0_on, &v_new, scale) {
                 // the closing refresh and solve would change v_new by less than CG_TOL
                 return Ok((v_new, v_ref));
             }
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
-                let a = self.refresh_operator(op, None, &v_ref);
-                v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), CG_TOL, scale)?;
+                let a = self.refresh_operator(op, None, &v_ref, v0);
+                v_new = self.solve_with_operator(op, dt, &v0_on, Some((&v_ref, a)), CG_TOL, scale)?;
                 break;
             }
             match jac.as_deref_mut().filter(|_| newton) {
                 Some(jac) => {
                     tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
-                    let a = self.refresh_operator(op, Some(jac), &v_ref);
+                    let a = self.refresh_operator(op, Some(jac), &v_ref, v0);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
-                    let r = axpy(&axpy(v0, -1.0, &v_ref), dt, &a);
+                    let r = axpy(&axpy(&v0_on, -1.0, &v_ref), dt, &a);
                     let iterations;
                     (v_new, iterations) = self.cg(op, Some(jac), dt, v_ref.clone(), r, scale, tol)?;
                     if iterations == 0 && tol <= CG_TOL {
@@ -1035,26 +1189,31 @@ impl Simulation {
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
-                    let a = self.refresh_operator(op, None, &v_ref);
-                    v_new = self.solve_with_operator(op, dt, v0, Some((&v_ref, a)), tol, scale)?;
+                    let a = self.refresh_operator(op, None, &v_ref, v0);
+                    v_new = self.solve_with_operator(op, dt, &v0_on, Some((&v_ref, a)), tol, scale)?;
                 }
             }
         }
         Ok((v_new, v_ref))
     }
 
-    /// Whether `v` solves the backward-Euler system of `op`'s present coefficients (the
-    /// stopping times of the last refresh) to the closing solve's tolerance, `|v0 - A v| <=
-    /// CG_TOL · scale` (+ the reconstruction's constant part): then `v` is an answer as exact
-    /// as that solve's, and consistent with the coefficients the heating takes. One operator
-    /// product, where the closing refresh and solve would take a refresh and at least one.
-    fn solves_frozen_system(&self, op: &Operator, dt: f64, v0: &Field, v: &Field, scale: f64) -> bool {
-        let a_drag = self.apply_operator(op, v);
-        let forcing = if self.drag.reconstruct { axpy(&a_drag, 1.0, &self.reconstruction_field(op)) } else { a_drag };
-        // r = (v0 - v) + Δt forcing, zero outside the support
-        let r2 = self.dot_near_support(op, None, |k, i| {
-            let r = axpy_one(axpy_one(v0[k][i], -1.0, v[k][i]), dt, forcing[k][i]);
-            self.mass_weighted_of(k, i, r, r)
+    /// Whether `v` (on the support; `v0` elsewhere) solves the backward-Euler system of `op`'s
+    /// present coefficients (the stopping times of the last refresh) to the closing solve's
+    /// tolerance, `|v0 - A v| <= CG_TOL · scale` (+ the reconstruction's constant part): then
+    /// `v` is an answer as exact as that solve's, and consistent with the coefficients the
+    /// heating takes. One operator product, where the closing refresh and solve would take a
+    /// refresh and at least one.
+    fn solves_frozen_system(&self, op: &Operator, dt: f64, v0_on: &Compact, v: &Compact, scale: f64) -> bool {
+        let a_drag = self.apply_on_support(op, v);
+        let forcing = match self.drag.reconstruct {
+            true => axpy(&a_drag, 1.0, &self.reconstruction_on_support(op)),
+            false => a_drag,
+        };
+        // r = (v0 - v) + Δt forcing on the support, zero elsewhere
+        let r = axpy(&axpy(v0_on, -1.0, v), dt, &forcing);
+        let r2 = self.dot_near_support(op, None, |k, i| match self.operator_shares(op).phases[k].position[i] {
+            OUTSIDE => 0.0,
+            s => self.mass_weighted_of(k, i, r[k][s as usize], r[k][s as usize]),
         });
         r2.sqrt() <= CG_TOL * scale
     }
