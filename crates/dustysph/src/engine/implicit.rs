@@ -77,9 +77,9 @@ pub(super) struct Operator {
 
 /// The pairs of every particle of one phase with its partners in one other, in compressed
 /// rows (particle `i`'s pairs are `start[i]..start[i + 1]`) and one array per field: a CG
-/// iteration streams the partner, r̂ and one coefficient of each pair and nothing else. The
-/// per-pair arrays hold at least `start[n]` elements; any past it are stale storage
-/// ([`grow_for_overwrite`]).
+/// iteration streams the partner's place in the support ([`Shares::gas_partner`]), r̂ and one
+/// coefficient of each pair and nothing else. The per-pair arrays hold at least `start[n]`
+/// elements; any past it are stale storage ([`grow_for_overwrite`]).
 #[derive(Default)]
 struct PairRows {
     start: Vec<usize>,
@@ -227,8 +227,9 @@ struct PhaseShare {
     /// divided memory each rank computes its own particles instead).
     cut: Vec<std::ops::Range<usize>>,
     /// The particles with pairs, in index order: outside them the operator is zero, and a
-    /// solve leaves the velocities as they are, so the CG vectors are zero there and its sums
-    /// run over these only (the same sums bit for bit: the terms left out are +0).
+    /// solve leaves the velocities as they are, so the solver's vectors ([`Compact`]) hold
+    /// these only and its sums run over them (the same sums bit for bit: the terms left out
+    /// are +0).
     support: Vec<u32>,
     /// This rank's part of `support`, which it computes the operator's products for.
     mine: Vec<u32>,
@@ -406,8 +407,9 @@ fn row_blocks<'a, T>(start: &[usize], mut values: &'a mut [T]) -> Vec<(std::ops:
 }
 
 /// `f(i, &mut x[i])` for every index `i` of `at` (ascending), in parallel over blocks of
-/// [`ROW_PARTICLES_PER_TASK`] particles: an element-wise pass over the operator's support, the
-/// same bits on any thread count.
+/// [`ROW_PARTICLES_PER_TASK`] entries of `x`: an element-wise pass over the operator's support
+/// (particle indices into a full field, or places into a [`Compact`] vector), the same bits on
+/// any thread count.
 fn for_each_at<T: Send>(at: &[u32], x: &mut [T], f: impl Fn(usize, &mut T) + Sync) {
     x.par_chunks_mut(ROW_PARTICLES_PER_TASK).enumerate().for_each(|(b, block)| {
         let first = b * ROW_PARTICLES_PER_TASK;
@@ -457,7 +459,8 @@ fn pair_accel(
 }
 
 /// Newton coefficients `c (1 + d ln c/d ln w)` of every pair of an [`Operator`], one per
-/// pair of each species' rows (8 bytes a pair beside the rows' 4 + 24 + 8 + 8).
+/// pair of each species' rows (8 bytes a pair beside the rows' 4 + 24 + 8 + 8 and the
+/// partner's 4-byte place).
 struct Jacobian {
     gas: Vec<Vec<f64>>,
     dust: Vec<Vec<f64>>,
@@ -465,7 +468,8 @@ struct Jacobian {
 
 impl Jacobian {
     /// Storage for the Newton coefficients of `op`'s pairs, reusing its spare storage (the
-    /// values are stale until a refresh writes them all).
+    /// values are stale until a refresh writes them: those of the rows a rank refreshes, the
+    /// only ones it reads).
     fn like(op: &mut Operator) -> Self {
         let mut spare = std::mem::take(&mut op.spare_jac).into_iter();
         let mut sized = |rows: &Vec<PairRows>| -> Vec<Vec<f64>> {
@@ -552,20 +556,13 @@ impl Simulation {
         op
     }
 
-    /// Refresh every pair's non-linear stopping time at the velocities `v_ref` (on the
-    /// support; `v0` elsewhere) with no neighbour search (the pair lists keep their geometry),
-    /// and with `jac` every pair's Newton coefficient `c (1 + d ln c/d ln w)`
-    /// ([`crate::drag::refreshed_coefficient`]); each rank refreshes the rows of its members of
-    /// the support, the only rows its products read. Returns the refreshed operator's drag
+    /// Refresh the non-linear stopping time of every pair of this rank's members of the
+    /// support (`PhaseShare::mine`: the only rows its products read) at the velocities `v_ref`,
+    /// with no neighbour search (the pair lists keep their geometry), and with `jac` each such
+    /// pair's Newton coefficient `c (1 + d ln c/d ln w)` ([`crate::drag::refreshed_coefficient`]). Returns the refreshed operator's drag
     /// accelerations of `v_ref`, the same bits as [`Self::apply_on_support`]`(op, v_ref)`, found
     /// in the same pass.
-    fn refresh_operator(
-        &self,
-        op: &mut Operator,
-        mut jac: Option<&mut Jacobian>,
-        v_ref: &Compact,
-        v0: &Field,
-    ) -> Compact {
+    fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Compact) -> Compact {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
         let shares = std::mem::take(&mut op.shares);
@@ -575,18 +572,13 @@ impl Simulation {
             let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
             let site = |j: usize| dust.rho_gas_site.get(j).copied().unwrap_or(0.0);
             let medium = |a: usize, j: usize| PairMedium::of(&self.drag, gas.rho[a], c_iso[a], dust.rho[j], site(j));
-            // a partner outside the support (only in a halo copy's row) keeps v0
-            let at = |kp: usize, place: u32, i: usize| match place {
-                OUTSIDE => v0[kp][i],
-                s => v_ref[kp][s as usize],
-            };
             // gas a with dust partner j, then dust j with gas partner a
             let (to_dust, to_gas) = (&sh.gas_partner[k], &sh.dust_partner[k]);
             let gas_side = |a: usize, s: usize, j: usize, r: usize| {
-                (medium(a, j), crate::vec3::sub(v_ref[0][s], at(k + 1, to_dust[r], j)))
+                (medium(a, j), crate::vec3::sub(v_ref[0][s], v_ref[k + 1][to_dust[r] as usize]))
             };
             let dust_side = |j: usize, s: usize, a: usize, r: usize| {
-                (medium(a, j), crate::vec3::sub(v_ref[k + 1][s], at(0, to_gas[r], a)))
+                (medium(a, j), crate::vec3::sub(v_ref[k + 1][s], v_ref[0][to_gas[r] as usize]))
             };
             let (gas_share, dust_share) = (&sh.phases[0], &sh.phases[k + 1]);
             let jac_gas = jac.as_deref_mut().map(|j| &mut j.gas[k]);
@@ -734,8 +726,18 @@ impl Simulation {
                 let j = &rows.j[..rows.pairs()];
                 j.par_iter().with_min_len(ROW_PARTICLES_PER_TASK).map(|&j| to.position[j as usize]).collect()
             };
-            let gas_partner = op.gas.iter().enumerate().map(|(k, r)| partners(r, &phases[k + 1])).collect();
-            let dust_partner = op.dust.iter().map(|r| partners(r, &phases[0])).collect();
+            let gas_partner: Vec<Vec<u32>> =
+                op.gas.iter().enumerate().map(|(k, r)| partners(r, &phases[k + 1])).collect();
+            let dust_partner: Vec<Vec<u32>> = op.dust.iter().map(|r| partners(r, &phases[0])).collect();
+            // the pair lists are symmetric, so the rows a rank reads have every partner in the support
+            debug_assert!(op
+                .gas
+                .iter()
+                .zip(&gas_partner)
+                .all(|(r, at)| phases[0].mine.iter().all(|&i| { r.row(i as usize).all(|p| at[p] != OUTSIDE) })));
+            debug_assert!(op.dust.iter().zip(&dust_partner).enumerate().all(|(k, (r, at))| {
+                phases[k + 1].mine.iter().all(|&i| r.row(i as usize).all(|p| at[p] != OUTSIDE))
+            }));
             Shares { phases, layout, own, own_layout, gas_partner, dust_partner }
         })
     }
@@ -1169,14 +1171,14 @@ impl Simulation {
             }
             v_ref = v_new;
             if converged || k + 1 == PICARD_MAX_ITER {
-                let a = self.refresh_operator(op, None, &v_ref, v0);
+                let a = self.refresh_operator(op, None, &v_ref);
                 v_new = self.solve_with_operator(op, dt, &v0_on, Some((&v_ref, a)), CG_TOL, scale)?;
                 break;
             }
             match jac.as_deref_mut().filter(|_| newton) {
                 Some(jac) => {
                     tol = (CG_FORCING * change * change).clamp(CG_TOL, tol);
-                    let a = self.refresh_operator(op, Some(jac), &v_ref, v0);
+                    let a = self.refresh_operator(op, Some(jac), &v_ref);
                     // from v_k the Newton residual is the non-linear one, v0 - v_k + Δt a(v_k)
                     let r = axpy(&axpy(&v0_on, -1.0, &v_ref), dt, &a);
                     let iterations;
@@ -1189,7 +1191,7 @@ impl Simulation {
                 }
                 None => {
                     tol = (CG_FORCING * change).clamp(CG_TOL, tol);
-                    let a = self.refresh_operator(op, None, &v_ref, v0);
+                    let a = self.refresh_operator(op, None, &v_ref);
                     v_new = self.solve_with_operator(op, dt, &v0_on, Some((&v_ref, a)), tol, scale)?;
                 }
             }

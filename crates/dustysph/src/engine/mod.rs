@@ -798,11 +798,12 @@ impl Simulation {
         std::iter::once(self.particles.v.clone()).chain(self.dust.iter().map(|d| d.particles.v.clone())).collect()
     }
 
-    /// Isothermal sound speed of every gas particle (`c_s/√γ` for adiabatic gas), for t_s.
-    fn gas_c_iso(&self) -> Vec<f64> {
+    /// Isothermal sound speed of every gas particle (`c_s/√γ` for adiabatic gas), for t_s
+    /// (the sound speeds themselves, not a copy, for isothermal gas).
+    fn gas_c_iso(&self) -> std::borrow::Cow<'_, [f64]> {
         match self.eos {
             Eos::Adiabatic { gamma } => self.sound_speed.iter().map(|c| c / gamma.sqrt()).collect(),
-            _ => self.sound_speed.clone(),
+            _ => std::borrow::Cow::Borrowed(&self.sound_speed[..]),
         }
     }
 
