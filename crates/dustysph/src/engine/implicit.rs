@@ -565,8 +565,10 @@ impl Simulation {
     fn refresh_operator(&self, op: &mut Operator, mut jac: Option<&mut Jacobian>, v_ref: &Compact) -> Compact {
         let c_iso = self.gas_c_iso();
         let gas = &self.particles;
+        // the shares are taken out of `op` while its rows are refreshed (made first if need be)
+        self.operator_shares(op);
         let shares = std::mem::take(&mut op.shares);
-        let sh = shares.get().expect("the operator's shares, made by its first product");
+        let sh = shares.get().expect("the operator's shares, made just above");
         let mut accel = self.zero_on_support_of(sh);
         for k in 0..self.dust.len() {
             let (grain, dust) = (&self.dust[k].grain, &self.dust[k].particles);
@@ -941,17 +943,20 @@ impl Simulation {
 
     /// `x ← x + s y` (vectors on the support).
     fn axpy_on_support(x: &mut Compact, s: f64, y: &Compact) {
-        for (x, y) in x.iter_mut().zip(y) {
-            let blocks = x.par_chunks_mut(ROW_PARTICLES_PER_TASK).zip(y.par_chunks(ROW_PARTICLES_PER_TASK));
-            blocks.for_each(|(x, y)| x.iter_mut().zip(y).for_each(|(xi, yi)| *xi = axpy_one(*xi, s, *yi)));
-        }
+        Self::update_on_support(x, y, |xi, yi| axpy_one(xi, s, yi));
     }
 
     /// `y ← x + s y` (vectors on the support).
     fn xpay_on_support(x: &Compact, s: f64, y: &mut Compact) {
-        for (x, y) in x.iter().zip(y) {
-            let blocks = y.par_chunks_mut(ROW_PARTICLES_PER_TASK).zip(x.par_chunks(ROW_PARTICLES_PER_TASK));
-            blocks.for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(yi, xi)| *yi = axpy_one(*xi, s, *yi)));
+        Self::update_on_support(y, x, |yi, xi| axpy_one(xi, s, yi));
+    }
+
+    /// `out_i ← f(out_i, other_i)` element by element (in parallel: the same bits on any
+    /// thread count).
+    fn update_on_support(out: &mut Compact, other: &Compact, f: impl Fn(Vec3, Vec3) -> Vec3 + Sync) {
+        for (out, other) in out.iter_mut().zip(other) {
+            let blocks = out.par_chunks_mut(ROW_PARTICLES_PER_TASK).zip(other.par_chunks(ROW_PARTICLES_PER_TASK));
+            blocks.for_each(|(o, b)| o.iter_mut().zip(b).for_each(|(oi, bi)| *oi = f(*oi, *bi)));
         }
     }
 
