@@ -150,7 +150,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     let mut sim = Simulation::new(cfg, ic).map_err(engine_failure)?;
     let setup_s = t0.elapsed().as_secs_f64();
     sim.timings = Default::default();
-    let (updates0, t_end) = (sim.updates, sim.cfg.run.t_end);
+    let (updates0, limited0, t_end) = (sim.updates, sim.drag_limited_updates, sim.cfg.run.t_end);
     let traffic0 = dustysph::comm::traffic();
     let start = Instant::now();
     // progress on a terminal, or with --progress (a log or a pipe gets the report alone
@@ -188,6 +188,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
     written.map_err(|e| Failure { message: e.to_string(), status: 1 })?;
     let wall = compute + io;
     let updates = sim.updates - updates0;
+    let drag_limited = sim.drag_limited_updates - limited0;
     let n_particles = sim.live_count() + sim.accreted.len() as u64;
     let report = Report {
         kernel: kernel_key(sim.cfg.sph.kernel),
@@ -199,6 +200,7 @@ fn disc(args: &BenchArgs) -> Result<(), Failure> {
         wall_s: wall,
         setup_s,
         updates,
+        drag_limited,
         peak_rss_bytes: peak_rss_bytes().unwrap_or(0),
         load: load_average(),
         block_substeps: sim.block_substeps,
@@ -226,6 +228,8 @@ struct Report {
     wall_s: f64,
     setup_s: f64,
     updates: u64,
+    /// Of `updates`, those whose step the explicit drag limit 0.9 t_s set.
+    drag_limited: u64,
     peak_rss_bytes: u64,
     /// Load averages (1, 5, 15 min) when the timed loop ended.
     load: Option<[f64; 3]>,
@@ -244,7 +248,7 @@ impl Report {
         format!(
             "{{\"problem\": \"disc\", \"kernel\": \"{}\", \"threads\": {}, \"ranks\": {}, \"n_particles\": {}, \"t_end_yr\": {}, \
              \"wall_s\": {:.6}, \"setup_s\": {:.6}, \"particle_updates\": {}, \"particle_updates_per_s\": {:.3}, \
-             \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"comm_calls\": {}, \"comm_bytes_sent\": {}, \
+             \"drag_limited_updates\": {}, \"peak_rss_bytes\": {}, \"step_ends\": {}, \"sink_substeps\": {}, \"comm_calls\": {}, \"comm_bytes_sent\": {}, \
              \"comm_bytes_received\": {}, \"comm_s\": {:.6}, \"load_average\": {}, \"phases_s\": {{{}}}}}",
             self.kernel,
             self.threads,
@@ -255,6 +259,7 @@ impl Report {
             self.setup_s,
             self.updates,
             self.rate(),
+            self.drag_limited,
             self.peak_rss_bytes,
             self.block_substeps,
             self.sink_substeps,
@@ -280,6 +285,11 @@ impl Report {
         say!("  wall time               {:>12.3} s", self.wall_s);
         say!("  particle updates        {:>12}", self.updates);
         say!("  updates per second      {:>12.0}", self.rate());
+        say!(
+            "  set by the drag limit   {:>12} ({:.1}% of the updates took the explicit drag limit 0.9 t_s)",
+            self.drag_limited,
+            100.0 * self.drag_limited as f64 / self.updates.max(1) as f64
+        );
         say!("  peak memory             {:>12.1} MB", self.peak_rss_bytes as f64 / 1e6);
         say!("  step ends, sink substeps {:>11} {}", self.block_substeps, self.sink_substeps);
         if let Some([l1, l5, l15]) = self.load {

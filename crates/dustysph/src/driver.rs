@@ -214,6 +214,31 @@ pub fn report_resolution(sim: &Simulation, quiet: bool) {
     }
 }
 
+/// Share of an output interval's particle updates above which [`report_drag_limit`] warns.
+pub const DRAG_LIMITED_WARNING: f64 = 0.5;
+
+/// Warn (on standard error, rank 0, also with --quiet) when the explicit drag limit `0.9 t_s`
+/// (PHYSICS.md §2.6) set the steps of more than [`DRAG_LIMITED_WARNING`] of the particle
+/// updates since `since` (the counters [`Simulation::updates`] and
+/// [`Simulation::drag_limited_updates`] then): the drag is stiff there, and the implicit drag
+/// integrates it without that limit. Returns the share (0 when nothing was updated).
+pub fn report_drag_limit(sim: &Simulation, since: (u64, u64)) -> f64 {
+    let updates = sim.updates.saturating_sub(since.0);
+    let limited = sim.drag_limited_updates.saturating_sub(since.1);
+    let share = if updates > 0 { limited as f64 / updates as f64 } else { 0.0 };
+    if share > DRAG_LIMITED_WARNING && sim.team.is_root() {
+        eprintln!(
+            "warning: t = {}: the explicit drag limit 0.9 t_s set the steps of {:.0}% of the {updates} particle updates \
+             since the last output (0.9 t_s at the last evaluation: {:.3e} in code units); set dust.integration = \"implicit\" \
+             to integrate the drag without it",
+            sim.t,
+            100.0 * share,
+            sim.dt_drag
+        );
+    }
+    share
+}
+
 /// Write snapshot number `index` of `sim` into `dir` in every format of `output.formats`; the
 /// HDF5 path if it is one of them, else the Phantom dump's. Only rank 0 writes (the state is
 /// replicated); every rank gets the path.
@@ -461,6 +486,7 @@ pub fn run_with(
     let (t_end, max_steps) = (sim.cfg.run.t_end, sim.cfg.run.max_steps);
     let wall_limit = sim.cfg.run.wallclock_limit.0;
     let updates_start = sim.updates;
+    let mut counted = (sim.updates, sim.drag_limited_updates);
     let mut longest_step = Longest::default();
     let finish = |summary: &mut RunSummary, sim: &Simulation| {
         summary.wall_seconds = start.elapsed().as_secs_f64();
@@ -514,6 +540,8 @@ pub fn run_with(
                 summary.snapshots.push(sim.with_whole(|s| write_snapshot(s, dir, snapshots))?);
                 snapshots += 1;
                 sim.with_whole(|s| report_resolution(s, control.quiet));
+                report_drag_limit(sim, counted);
+                counted = (sim.updates, sim.drag_limited_updates);
             }
             longest_step.record(step_start.elapsed().as_secs_f64(), take_resumed(&control.resumed));
             if ckpt.due(sim) && sim.t < t_end {

@@ -323,3 +323,38 @@ fn dustybox_nonlinear_newton_and_picard_agree() {
         assert!(dv < 2.9, "{law}: relative velocity {dv}");
     }
 }
+
+/// The explicit drag limit's count (`Simulation::drag_limited_updates`, PHYSICS.md §2.6) and its
+/// warning's share (`driver::report_drag_limit`): a box whose 0.9 t_s lies far below its
+/// Courant step takes every update at that limit but those of the step that lands on the end
+/// time, with global and with individual steps; one
+/// whose t_s lies far above it takes none; the implicit drag, which has no such limit, none.
+#[test]
+fn drag_limited_updates_count_the_steps_the_explicit_drag_limit_sets() {
+    let cases: [(&[&str], bool); 5] = [
+        (&["dust.t_s=1e-4"], true),
+        (&["dust.t_s=1e-4", "timestep.individual=true"], true),
+        (&["dust.t_s=1e3"], false),
+        (&["dust.t_s=1e3", "timestep.individual=true"], false),
+        (&["dust.t_s=1e-4", "timestep.individual=true", "dust.integration=implicit"], false),
+    ];
+    for (sets, stiff) in cases {
+        let mut all = vec!["dust.drag=constant_ts", "timestep.dt_fixed=\"none\""];
+        all.extend_from_slice(sets);
+        let mut sim = simulation(&config(SetupName::Dustybox, &all));
+        let since = (sim.updates, sim.drag_limited_updates);
+        dustysph::driver::advance_to(&mut sim, 0.005).unwrap();
+        let (updates, limited) = (sim.updates - since.0, sim.drag_limited_updates - since.1);
+        let share = dustysph::driver::report_drag_limit(&sim, since);
+        eprintln!("{sets:?}: {limited} of {updates} updates at the drag limit, dt_drag {:.3e}", sim.dt_drag);
+        assert!(updates > 0, "{sets:?}: no updates");
+        assert_eq!(share, limited as f64 / updates as f64, "{sets:?}: the warning's share");
+        // every step is at the limit but the last, which is cut short to land on t = 0.005
+        match stiff {
+            true => {
+                assert!(limited <= updates && updates - limited <= sim.live_count(), "{sets:?}: {limited} of {updates}")
+            }
+            false => assert!(limited == 0, "{sets:?}: {limited} of {updates} at the limit"),
+        }
+    }
+}

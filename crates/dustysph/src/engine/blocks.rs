@@ -427,6 +427,15 @@ impl Simulation {
         }
     }
 
+    /// The own active live particles whose wanted step is their explicit drag limit.
+    fn drag_limited_active(&self) -> u64 {
+        let limited = |k: usize| {
+            let p = self.phase(k);
+            self.own_particles(k).filter(|&i| p.active[i] && !p.fixed[i] && self.wants_drag_limit(k, i)).count()
+        };
+        (0..1 + self.dust.len()).map(limited).sum::<usize>() as u64
+    }
+
     /// Advance every particle by one block of length `dt` with individual steps.
     pub(super) fn block_step(&mut self, dt: f64) -> Result<(), EngineError> {
         let ticks = 1u64 << self.cfg.timestep.max_bins;
@@ -498,6 +507,10 @@ impl Simulation {
                 })
                 .sum();
             self.updates += self.sum_over_ranks(updated as f64) as u64;
+            if self.explicit_drag() {
+                let limited = self.drag_limited_active();
+                self.drag_limited_updates += self.sum_over_ranks(limited as f64) as u64;
+            }
             self.block_substeps += 1;
             if tick < ticks {
                 let t_bins = std::time::Instant::now();

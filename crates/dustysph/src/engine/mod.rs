@@ -243,6 +243,11 @@ pub struct Simulation {
     pub substeps: u64,
     /// Particle updates (force evaluations of live particles, tolv repeats not counted) so far.
     pub updates: u64,
+    /// Of [`Self::updates`], those whose step the explicit drag limit `0.9 t_s` set (PHYSICS.md
+    /// §2.6): with individual steps, the particle's own wanted step was its drag limit; with a
+    /// global step, the step was. Zero without explicit drag. A diagnostic, counted from the
+    /// start of this process (not kept in checkpoints).
+    pub drag_limited_updates: u64,
     /// Step ends (force evaluations of some particles) of individual block steps so far.
     pub block_substeps: u64,
     /// Live particles whose h was capped at the periodic box's limit at the last density
@@ -528,6 +533,7 @@ impl Simulation {
             accreted: Vec::new(),
             substeps: 0,
             updates: 0,
+            drag_limited_updates: 0,
             block_substeps: 0,
             relaxation: None,
             spun_down: None,
@@ -672,6 +678,22 @@ impl Simulation {
         !self.dust.is_empty() && self.drag.law != DragLaw::Off
     }
 
+    /// True if the drag is integrated explicitly, under its step limit `0.9 t_s`.
+    fn explicit_drag(&self) -> bool {
+        self.has_drag() && self.cfg.dust.integration == DragIntegration::Explicit
+    }
+
+    /// Whether particle `i` of phase `k` (gas first) wants the step its explicit drag limit sets:
+    /// its wanted step is `0.9` times its smallest pair stopping time at the last evaluation
+    /// (`dt_want` is the minimum of its criteria, so it is then that limit exactly).
+    fn wants_drag_limit(&self, k: usize, i: usize) -> bool {
+        let t_s = match k {
+            0 => self.gas_t_s.iter().fold(f64::INFINITY, |t, species| t.min(species[i])),
+            _ => self.dust[k - 1].t_s[i],
+        };
+        DRAG_DT_FACTOR * t_s <= self.phase(k).dt_want[i]
+    }
+
     /// Advance by one step of length `dt`: a global step (steps 1–7 of the module doc) or, with
     /// `timestep.individual`, one block of individual steps (`engine/blocks.rs`).
     pub fn step(&mut self, dt: f64) -> Result<(), EngineError> {
@@ -682,7 +704,11 @@ impl Simulation {
             self.update_flow_boundary();
             return self.check_finite();
         }
-        self.updates += self.live_count();
+        let live = self.live_count();
+        self.updates += live;
+        if self.explicit_drag() && self.dt_drag <= dt {
+            self.drag_limited_updates += live;
+        }
         let evolve_u = self.eos.evolves_u();
         // analytic drag: the whole step's drag impulse from the state at its start, applied
         // before the leapfrog of the other forces (operator splitting)

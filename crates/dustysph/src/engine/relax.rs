@@ -156,6 +156,7 @@ impl Simulation {
         self.fast_forces();
         self.derivatives(None)?;
         self.updates = 0;
+        self.drag_limited_updates = 0;
         Ok((first.unwrap_or(0.0), last))
     }
 

@@ -329,6 +329,7 @@ impl Simulation {
             accreted: get_accreted(c)?,
             substeps: counters[0],
             updates: counters[1],
+            drag_limited_updates: 0,
             block_substeps: counters[2],
             h_capped: counters[3] as usize,
             spare_rows: Default::default(),
