@@ -427,13 +427,19 @@ impl Simulation {
         }
     }
 
-    /// The own active live particles whose wanted step is their explicit drag limit.
-    fn drag_limited_active(&self) -> u64 {
-        let limited = |k: usize| {
+    /// The own active live particles (this step end's updates), and of them those whose wanted
+    /// step is their explicit drag limit (none without explicit drag), in one pass.
+    fn updated_and_drag_limited(&self) -> (u64, u64) {
+        let explicit = self.explicit_drag();
+        let (mut updated, mut limited) = (0u64, 0u64);
+        for k in 0..1 + self.dust.len() {
             let p = self.phase(k);
-            self.own_particles(k).filter(|&i| p.active[i] && !p.fixed[i] && self.wants_drag_limit(k, i)).count()
-        };
-        (0..1 + self.dust.len()).map(limited).sum::<usize>() as u64
+            for i in self.own_particles(k).filter(|&i| p.active[i] && !p.fixed[i]) {
+                updated += 1;
+                limited += u64::from(explicit && self.wants_drag_limit(k, i));
+            }
+        }
+        (updated, limited)
     }
 
     /// Advance every particle by one block of length `dt` with individual steps.
@@ -500,15 +506,9 @@ impl Simulation {
             } else {
                 self.restore_inactive(&saved, true);
             }
-            let updated: u64 = (0..1 + self.dust.len())
-                .map(|k| {
-                    let p = self.phase(k);
-                    self.own_particles(k).filter(|&i| p.active[i] && !p.fixed[i]).count() as u64
-                })
-                .sum();
+            let (updated, limited) = self.updated_and_drag_limited();
             self.updates += self.sum_over_ranks(updated as f64) as u64;
             if self.explicit_drag() {
-                let limited = self.drag_limited_active();
                 self.drag_limited_updates += self.sum_over_ranks(limited as f64) as u64;
             }
             self.block_substeps += 1;

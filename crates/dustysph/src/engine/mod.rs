@@ -644,13 +644,11 @@ impl Simulation {
     /// A fixed step above the explicit drag limit would be unstable: refuse it.
     fn check_fixed_step(&self) -> Result<(), EngineError> {
         match self.cfg.timestep.dt_fixed {
-            Some(dt) if self.cfg.dust.integration == DragIntegration::Explicit && dt > self.dt_drag => {
-                Err(EngineError::Setup(format!(
-                    "timestep.dt_fixed = {dt:e} exceeds the explicit drag limit 0.9 min t_s = {:e}: \
+            Some(dt) if self.explicit_drag() && dt > self.dt_drag => Err(EngineError::Setup(format!(
+                "timestep.dt_fixed = {dt:e} exceeds the explicit drag limit 0.9 min t_s = {:e}: \
                      the explicit drag would be unstable; use a smaller timestep.dt_fixed or leave it unset",
-                    self.dt_drag
-                )))
-            }
+                self.dt_drag
+            ))),
             _ => Ok(()),
         }
     }
